@@ -1,0 +1,143 @@
+"""Every tunable of the pipeline, as frozen dataclasses with their defaults in one place.
+
+Parameters flow one way: the CLI or the GUI builds a new config with ``dataclasses.replace``
+and hands it to the pipeline; nothing else holds a default.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from lipsync_studio.errors import ParameterError
+
+METHODS: tuple[str, ...] = ("conventional", "proposed", "trajectory")
+"""Conversion methods: frame-wise MMSE (eq. 3-5), the paper's Markov method (eq. 6-11),
+and Toda's trajectory GMM with MLPG (the non-causal baseline)."""
+
+SHIPPED_HISTORIES: tuple[int, ...] = (1, 3, 5, 7, 11, 15, 21, 31)
+"""Values of L for which the bundled model carries a principal GMM."""
+
+EXPORT_FPS: tuple[float, ...] = (24.0, 25.0, 30.0, 50.0, 60.0, 100.0)
+
+
+def _check(ok: bool, message: str) -> None:
+    if not ok:
+        raise ParameterError(message)
+
+
+@dataclass(frozen=True)
+class FeatureConfig:
+    """MFCC front end: 13 coefficients including c0, 20 ms window, 10 ms hop, causal framing.
+
+    Frame k covers samples ``[k * hop_length, k * hop_length + win_length)`` at ``sample_rate``.
+    """
+
+    sample_rate: int = 16000
+    n_mfcc: int = 13
+    win_length: int = 320
+    hop_length: int = 160
+    n_fft: int = 512
+    n_mels: int = 40
+    fmin: float = 20.0
+    fmax: float = 7600.0
+    preemphasis: float = 0.97
+    log_floor: float = 1e-10
+
+    def __post_init__(self) -> None:
+        _check(self.sample_rate >= 8000, f"sample_rate must be at least 8000 Hz, got {self.sample_rate}")
+        _check(1 <= self.n_mfcc <= self.n_mels, "n_mfcc must be between 1 and n_mels")
+        _check(0 < self.hop_length <= self.win_length <= self.n_fft, "need hop <= window <= n_fft")
+        _check(0.0 <= self.preemphasis < 1.0, "preemphasis must be in [0, 1)")
+
+    @property
+    def frame_rate(self) -> float:
+        """MFCC frames per second (100 for the defaults)."""
+        return self.sample_rate / self.hop_length
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """GMM training (EM by scikit-learn ``GaussianMixture``, full covariances).
+
+    ``reg_covar`` is added to the diagonal of every covariance, on standardised features.
+    EM sees every ``em_subsample``-th training frame; conversion of training data for the
+    principal GMM (paper, "Audio-visual model training") uses all frames.
+    """
+
+    mixtures: int = 32
+    aux_mixtures: int = 40
+    history: int = 11
+    pca_dims: int = 10
+    reg_covar: float = 1e-3
+    em_subsample: int = 4
+    max_iter: int = 100
+    tol: float = 1e-3
+    seed: int = 0
+    methods: tuple[str, ...] = METHODS
+    histories: tuple[int, ...] = SHIPPED_HISTORIES
+
+    def __post_init__(self) -> None:
+        _check(self.mixtures >= 1, f"--mixtures must be at least 1, got {self.mixtures}")
+        _check(self.aux_mixtures >= 1, f"--aux-mixtures must be at least 1, got {self.aux_mixtures}")
+        _check(self.history >= 1, f"--history (L) must be at least 1, got {self.history}")
+        _check(self.pca_dims >= 1, f"--pca-dims must be at least 1, got {self.pca_dims}")
+        _check(self.reg_covar > 0, "reg_covar must be positive")
+        _check(self.em_subsample >= 1, "em_subsample must be at least 1")
+        _check(self.max_iter >= 1, "max_iter must be at least 1")
+        for m in self.methods:
+            _check(m in METHODS, f"unknown method {m!r}; choose from {', '.join(METHODS)}")
+        for h in self.histories:
+            _check(h >= 1, f"every history L must be at least 1, got {h}")
+
+
+@dataclass(frozen=True)
+class SolverConfig:
+    """Blendshape weights from a landmark shape (eq. 12-14).
+
+    ``beta`` weights the ridge term of eq. 12, ``r`` is the sigmoid slope of eq. 13, and
+    ``max_iter`` is the L-BFGS budget per frame: with a warm start and a small budget, r
+    changes the optimiser's path; at full convergence every r reaches the box-QP minimiser.
+    """
+
+    beta: float = 10.0
+    r: float = 0.2
+    max_iter: int = 30
+    solver: str = "paper"
+
+    def __post_init__(self) -> None:
+        _check(math.isfinite(self.beta) and self.beta >= 0, f"beta must be finite and >= 0, got {self.beta}")
+        _check(math.isfinite(self.r) and self.r > 0, f"r must be finite and > 0, got {self.r}")
+        _check(self.max_iter >= 1, f"max_iter must be at least 1, got {self.max_iter}")
+        _check(self.solver in ("paper", "qp"), f"solver must be 'paper' or 'qp', got {self.solver!r}")
+
+
+@dataclass(frozen=True)
+class ConvertConfig:
+    """What ``lipsync convert`` and the GUI run: method, L, solver and output rate."""
+
+    method: str = "proposed"
+    history: int | None = None
+    fps: float = 100.0
+    solver: SolverConfig = field(default_factory=SolverConfig)
+
+    def __post_init__(self) -> None:
+        _check(self.method in METHODS, f"unknown method {self.method!r}; choose from {', '.join(METHODS)}")
+        _check(self.history is None or self.history >= 1, f"history (L) must be at least 1, got {self.history}")
+        _check(math.isfinite(self.fps) and self.fps > 0, f"fps must be positive, got {self.fps}")
+
+
+@dataclass(frozen=True)
+class RenderConfig:
+    """Off-screen and on-screen drawing of the head."""
+
+    width: int = 800
+    height: int = 600
+    samples: int = 4
+    fov_degrees: float = 25.0
+    background_top: tuple[float, float, float] = (0.30, 0.32, 0.36)
+    background_bottom: tuple[float, float, float] = (0.12, 0.13, 0.15)
+
+    def __post_init__(self) -> None:
+        _check(16 <= self.width <= 8192 and 16 <= self.height <= 8192, "size must be 16..8192 pixels")
+        _check(self.samples in (0, 1, 2, 4, 8, 16), "samples must be 0, 1, 2, 4, 8 or 16")

@@ -1,0 +1,43 @@
+"""One exception tree for everything a person can act on.
+
+Each message says what was wrong, with which file or value, and what to do about it.
+The CLI turns any ``LipsyncError`` into one line on stderr and exit code 2.
+"""
+
+from __future__ import annotations
+
+
+class LipsyncError(Exception):
+    """Base of every error the project raises on purpose."""
+
+
+class ParameterError(LipsyncError, ValueError):
+    """A parameter is out of range or of the wrong kind."""
+
+
+class AudioFileError(LipsyncError):
+    """An audio file is missing, unreadable, empty or holds non-finite samples."""
+
+
+class CorpusError(LipsyncError):
+    """A training or evaluation corpus is malformed (missing partner files, shapes, fps)."""
+
+
+class ModelFileError(LipsyncError):
+    """A model file is corrupt, truncated, of another format version, or unsafe to load."""
+
+
+class HeadError(LipsyncError):
+    """A head (mesh, blendshapes, landmark vertices) is inconsistent or unreadable."""
+
+
+class AudioDeviceError(LipsyncError):
+    """An audio device is missing, busy, or failed while streaming."""
+
+
+class ExportError(LipsyncError):
+    """An export could not be written (bad track, unwritable folder, full disk)."""
+
+
+class RenderError(LipsyncError):
+    """No OpenGL context could be made, or drawing failed."""
