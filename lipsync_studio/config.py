@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from lipsync_studio.core.rest_gate import RestGateConfig
 from lipsync_studio.errors import ParameterError
 
 METHODS: tuple[str, ...] = ("conventional", "proposed", "trajectory")
@@ -45,7 +46,10 @@ class FeatureConfig:
     log_floor: float = 1e-10
 
     def __post_init__(self) -> None:
-        _check(self.sample_rate >= 8000, f"sample_rate must be at least 8000 Hz, got {self.sample_rate}")
+        _check(
+            self.sample_rate >= 8000,
+            f"sample_rate must be at least 8000 Hz, got {self.sample_rate}",
+        )
         _check(1 <= self.n_mfcc <= self.n_mels, "n_mfcc must be between 1 and n_mels")
         _check(0 < self.hop_length <= self.win_length <= self.n_fft, "need hop <= window <= n_fft")
         _check(0.0 <= self.preemphasis < 1.0, "preemphasis must be in [0, 1)")
@@ -106,7 +110,10 @@ class SolverConfig:
     solver: str = "paper"
 
     def __post_init__(self) -> None:
-        _check(math.isfinite(self.beta) and self.beta >= 0, f"beta must be finite and >= 0, got {self.beta}")
+        _check(
+            math.isfinite(self.beta) and self.beta >= 0,
+            f"beta must be finite and >= 0, got {self.beta}",
+        )
         _check(math.isfinite(self.r) and self.r > 0, f"r must be finite and > 0, got {self.r}")
         _check(self.max_iter >= 1, f"max_iter must be at least 1, got {self.max_iter}")
         _check(self.solver in ("paper", "qp"), f"solver must be 'paper' or 'qp', got {self.solver!r}")
@@ -120,10 +127,17 @@ class ConvertConfig:
     history: int | None = None
     fps: float = 100.0
     solver: SolverConfig = field(default_factory=SolverConfig)
+    rest_gate: RestGateConfig = field(default_factory=RestGateConfig)
 
     def __post_init__(self) -> None:
-        _check(self.method in METHODS, f"unknown method {self.method!r}; choose from {', '.join(METHODS)}")
-        _check(self.history is None or self.history >= 1, f"history (L) must be at least 1, got {self.history}")
+        _check(
+            self.method in METHODS,
+            f"unknown method {self.method!r}; choose from {', '.join(METHODS)}",
+        )
+        _check(
+            self.history is None or self.history >= 1,
+            f"history (L) must be at least 1, got {self.history}",
+        )
         _check(math.isfinite(self.fps) and self.fps > 0, f"fps must be positive, got {self.fps}")
 
 

@@ -1,0 +1,64 @@
+"""`lipsync crossval CORPUS --mixtures 1,2,4,... --folds 5 -o DIR`."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import replace
+
+from lipsync_studio.commands.common import int_list, tqdm_progress
+from lipsync_studio.config import TrainConfig
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser("crossval", help="k-fold cross-validation sweeping the number of mixtures")
+    p.add_argument("corpus", help="corpus folder of <utt>.wav + <utt>.npz")
+    p.add_argument("-o", "--output", required=True, help="folder for fits, crossval.json/.csv/.png")
+    p.add_argument("--mixtures", type=int_list, default=(1, 2, 4, 8, 16, 32, 64, 128))
+    p.add_argument("--aux-mixtures", type=int_list, default=(40, 80))
+    p.add_argument("--folds", type=int, default=5)
+    p.add_argument("--history", type=int, default=11, help="L for the proposed method")
+    p.add_argument("--pca-dims", type=int, default=10)
+    p.add_argument("--em-subsample", type=int, default=8, help="EM sees every n-th training frame")
+    p.add_argument("--max-iter", type=int, default=25, help="EM iteration cap")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--jobs", type=int, default=2, help="parallel EM fits")
+    p.add_argument("--limit", type=int, default=None, help="use only the first N utterances")
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from lipsync_studio.data.corpus import list_utterances, read_corpus
+    from lipsync_studio.pipeline.crossval import CrossvalConfig, run_crossval
+
+    train = replace(
+        TrainConfig(),
+        history=args.history,
+        pca_dims=args.pca_dims,
+        em_subsample=args.em_subsample,
+        max_iter=args.max_iter,
+        seed=args.seed,
+    )
+    cfg = CrossvalConfig(
+        mixtures=args.mixtures,
+        aux_mixtures=args.aux_mixtures,
+        folds=args.folds,
+        train=train,
+        n_jobs=args.jobs,
+    )
+    names = None
+    if args.limit:
+        from pathlib import Path
+
+        names = [w.stem for w, _ in list_utterances(Path(args.corpus))][: args.limit]
+    update, close = tqdm_progress("reading corpus", "utt")
+    corpus = read_corpus(args.corpus, names=names, progress=update)
+    close()
+    print(corpus.report.summary(), file=sys.stderr)
+    update, close = tqdm_progress("EM fits", "fit")
+    result = run_crossval(corpus, args.output, cfg, progress=update)
+    close()
+    print(json.dumps({k: v for k, v in result.items() if k not in ("fit_seconds",)}, indent=1))
+    print(f"wrote {args.output}/crossval.json, crossval.csv, crossval.png", file=sys.stderr)
+    return 0

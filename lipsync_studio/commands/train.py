@@ -1,0 +1,111 @@
+"""`lipsync train CORPUS -o MODEL [--mixtures M] [--aux-mixtures MA] [--history L] ...`."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from lipsync_studio.commands.common import int_list, name_list, tqdm_progress
+from lipsync_studio.config import METHODS, SHIPPED_HISTORIES, TrainConfig
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    d = TrainConfig()
+    p = subparsers.add_parser("train", help="train the GMMs of every method on a corpus")
+    p.add_argument("corpus", help="corpus folder of <utt>.wav + <utt>.npz (landmarks or features)")
+    p.add_argument("-o", "--output", required=True, help="model file to write (.npz)")
+    p.add_argument(
+        "--mixtures",
+        type=int,
+        default=d.mixtures,
+        help="M, mixtures of the conventional, principal and trajectory GMMs",
+    )
+    p.add_argument(
+        "--aux-mixtures", type=int, default=d.aux_mixtures, help="Ma, mixtures of the auxiliary GMM"
+    )
+    p.add_argument(
+        "--history",
+        type=int,
+        default=d.history,
+        help="L, the default history of the proposed method",
+    )
+    p.add_argument(
+        "--histories",
+        type=int_list,
+        default=SHIPPED_HISTORIES,
+        help="every L to train a principal GMM for",
+    )
+    p.add_argument("--pca-dims", type=int, default=d.pca_dims)
+    p.add_argument(
+        "--methods",
+        type=name_list,
+        default=METHODS,
+        help="comma-separated subset of " + ",".join(METHODS),
+    )
+    p.add_argument("--seed", type=int, default=d.seed)
+    p.add_argument("--em-subsample", type=int, default=d.em_subsample, help="EM sees every n-th frame")
+    p.add_argument("--max-iter", type=int, default=d.max_iter, help="EM iteration cap")
+    p.add_argument(
+        "--hold-out",
+        type=float,
+        default=0.0,
+        help="fraction of utterances kept out of training (listed in the model)",
+    )
+    p.add_argument("--jobs", type=int, default=2, help="parallel EM fits")
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from lipsync_studio.core.model import train_model
+    from lipsync_studio.data.corpus import list_utterances, read_corpus
+    from lipsync_studio.errors import ParameterError
+    from lipsync_studio.io.model_file import save_model
+    from lipsync_studio.pipeline.crossval import fold_names
+
+    cfg = TrainConfig(
+        mixtures=args.mixtures,
+        aux_mixtures=args.aux_mixtures,
+        history=args.history,
+        pca_dims=args.pca_dims,
+        em_subsample=args.em_subsample,
+        max_iter=args.max_iter,
+        seed=args.seed,
+        methods=tuple(args.methods),
+        histories=tuple(args.histories),
+    )
+    if not 0.0 <= args.hold_out < 1.0:
+        raise ParameterError(f"--hold-out must be in [0, 1), got {args.hold_out}")
+    names = [w.stem for w, _ in list_utterances(Path(args.corpus))]
+    held_out: list[str] = []
+    if args.hold_out > 0:
+        k = int(round(1.0 / args.hold_out))
+        held_out = sorted(fold_names(names, k, cfg.seed)[0])
+        names = [n for n in names if n not in set(held_out)]
+    update, close = tqdm_progress("reading corpus", "utt")
+    corpus = read_corpus(args.corpus, names=names, progress=update)
+    close()
+    print(corpus.report.summary(), file=sys.stderr)
+    update, close = tqdm_progress("EM fits", "fit")
+    model = train_model(
+        corpus.utterances,
+        corpus.kind,
+        train_config=cfg,
+        feature_names=corpus.feature_names,
+        n_jobs=args.jobs,
+        progress=update,
+        corpus_name=Path(args.corpus).resolve().name,
+    )
+    close()
+    model.meta["held_out"] = held_out
+    model.meta["report"] = corpus.report.summary()
+    path = save_model(model, args.output)
+    fits = model.meta["fits"]
+    print(
+        f"wrote {path}: {model.kind} model, methods {', '.join(model.methods)}, "
+        f"L in {list(model.histories)}, {model.meta['frames']} frames "
+        f"({int(np.sum([f['seconds'] for f in fits.values()]))} s of EM)"
+    )
+    return 0

@@ -1,0 +1,224 @@
+"""Joint-density GMMs and their MMSE regression (paper eq. 1-5, reused by eq. 6-9).
+
+A ``JointGMM`` models z = [x; y] with full covariances (eq. 1-2). At fit (or load) time it
+computes, once per mixture m, the Cholesky factor of the source covariance, the regression
+matrix A_m = Sigma_m^(yx) Sigma_m^(xx)^-1, the offset mu_m^(y) - A_m mu_m^(x), and the
+conditional covariance D_m = Sigma_m^(yy) - A_m Sigma_m^(xy); conversion is then vectorised
+over frames.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import scipy.linalg
+from scipy.special import logsumexp
+
+from lipsync_studio.errors import ModelFileError, ParameterError
+
+logger = logging.getLogger(__name__)
+
+_LOG_2PI = float(np.log(2.0 * np.pi))
+_CHUNK = 4096
+
+
+@dataclass(frozen=True)
+class EMSettings:
+    """EM settings for scikit-learn ``GaussianMixture`` (full covariance)."""
+
+    reg_covar: float = 1e-3
+    max_iter: int = 100
+    tol: float = 1e-3
+    subsample: int = 4
+    seed: int = 0
+
+
+class JointGMM:
+    """GMM on joint vectors z = [x; y] (eq. 1-2) with MMSE conversion of x to y (eq. 3-5).
+
+    Parameters
+    ----------
+    n_components : int
+        M, the number of mixtures.
+    em : EMSettings
+    """
+
+    def __init__(self, n_components: int, *, em: EMSettings | None = None) -> None:
+        if n_components < 1:
+            raise ParameterError(f"a GMM needs at least 1 mixture, got {n_components}")
+        self.n_components = n_components
+        self.em = em or EMSettings()
+
+    # -- training -----------------------------------------------------------------------------
+    def fit(self, x: np.ndarray, y: np.ndarray) -> JointGMM:
+        """Fit by EM on every ``em.subsample``-th frame of the joint vectors.
+
+        Parameters
+        ----------
+        x : np.ndarray [shape=(T, Dx)], source (standardised audio features, maybe with y^p)
+        y : np.ndarray [shape=(T, Dy)], target (standardised visual features)
+        """
+        from sklearn.mixture import GaussianMixture
+
+        if x.shape[0] != y.shape[0]:
+            raise ParameterError(f"x and y have {x.shape[0]} and {y.shape[0]} frames")
+        z = np.hstack([x, y])[:: self.em.subsample]
+        if not np.all(np.isfinite(z)):
+            raise ParameterError("training frames hold NaN or inf values")
+        if z.shape[0] < 2 * self.n_components:
+            raise ParameterError(f"{z.shape[0]} training frames are too few for {self.n_components} mixtures")
+        start = time.perf_counter()
+        gm = GaussianMixture(
+            n_components=self.n_components,
+            covariance_type="full",
+            reg_covar=self.em.reg_covar,
+            max_iter=self.em.max_iter,
+            tol=self.em.tol,
+            init_params="k-means++",
+            random_state=self.em.seed,
+        )
+        gm.fit(z)
+        self.fit_seconds_ = time.perf_counter() - start
+        self.n_iter_ = int(gm.n_iter_)
+        self.converged_ = bool(gm.converged_)
+        self.n_train_frames_ = int(z.shape[0])
+        self.weights_ = gm.weights_.astype(np.float64)
+        self.means_ = gm.means_.astype(np.float64)
+        self.covariances_ = gm.covariances_.astype(np.float64)
+        self.dx_ = int(x.shape[1])
+        self._prepare()
+        logger.info(
+            "EM M=%d D=%d on %d frames: %d iterations in %.1f s",
+            self.n_components,
+            z.shape[1],
+            z.shape[0],
+            self.n_iter_,
+            self.fit_seconds_,
+        )
+        return self
+
+    @classmethod
+    def from_params(
+        cls, weights: np.ndarray, means: np.ndarray, covariances: np.ndarray, dx: int
+    ) -> JointGMM:
+        """Rebuild a fitted GMM from its parameters (as stored in a model file)."""
+        weights = np.asarray(weights, dtype=np.float64)
+        means = np.asarray(means, dtype=np.float64)
+        covariances = np.asarray(covariances, dtype=np.float64)
+        m = weights.shape[0]
+        if means.ndim != 2 or means.shape[0] != m or covariances.shape != (m, means.shape[1], means.shape[1]):
+            raise ModelFileError(
+                f"GMM parameters do not fit together: weights {weights.shape}, means {means.shape}, "
+                f"covariances {covariances.shape}"
+            )
+        if not (0 < dx < means.shape[1]):
+            raise ModelFileError(f"GMM source dimension {dx} is out of range for D={means.shape[1]}")
+        gmm = cls(m)
+        gmm.weights_, gmm.means_, gmm.covariances_, gmm.dx_ = weights, means, covariances, int(dx)
+        try:
+            gmm._prepare()
+        except np.linalg.LinAlgError as exc:
+            raise ModelFileError("GMM covariances are not positive definite") from exc
+        return gmm
+
+    def _prepare(self) -> None:
+        """Per-mixture quantities for eq. 4-5, computed once."""
+        dx = self.dx_
+        mu_x, mu_y = self.means_[:, :dx], self.means_[:, dx:]
+        s_xx = self.covariances_[:, :dx, :dx]
+        s_yx = self.covariances_[:, dx:, :dx]
+        s_yy = self.covariances_[:, dx:, dx:]
+        chol = np.linalg.cholesky(s_xx)
+        eye = np.eye(dx)
+        # Inverse Cholesky factors: ||P_m (x - mu_m)||^2 is the Mahalanobis distance of eq. 4.
+        self._prec_chol = np.stack([scipy.linalg.solve_triangular(c, eye, lower=True) for c in chol])
+        self._prec_mu = np.einsum("mij,mj->mi", self._prec_chol, mu_x)
+        log_det = 2.0 * np.log(np.diagonal(chol, axis1=1, axis2=2)).sum(axis=1)
+        self._log_norm = np.log(self.weights_) - 0.5 * (log_det + dx * _LOG_2PI)
+        # A_m = S_yx S_xx^-1 via the Cholesky factor (eq. 5).
+        a = np.stack([scipy.linalg.cho_solve((c, True), syx.T).T for c, syx in zip(chol, s_yx, strict=True)])
+        self.regression_ = a
+        self.offset_ = mu_y - np.einsum("mij,mj->mi", a, mu_x)
+        self.conditional_cov_ = s_yy - np.einsum("mij,mkj->mik", a, s_yx)
+
+    # -- conversion ---------------------------------------------------------------------------
+    @property
+    def dy_(self) -> int:
+        return int(self.means_.shape[1] - self.dx_)
+
+    def _check_fitted(self) -> None:
+        if not hasattr(self, "weights_"):
+            raise ParameterError("this GMM is not fitted yet; call fit() or load a model file")
+
+    def log_posterior(self, x: np.ndarray) -> np.ndarray:
+        """log p(m | x_t) for every frame and mixture (eq. 4).
+
+        Parameters
+        ----------
+        x : np.ndarray [shape=(T, Dx)]
+
+        Returns
+        -------
+        np.ndarray [shape=(T, M)]
+        """
+        self._check_fitted()
+        z = np.matmul(x[None], self._prec_chol.transpose(0, 2, 1)) - self._prec_mu[:, None, :]
+        log_joint = self._log_norm[:, None] - 0.5 * np.einsum("mti,mti->mt", z, z)
+        return (log_joint - logsumexp(log_joint, axis=0, keepdims=True)).T
+
+    def component_means(self, x: np.ndarray) -> np.ndarray:
+        """E_{m,t}^(y) = mu_m^(y) + A_m (x_t - mu_m^(x)) (eq. 5), [shape=(M, T, Dy)]."""
+        return np.matmul(x[None], self.regression_.transpose(0, 2, 1)) + self.offset_[:, None, :]
+
+    def predict(self, x: np.ndarray) -> np.ndarray:
+        """MMSE estimate y_t = sum_m p(m|x_t) E_{m,t}^(y) (eq. 3), [shape=(T, Dy)].
+
+        Frames are processed in chunks so long inputs stay within bounded memory.
+        """
+        self._check_fitted()
+        x = np.atleast_2d(np.asarray(x, dtype=np.float64))
+        if x.shape[1] != self.dx_:
+            raise ParameterError(f"expected source vectors of size {self.dx_}, got {x.shape[1]}")
+        out = np.empty((x.shape[0], self.dy_))
+        for start in range(0, x.shape[0], _CHUNK):
+            xs = x[start : start + _CHUNK]
+            post = np.exp(self.log_posterior(xs))
+            out[start : start + _CHUNK] = np.einsum("tm,mti->ti", post, self.component_means(xs))
+        return out
+
+    def predict_frame(self, x: np.ndarray) -> np.ndarray:
+        """One frame of eq. 3, [shape=(Dx,)] -> [shape=(Dy,)], by the same kernel as ``predict``."""
+        return self.predict(x.reshape(1, -1))[0]
+
+    def params(self) -> dict[str, np.ndarray]:
+        """The parameters a model file stores."""
+        self._check_fitted()
+        return {
+            "weights": self.weights_,
+            "means": self.means_,
+            "covariances": self.covariances_,
+            "dx": np.array(self.dx_),
+        }
+
+    def to_sklearn(self) -> Any:
+        """The x-marginal as a fitted scikit-learn GaussianMixture (the benchmark's reference)."""
+        from sklearn.mixture import GaussianMixture
+
+        dx = self.dx_
+        gm = GaussianMixture(n_components=self.n_components, covariance_type="full")
+        gm.weights_ = self.weights_
+        gm.means_ = self.means_[:, :dx]
+        gm.covariances_ = self.covariances_[:, :dx, :dx]
+        chol = np.linalg.cholesky(gm.covariances_)
+        gm.precisions_cholesky_ = np.stack(
+            [scipy.linalg.solve_triangular(c, np.eye(dx), lower=True).T for c in chol]
+        )
+        gm.precisions_ = np.einsum("mij,mkj->mik", gm.precisions_cholesky_, gm.precisions_cholesky_)
+        gm.converged_ = True
+        gm.n_iter_ = 0
+        gm.lower_bound_ = 0.0
+        return gm

@@ -1,0 +1,212 @@
+"""Visual feature models: aligned 68-point landmark shapes or rig features, reduced by PCA.
+
+``ShapeModel`` (landmarks corpora): every shape is aligned to a mean shape by a similarity
+transform (generalised Procrustes), then PCA keeps ``n_components`` coefficients y_t (the
+paper's visual features). The aligned frame is in image pixels, y pointing down, centred at the
+origin, at the corpus's mean size, so PCA coefficients and reconstruction errors are in pixels.
+
+``FeatureModel`` (features corpora, e.g. rig weights): per-dimension standardisation, then PCA.
+
+Both follow scikit-learn conventions: ``__init__`` stores parameters, ``fit`` returns self, and
+fitted attributes end in ``_``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from lipsync_studio.errors import ParameterError
+
+N_LANDMARKS = 68
+MOUTH = np.arange(48, 68)
+INNER_LIP_TOP, INNER_LIP_BOTTOM = 62, 66
+EYE_OUTER_RIGHT, EYE_OUTER_LEFT = 36, 45
+
+
+def similarity_align(shapes: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """Align each shape to ``target`` by the least-squares similarity transform (no reflection).
+
+    Parameters
+    ----------
+    shapes : np.ndarray [shape=(T, P, 2)]
+    target : np.ndarray [shape=(P, 2)], centred at the origin
+
+    Returns
+    -------
+    np.ndarray [shape=(T, P, 2)]
+    """
+    centred = shapes - shapes.mean(axis=1, keepdims=True)
+    # For 2-D similarity, with complex numbers z: the optimum is a = <z, t> / <z, z>.
+    z = centred[..., 0] + 1j * centred[..., 1]
+    t = target[:, 0] + 1j * target[:, 1]
+    a = (np.conj(z) @ t) / np.maximum(np.sum(np.abs(z) ** 2, axis=1), 1e-12)
+    aligned = z * a[:, None]
+    return np.stack([aligned.real, aligned.imag], axis=-1)
+
+
+def interocular_distance(shapes: np.ndarray) -> np.ndarray:
+    """Distance between the outer eye corners (points 36 and 45), [shape=(T, 68, 2)] -> (T,)."""
+    return np.linalg.norm(shapes[:, EYE_OUTER_LEFT] - shapes[:, EYE_OUTER_RIGHT], axis=-1)
+
+
+def inner_lip_gap(shapes: np.ndarray) -> np.ndarray:
+    """Vertical inner-lip opening |y_66 - y_62| over the inter-ocular distance, (T,)."""
+    gap = np.linalg.norm(shapes[:, INNER_LIP_BOTTOM] - shapes[:, INNER_LIP_TOP], axis=-1)
+    return gap / interocular_distance(shapes)
+
+
+class _PCA:
+    """PCA by SVD, mean-centred; components_ is (K, D)."""
+
+    def _fit_pca(self, data: np.ndarray, n_components: int) -> None:
+        k = min(n_components, data.shape[1], data.shape[0])
+        self.data_mean_ = data.mean(axis=0)
+        _, sv, vt = np.linalg.svd(data - self.data_mean_, full_matrices=False)
+        self.components_ = vt[:k]
+        var = sv**2 / max(data.shape[0] - 1, 1)
+        self.explained_variance_ = var[:k]
+        self.explained_variance_ratio_ = var[:k] / var.sum()
+        self.n_components_ = k
+
+    def _project(self, data: np.ndarray) -> np.ndarray:
+        return (data - self.data_mean_) @ self.components_.T
+
+    def _reconstruct(self, y: np.ndarray) -> np.ndarray:
+        return y @ self.components_ + self.data_mean_
+
+
+class ShapeModel(_PCA):
+    """Procrustes alignment + PCA of 68-point landmark shapes.
+
+    Parameters
+    ----------
+    n_components : int
+        Number of PCA coefficients (10 in the paper).
+    n_iter : int
+        Generalised Procrustes iterations.
+    """
+
+    kind = "landmarks"
+
+    def __init__(self, n_components: int = 10, *, n_iter: int = 5) -> None:
+        self.n_components = n_components
+        self.n_iter = n_iter
+
+    def fit(self, shapes: np.ndarray) -> ShapeModel:
+        """Fit the mean shape and PCA on shapes [shape=(T, 68, 2)] (finite, image pixels)."""
+        shapes = self._check(shapes)
+        centred = shapes - shapes.mean(axis=1, keepdims=True)
+        size = np.sqrt((centred**2).sum(axis=(1, 2))).mean()
+        mean = centred[0]
+        for _ in range(self.n_iter):
+            aligned = similarity_align(shapes, mean)
+            mean = aligned.mean(axis=0)
+            mean = mean - mean.mean(axis=0)
+            mean *= size / np.sqrt((mean**2).sum())
+        self.mean_shape_ = mean
+        self._fit_pca(similarity_align(shapes, mean).reshape(len(shapes), -1), self.n_components)
+        return self
+
+    def _check(self, shapes: np.ndarray) -> np.ndarray:
+        shapes = np.asarray(shapes, dtype=np.float64)
+        if shapes.ndim != 3 or shapes.shape[1:] != (N_LANDMARKS, 2):
+            raise ParameterError(f"landmark shapes must be (T, 68, 2), got {shapes.shape}")
+        if not np.all(np.isfinite(shapes)):
+            raise ParameterError("landmark shapes hold NaN; drop those frames first")
+        return shapes
+
+    def align(self, shapes: np.ndarray) -> np.ndarray:
+        """Shapes in the aligned frame, [shape=(T, 68, 2)]."""
+        return similarity_align(self._check(shapes), self.mean_shape_)
+
+    def transform(self, shapes: np.ndarray) -> np.ndarray:
+        """PCA coefficients y_t of raw shapes, [shape=(T, 68, 2)] -> [shape=(T, K)]."""
+        return self._project(self.align(shapes).reshape(len(shapes), -1))
+
+    def inverse_transform(self, y: np.ndarray) -> np.ndarray:
+        """Aligned-frame shapes s_t from coefficients, [shape=(T, K)] -> [shape=(T, 68, 2)]."""
+        return self._reconstruct(np.atleast_2d(y)).reshape(-1, N_LANDMARKS, 2)
+
+    def params(self) -> dict[str, np.ndarray]:
+        return {
+            "mean_shape": self.mean_shape_,
+            "data_mean": self.data_mean_,
+            "components": self.components_,
+            "explained_variance": self.explained_variance_,
+            "explained_variance_ratio": self.explained_variance_ratio_,
+        }
+
+    @classmethod
+    def from_params(cls, params: dict[str, np.ndarray]) -> ShapeModel:
+        model = cls(int(params["components"].shape[0]))
+        model.mean_shape_ = params["mean_shape"]
+        model.data_mean_ = params["data_mean"]
+        model.components_ = params["components"]
+        model.explained_variance_ = params["explained_variance"]
+        model.explained_variance_ratio_ = params["explained_variance_ratio"]
+        model.n_components_ = int(model.components_.shape[0])
+        return model
+
+
+class FeatureModel(_PCA):
+    """Standardisation + PCA of generic visual features (e.g. rig weights).
+
+    Parameters
+    ----------
+    n_components : int
+        Kept coefficients; fewer when the feature dimension D is small.
+    """
+
+    kind = "features"
+
+    def __init__(self, n_components: int = 10) -> None:
+        self.n_components = n_components
+
+    def fit(self, features: np.ndarray) -> FeatureModel:
+        """Fit on features [shape=(T, D)]."""
+        features = self._check(features)
+        self.feature_mean_ = features.mean(axis=0)
+        self.feature_scale_ = np.where(features.std(axis=0) > 1e-12, features.std(axis=0), 1.0)
+        self._fit_pca((features - self.feature_mean_) / self.feature_scale_, self.n_components)
+        return self
+
+    def _check(self, features: np.ndarray) -> np.ndarray:
+        features = np.asarray(features, dtype=np.float64)
+        if features.ndim != 2:
+            raise ParameterError(f"features must be (T, D), got {features.shape}")
+        if not np.all(np.isfinite(features)):
+            raise ParameterError("features hold NaN; drop those frames first")
+        return features
+
+    def transform(self, features: np.ndarray) -> np.ndarray:
+        """[shape=(T, D)] -> [shape=(T, K)]."""
+        return self._project((self._check(features) - self.feature_mean_) / self.feature_scale_)
+
+    def inverse_transform(self, y: np.ndarray) -> np.ndarray:
+        """[shape=(T, K)] -> [shape=(T, D)]."""
+        return self._reconstruct(np.atleast_2d(y)) * self.feature_scale_ + self.feature_mean_
+
+    def params(self) -> dict[str, np.ndarray]:
+        return {
+            "feature_mean": self.feature_mean_,
+            "feature_scale": self.feature_scale_,
+            "data_mean": self.data_mean_,
+            "components": self.components_,
+            "explained_variance": self.explained_variance_,
+            "explained_variance_ratio": self.explained_variance_ratio_,
+        }
+
+    @classmethod
+    def from_params(cls, params: dict[str, np.ndarray]) -> FeatureModel:
+        model = cls(int(params["components"].shape[0]))
+        for key in (
+            "feature_mean",
+            "feature_scale",
+            "data_mean",
+            "components",
+            "explained_variance",
+            "explained_variance_ratio",
+        ):
+            setattr(model, key + "_", params[key])
+        model.n_components_ = int(model.components_.shape[0])
+        return model

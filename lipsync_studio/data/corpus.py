@@ -1,0 +1,230 @@
+"""Training corpora: a folder of ``<utt>.wav`` with ``<utt>.npz`` beside each.
+
+The npz holds either ``landmarks`` (T, 68, 2) (a landmarks corpus, image pixels) or
+``features`` (T, D) with optional ``names`` (D,) (a features corpus, e.g. rig weights), plus
+``fps``. An optional ``<utt>.align`` (GRID word alignment, ``start end word`` in 1/25000 s)
+marks silent segments (``sil``), which give the speaker's neutral rest shape.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from lipsync_studio.config import FeatureConfig
+from lipsync_studio.core.features import MFCCExtractor
+from lipsync_studio.core.timing import mfcc_frame_times
+from lipsync_studio.errors import AudioFileError, CorpusError
+from lipsync_studio.io.audio import load_audio
+
+logger = logging.getLogger(__name__)
+
+ALIGN_UNITS_PER_SECOND = 25000.0
+MAX_DURATION_MISMATCH = 0.25
+
+Progress = Callable[[int, int], None]
+
+
+@dataclass(frozen=True)
+class Utterance:
+    """One utterance of a corpus.
+
+    Attributes
+    ----------
+    name : str
+    audio_path : Path
+    mfcc : np.ndarray [shape=(Ta, 13)], raw (unstandardised) MFCCs at 100 fps
+    visual : np.ndarray [shape=(Tv, 68, 2)] or [shape=(Tv, D)], the raw track (NaN rows kept)
+    valid : np.ndarray [shape=(Tv,), bool], finite visual frames
+    fps : float, of ``visual``
+    silent : np.ndarray [shape=(Ta,), bool], audio frames in silence
+    """
+
+    name: str
+    audio_path: Path
+    mfcc: np.ndarray
+    visual: np.ndarray
+    valid: np.ndarray
+    fps: float
+    silent: np.ndarray
+
+
+@dataclass
+class CorpusReport:
+    """What was read and what was dropped."""
+
+    utterances: int = 0
+    skipped: list[str] = field(default_factory=list)
+    audio_frames: int = 0
+    visual_frames: int = 0
+    nan_visual_frames: int = 0
+
+    def summary(self) -> str:
+        text = (
+            f"{self.utterances} utterances, {self.audio_frames} audio frames, "
+            f"{self.visual_frames} visual frames ({self.nan_visual_frames} NaN frames dropped)"
+        )
+        if self.skipped:
+            text += f"; skipped {len(self.skipped)}: " + "; ".join(self.skipped[:5])
+        return text
+
+
+@dataclass(frozen=True)
+class Corpus:
+    """A read corpus. ``kind`` is "landmarks" or "features"."""
+
+    root: Path
+    kind: str
+    utterances: tuple[Utterance, ...]
+    feature_names: tuple[str, ...]
+    report: CorpusReport
+
+
+def _read_align(path: Path, times: np.ndarray) -> np.ndarray | None:
+    if not path.is_file():
+        return None
+    silent = np.zeros(len(times), dtype=bool)
+    for line in path.read_text().splitlines():
+        parts = line.split()
+        if len(parts) >= 3 and parts[2] == "sil":
+            start, end = float(parts[0]), float(parts[1])
+            silent |= (times >= start / ALIGN_UNITS_PER_SECOND) & (times < end / ALIGN_UNITS_PER_SECOND)
+    return silent
+
+
+def _low_energy(mfcc: np.ndarray) -> np.ndarray:
+    """Silence by energy when there is no alignment: c0 within 10% of its range above the minimum."""
+    if mfcc.shape[0] == 0:
+        return np.zeros(0, dtype=bool)
+    c0 = mfcc[:, 0]
+    lo, hi = np.percentile(c0, 2), np.percentile(c0, 98)
+    return c0 < lo + 0.1 * (hi - lo)
+
+
+def _read_visual(npz_path: Path) -> tuple[str, np.ndarray, float, tuple[str, ...]]:
+    try:
+        with np.load(npz_path, allow_pickle=False) as data:
+            keys = set(data.files)
+            if "fps" not in keys:
+                raise CorpusError(f"{npz_path}: no 'fps' entry; add the visual frame rate")
+            fps = float(np.asarray(data["fps"]).reshape(-1)[0])
+            names: tuple[str, ...] = ()
+            if "landmarks" in keys:
+                kind, track = "landmarks", np.asarray(data["landmarks"], dtype=np.float64)
+                if track.ndim != 3 or track.shape[1:] != (68, 2):
+                    raise CorpusError(f"{npz_path}: 'landmarks' must be (T, 68, 2), got {track.shape}")
+            elif "features" in keys:
+                kind, track = "features", np.asarray(data["features"], dtype=np.float64)
+                if track.ndim != 2 or track.shape[1] < 1:
+                    raise CorpusError(f"{npz_path}: 'features' must be (T, D), got {track.shape}")
+                if "names" in keys:
+                    names = tuple(str(n) for n in data["names"])
+                    if len(names) != track.shape[1]:
+                        raise CorpusError(
+                            f"{npz_path}: {len(names)} names for {track.shape[1]} feature columns"
+                        )
+            else:
+                raise CorpusError(f"{npz_path}: needs a 'landmarks' (T, 68, 2) or 'features' (T, D) array")
+    except CorpusError:
+        raise
+    except Exception as exc:
+        raise CorpusError(f"{npz_path}: not a readable npz file ({exc})") from exc
+    if not (np.isfinite(fps) and fps > 0):
+        raise CorpusError(f"{npz_path}: fps must be positive, got {fps}")
+    return kind, track, fps, names
+
+
+def list_utterances(root: Path) -> list[tuple[Path, Path]]:
+    """Pairs (wav, npz) of a corpus folder; a file without its partner is a ``CorpusError``."""
+    if not root.is_dir():
+        raise CorpusError(f"{root}: no such corpus folder")
+    wavs = {p.stem: p for p in root.glob("*.wav")}
+    npzs = {p.stem: p for p in root.glob("*.npz")}
+    if not wavs and not npzs:
+        raise CorpusError(f"{root}: the corpus is empty; it needs <utt>.wav files with <utt>.npz beside each")
+    for stem in sorted(set(wavs) ^ set(npzs)):
+        have, missing = (wavs[stem], ".npz") if stem in wavs else (npzs[stem], ".wav")
+        raise CorpusError(f"{have}: its partner {stem}{missing} is missing; add it or remove this file")
+    return [(wavs[s], npzs[s]) for s in sorted(wavs)]
+
+
+def read_corpus(
+    root: str | Path,
+    *,
+    feature_config: FeatureConfig | None = None,
+    names: list[str] | None = None,
+    progress: Progress | None = None,
+) -> Corpus:
+    """Read a corpus folder: audio to MFCCs, the visual track, and silence marks.
+
+    Parameters
+    ----------
+    root : folder of ``<utt>.wav`` + ``<utt>.npz``
+    names : only these utterance names (e.g. a cross-validation fold), in this order
+    progress : called as progress(done, total)
+    """
+    root = Path(root)
+    cfg = feature_config or FeatureConfig()
+    pairs = list_utterances(root)
+    if names is not None:
+        by_name = {w.stem: (w, n) for w, n in pairs}
+        missing = [n for n in names if n not in by_name]
+        if missing:
+            raise CorpusError(f"{root}: no utterance named {missing[0]}")
+        pairs = [by_name[n] for n in names]
+    extractor = MFCCExtractor(cfg)
+    report = CorpusReport()
+    utterances: list[Utterance] = []
+    kind: str | None = None
+    feature_names: tuple[str, ...] = ()
+    for i, (wav, npz) in enumerate(pairs):
+        this_kind, track, fps, these_names = _read_visual(npz)
+        if kind is None:
+            kind, feature_names = this_kind, these_names
+            dim = track.shape[1:]
+        elif this_kind != kind or track.shape[1:] != dim:
+            raise CorpusError(
+                f"{npz}: holds {this_kind} {track.shape[1:]}, but the corpus so far holds {kind} {dim}"
+            )
+        try:
+            audio = load_audio(wav, cfg.sample_rate)
+        except AudioFileError as exc:
+            raise CorpusError(str(exc)) from exc
+        mfcc = extractor(audio.samples)
+        valid = np.all(np.isfinite(track.reshape(len(track), -1)), axis=1)
+        report.visual_frames += int(len(track))
+        report.nan_visual_frames += int((~valid).sum())
+        audio_seconds, visual_seconds = audio.seconds, len(track) / fps
+        if abs(audio_seconds - visual_seconds) > MAX_DURATION_MISMATCH * audio_seconds + 0.2:
+            raise CorpusError(
+                f"{npz}: the visual track lasts {visual_seconds:.2f} s but {wav.name} lasts "
+                f"{audio_seconds:.2f} s; check the fps or the pairing"
+            )
+        if not valid.any():
+            report.skipped.append(f"{npz.name}: every visual frame is NaN")
+            continue
+        times = mfcc_frame_times(len(mfcc), cfg)
+        silent = _read_align(wav.with_suffix(".align"), times)
+        utterances.append(
+            Utterance(
+                name=wav.stem,
+                audio_path=wav,
+                mfcc=mfcc,
+                visual=track,
+                valid=valid,
+                fps=fps,
+                silent=silent if silent is not None else _low_energy(mfcc),
+            )
+        )
+        report.audio_frames += int(len(mfcc))
+        if progress:
+            progress(i + 1, len(pairs))
+    report.utterances = len(utterances)
+    if not utterances or kind is None:
+        raise CorpusError(f"{root}: no usable utterances ({report.summary()})")
+    logger.info("read corpus %s: %s", root, report.summary())
+    return Corpus(root, kind, tuple(utterances), feature_names, report)

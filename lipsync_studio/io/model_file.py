@@ -1,0 +1,56 @@
+"""Model files: one ``.npz`` of plain arrays and a JSON header, read without pickle.
+
+A corrupt, truncated, wrong-version or pickle-bearing file raises ``ModelFileError`` with a
+one-line message; nothing in a model file is ever executed.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from lipsync_studio.core.model import AudioVisualModel
+from lipsync_studio.errors import ModelFileError
+
+
+def save_model(model: AudioVisualModel, path: str | Path) -> Path:
+    """Write atomically (a temporary file in the same folder, then a rename)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".npz.tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            arrays: dict[str, Any] = dict(model.to_arrays())
+            np.savez_compressed(fh, **arrays)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def load_model(path: str | Path) -> AudioVisualModel:
+    """Read a model file written by ``save_model``."""
+    path = Path(path)
+    if not path.is_file():
+        raise ModelFileError(f"{path}: no such model file")
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            arrays = {k: data[k] for k in data.files}
+    except ValueError as exc:
+        if "pickle" in str(exc).lower():
+            raise ModelFileError(
+                f"{path}: the file carries pickled Python objects, which are never loaded; "
+                "use a model written by `lipsync train`"
+            ) from exc
+        raise ModelFileError(f"{path}: not a model file ({exc})") from exc
+    except (zipfile.BadZipFile, OSError, EOFError, KeyError) as exc:
+        raise ModelFileError(
+            f"{path}: the file is corrupt or truncated ({exc}); re-copy or retrain it"
+        ) from exc
+    return AudioVisualModel.from_arrays(arrays, source=str(path))

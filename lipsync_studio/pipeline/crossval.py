@@ -1,0 +1,309 @@
+"""K-fold cross-validation sweeping the number of mixtures M (the paper's Fig. 5).
+
+Folds split utterances, never frames. For each fold, the shape model, standardisation and GMMs
+are trained on the other folds only. Methods: conventional (M), proposed with Ma in
+``aux_mixtures`` (L fixed), and trajectory (M). Every finished EM fit is saved under
+``out_dir/fits`` and a rerun loads it instead of fitting again, so a cut-off sweep resumes.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import logging
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from lipsync_studio.config import FeatureConfig, TrainConfig
+from lipsync_studio.core.conversion import MarkovConverter, TrajectoryConverter
+from lipsync_studio.core.evaluation import evaluate_predictions
+from lipsync_studio.core.gmm import EMSettings, JointGMM
+from lipsync_studio.core.model import AudioVisualModel, Segment, fit_gmm_job, make_segments, prepare
+from lipsync_studio.data.corpus import Corpus
+from lipsync_studio.errors import ParameterError
+
+logger = logging.getLogger(__name__)
+
+Progress = Callable[[int, int, str], None]
+
+
+@dataclass(frozen=True)
+class CrossvalConfig:
+    """Sweep settings. EM sees every ``train.em_subsample``-th frame for at most ``train.max_iter``."""
+
+    mixtures: tuple[int, ...] = (1, 2, 4, 8, 16, 32, 64, 128)
+    aux_mixtures: tuple[int, ...] = (40, 80)
+    folds: int = 5
+    train: TrainConfig = TrainConfig(em_subsample=8, max_iter=25)
+    n_jobs: int = 2
+
+    def __post_init__(self) -> None:
+        if self.folds < 2:
+            raise ParameterError(f"--folds must be at least 2, got {self.folds}")
+        if not self.mixtures or min(self.mixtures) < 1:
+            raise ParameterError("--mixtures needs positive integers, e.g. 1,2,4,8")
+
+
+def fold_names(names: Sequence[str], folds: int, seed: int) -> list[list[str]]:
+    """Shuffle utterance names with ``seed`` and deal them into ``folds`` partitions."""
+    order = list(names)
+    np.random.default_rng(seed).shuffle(order)
+    return [order[i::folds] for i in range(folds)]
+
+
+def _fit_path(out_dir: Path, fold: int, name: str) -> Path:
+    return out_dir / "fits" / f"fold{fold}_{name}.npz"
+
+
+def _save_gmm(path: Path, gmm: JointGMM) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp.npz")
+    meta = {"seconds": gmm.fit_seconds_, "iterations": gmm.n_iter_, "converged": gmm.converged_}
+    arrays: dict[str, Any] = dict(gmm.params(), meta=np.array(json.dumps(meta)))
+    np.savez(tmp, **arrays)
+    tmp.replace(path)
+
+
+def _load_gmm(path: Path) -> JointGMM | None:
+    if not path.is_file():
+        return None
+    try:
+        with np.load(path, allow_pickle=False) as d:
+            gmm = JointGMM.from_params(d["weights"], d["means"], d["covariances"], int(d["dx"]))
+            meta = json.loads(str(d["meta"]))
+    except Exception:  # a fit cut off mid-write is simply redone
+        return None
+    gmm.fit_seconds_, gmm.n_iter_, gmm.converged_ = (
+        meta["seconds"],
+        meta["iterations"],
+        meta["converged"],
+    )
+    return gmm
+
+
+def _variant(
+    base: AudioVisualModel, fits: dict[tuple[int, str], JointGMM], fold: int, label: str, m: int, history: int
+) -> AudioVisualModel:
+    """The fold's base model with the GMMs of one sweep point."""
+    if label == "conventional":
+        return replace(base, conventional=fits[(fold, f"conventional_M{m}")])
+    if label == "trajectory":
+        return replace(base, trajectory=TrajectoryConverter(fits[(fold, f"trajectory_M{m}")]))
+    ma = int(label.removeprefix("proposed_Ma"))
+    principal = {history: fits[(fold, f"principal_Ma{ma}_M{m}")]}
+    return replace(base, markov=MarkovConverter(fits[(fold, f"auxiliary_M{ma}")], principal))
+
+
+def _check_settings(out_dir: Path, cfg: CrossvalConfig) -> None:
+    """Refuse to resume from fits made with other EM settings or folds."""
+    t = cfg.train
+    settings = {
+        "folds": cfg.folds,
+        "seed": t.seed,
+        "history": t.history,
+        "pca_dims": t.pca_dims,
+        "reg_covar": t.reg_covar,
+        "em_subsample": t.em_subsample,
+        "max_iter": t.max_iter,
+        "tol": t.tol,
+    }
+    path = out_dir / "fits" / "settings.json"
+    if path.is_file():
+        saved = json.loads(path.read_text())
+        if saved != settings:
+            raise ParameterError(
+                f"{out_dir} holds fits made with other settings ({saved}); "
+                "rerun with the same options or choose a new output folder"
+            )
+    else:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(settings))
+
+
+def _run_fit(
+    out_dir: Path,
+    fold: int,
+    name: str,
+    kind: str,
+    m: int,
+    em: EMSettings,
+    data: Any,
+    auxiliary: JointGMM | None = None,
+    history: int = 1,
+) -> tuple[int, str, JointGMM]:
+    path = _fit_path(out_dir, fold, name)
+    gmm = _load_gmm(path)
+    if gmm is None:
+        gmm = fit_gmm_job(kind, m, em, data, auxiliary, history)
+        _save_gmm(path, gmm)
+    return fold, name, gmm
+
+
+def run_crossval(
+    corpus: Corpus,
+    out_dir: str | Path,
+    config: CrossvalConfig | None = None,
+    *,
+    feature_config: FeatureConfig | None = None,
+    progress: Progress | None = None,
+) -> dict[str, Any]:
+    """Run (or resume) the sweep; write crossval.json, crossval.csv and crossval.png."""
+    from joblib import Parallel, delayed
+
+    cfg = config or CrossvalConfig()
+    fcfg = feature_config or FeatureConfig()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
+    names = [u.name for u in corpus.utterances]
+    parts = fold_names(names, cfg.folds, cfg.train.seed)
+    by_name = {u.name: u for u in corpus.utterances}
+    em = EMSettings(
+        cfg.train.reg_covar,
+        cfg.train.max_iter,
+        cfg.train.tol,
+        cfg.train.em_subsample,
+        cfg.train.seed,
+    )
+    history = cfg.train.history
+    bases: list[AudioVisualModel] = []
+    tests: list[list[Segment]] = []
+    datas = []
+    for k in range(cfg.folds):
+        train_utts = [by_name[n] for i, p in enumerate(parts) if i != k for n in p]
+        base, _, data = prepare(train_utts, corpus.kind, cfg.train, fcfg, corpus.feature_names)
+        bases.append(base)
+        datas.append(data)
+        tests.append(make_segments([by_name[n] for n in parts[k]], base.visual_model, fcfg))
+    _check_settings(out, cfg)
+    stage_a: list[tuple[int, str, str, int]] = []
+    for k in range(cfg.folds):
+        for m in cfg.mixtures:
+            stage_a.append((k, f"conventional_M{m}", "conventional", m))
+            stage_a.append((k, f"trajectory_M{m}", "trajectory", m))
+        for ma in cfg.aux_mixtures:
+            stage_a.append((k, f"auxiliary_M{ma}", "auxiliary", ma))
+    stage_a.sort(key=lambda j: -j[3] * (4 if j[2] == "trajectory" else 1))
+    total = len(stage_a) + cfg.folds * len(cfg.aux_mixtures) * len(cfg.mixtures)
+    done = 0
+    fits: dict[tuple[int, str], JointGMM] = {}
+    pool = Parallel(n_jobs=cfg.n_jobs, return_as="generator_unordered")
+    for fold, name, gmm in pool(
+        delayed(_run_fit)(out, k, name, kind, m, em, datas[k]) for k, name, kind, m in stage_a
+    ):
+        fits[(fold, name)] = gmm
+        done += 1
+        if progress:
+            progress(done, total, name)
+    stage_b = [(k, ma, m) for k in range(cfg.folds) for ma in cfg.aux_mixtures for m in cfg.mixtures]
+    stage_b.sort(key=lambda j: -j[2])
+    for fold, name, gmm in pool(
+        delayed(_run_fit)(
+            out,
+            k,
+            f"principal_Ma{ma}_M{m}",
+            "principal",
+            m,
+            em,
+            datas[k],
+            fits[(k, f"auxiliary_M{ma}")],
+            history,
+        )
+        for k, ma, m in stage_b
+    ):
+        fits[(fold, name)] = gmm
+        done += 1
+        if progress:
+            progress(done, total, name)
+
+    labels = ["conventional", "trajectory"] + [f"proposed_Ma{ma}" for ma in cfg.aux_mixtures]
+    rows: list[dict[str, Any]] = []
+    for m in cfg.mixtures:
+        for label in labels:
+            method = label.split("_")[0]
+            per_fold = []
+            for k in range(cfg.folds):
+                model = _variant(bases[k], fits, k, label, m, history)
+                preds = [model.convert(s.x, method) for s in tests[k]]
+                truths = [s.y for s in tests[k]]
+                shapes = [s.shapes for s in tests[k]] if corpus.kind == "landmarks" else None
+                pred_shapes = [model.visual_model.inverse_transform(p) for p in preds] if shapes else None
+                per_fold.append(evaluate_predictions(preds, truths, pred_shapes, shapes))
+            row: dict[str, Any] = {"method": label, "mixtures": m}
+            for key in per_fold[0]:
+                vals = [float(v) for f in per_fold if (v := f[key]) is not None]
+                row[key] = float(np.mean(vals)) if vals else None
+            row["rmse_fold_std"] = float(np.std([float(f["rmse"] or 0.0) for f in per_fold]))
+            rows.append(row)
+    baseline = []
+    for k in range(cfg.folds):
+        t = np.vstack([s.y for s in tests[k]])
+        baseline.append(float(np.sqrt(np.mean(np.sum((t - bases[k].y_norm.mean) ** 2, axis=1)))))
+    fit_seconds = {f"fold{k}_{n}": round(g.fit_seconds_, 2) for (k, n), g in fits.items()}
+    result = {
+        "corpus": str(corpus.root),
+        "utterances": len(names),
+        "folds": cfg.folds,
+        "history": history,
+        "em_subsample": cfg.train.em_subsample,
+        "max_iter": cfg.train.max_iter,
+        "reg_covar": cfg.train.reg_covar,
+        "em_frames_per_fold": [int(sum(len(x) for x in d.x) // cfg.train.em_subsample) for d in datas],
+        "baseline_rmse": float(np.mean(baseline)),
+        "rows": rows,
+        "fit_seconds": fit_seconds,
+        "not_converged": sorted(f"fold{k}_{n}" for (k, n), g in fits.items() if not g.converged_),
+        "wall_seconds": round(time.perf_counter() - start, 1),
+    }
+    (out / "crossval.json").write_text(json.dumps(result, indent=2))
+    with open(out / "crossval.csv", "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    plot_crossval(result, out / "crossval.png")
+    return result
+
+
+def plot_crossval(result: dict[str, Any], path: Path) -> None:
+    """RMSE against M for each method, laid out like the paper's Fig. 5 (log-2 M axis)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = result["rows"]
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), dpi=110)
+    styles = {"conventional": ("tab:red", "o"), "trajectory": ("tab:green", "s")}
+    labels = sorted({r["method"] for r in rows}, key=lambda s: (not s.startswith("conv"), s))
+    for i, label in enumerate(labels):
+        rs = sorted((r for r in rows if r["method"] == label), key=lambda r: r["mixtures"])
+        ms = [r["mixtures"] for r in rs]
+        color, marker = styles.get(label, (["tab:blue", "tab:purple", "tab:cyan"][i % 3], "^"))
+        name = label.replace("proposed_Ma", "proposed, Ma=")
+        axes[0].plot(ms, [r["rmse"] for r in rs], marker=marker, color=color, label=name)
+        axes[1].plot(ms, [r["smoothness_ratio"] for r in rs], marker=marker, color=color, label=name)
+    axes[0].axhline(result["baseline_rmse"], color="grey", ls="--", lw=1, label="training mean")
+    for ax, title in zip(
+        axes,
+        ["RMSE of PCA coefficients (eq. 15)", "smoothness ratio (1 = as smooth as truth)"],
+        strict=True,
+    ):
+        ax.set_xscale("log", base=2)
+        ax.set_xlabel("number of mixtures M")
+        ax.set_title(title, fontsize=10)
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("RMSE (aligned-frame pixels)")
+    axes[1].set_yscale("log")
+    axes[0].legend(fontsize=8)
+    fig.suptitle(
+        f"{result['folds']}-fold cross-validation, {result['utterances']} utterances, L={result['history']}",
+        fontsize=11,
+    )
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
