@@ -116,7 +116,9 @@ def validate_head(head: Head) -> None:
         raise HeadError(f"{who}: landmark vertex indices must lie in [0, {n}), got [{lm.min()}, {lm.max()}]")
     fm = head.face_material
     if fm.shape != (t.shape[0],):
-        raise HeadError(f"{who}: face_material must have one entry per triangle ({t.shape[0]}), got {fm.shape}")
+        raise HeadError(
+            f"{who}: face_material must have one entry per triangle ({t.shape[0]}), got {fm.shape}"
+        )
     if len(head.materials) == 0 or fm.min() < 0 or fm.max() >= len(head.materials):
         raise HeadError(f"{who}: face_material indices must lie in [0, {len(head.materials)})")
     if head.uv is not None and head.uv.shape != (n, 2):
