@@ -1,0 +1,491 @@
+"""Blendshape weights from a landmark shape: the energy of eq. 12 and two ways to minimise it.
+
+In the delta form used throughout (see :mod:`lipsync_studio.core.key_shapes`), frame t gives a
+shape delta ``d = s_t - s_neutral`` (136,) in aligned-frame pixels, and the weights b (J,) minimise
+
+    E(b) = ||K b - d||^2 + beta ||b||^2,    0 <= b_j <= 1                  (eq. 12)
+
+With ``H = K^T K`` (computed once) and ``c = K^T d`` (per frame) this is
+``E(b) = b^T (H + beta I) b - 2 c^T b + d^T d``: a strictly convex quadratic when beta > 0.
+
+Two solvers:
+
+* ``'paper'``: b = sigmoid(r theta) (eq. 13) turns the box into an unconstrained problem in theta,
+  minimised by our own L-BFGS with the analytic gradient of eq. 14, ``dE/dtheta = 2 G K^T (K b - d)
+  + 2 beta G b`` with ``G = diag(r b (1 - b))``. Each frame starts from the previous frame's theta
+  and stops after ``SolverConfig.max_iter`` iterations, or earlier once converged.
+* ``'qp'``: the exact box-constrained minimiser, by a projected Newton method (Bertsekas 1982)
+  vectorised over all frames at once. It is the reference and the fast batch path.
+
+About r. The sigmoid maps theta onto the open box, so at full convergence the paper's solver
+reaches the box-QP minimiser whatever r is (weights the QP puts on a bound end within 1.3e-4 of
+it, since ``|r theta|`` is clamped to ``THETA_LIMIT``). r can only change the optimiser's path,
+and our L-BFGS (diagonally scaled, see :func:`lbfgs_minimise`) is invariant to rescaling theta,
+so it does not even do that: for any budget the weights agree across r to rounding. What
+changes the answer is the iteration budget ``max_iter`` and the warm start; tune those. (An
+unscaled L-BFGS would make r matter through its first step length, and would need thousands of
+iterations per frame on real key shapes.)
+
+Units: ``||K_j||^2`` is in px^2 of the aligned frame and beta is compared with it
+(see :mod:`lipsync_studio.core.key_shapes`).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections import deque
+
+import numpy as np
+
+from lipsync_studio.config import SolverConfig
+from lipsync_studio.core.key_shapes import N_LANDMARKS, active_key_shapes
+from lipsync_studio.errors import ParameterError
+
+logger = logging.getLogger(__name__)
+
+SHAPE_DIM = 2 * N_LANDMARKS
+THETA_LIMIT = 9.0
+"""Bound on ``|r theta|``: b stays within 1.3e-4 of the box, so G = r b (1 - b) never vanishes
+and a weight parked on a bound climbs back within a few iterations (about one e-fold of b per
+iteration near saturation) instead of staying trapped."""
+
+_B_MIN = 0.5 * (1.0 - math.tanh(0.5 * THETA_LIMIT))
+REST_THETA = -THETA_LIMIT
+"""``r theta`` of every weight before the first frame and after a reset: the neutral face."""
+LBFGS_MEMORY = 6
+KKT_TOLERANCE = 1e-3
+"""The paper's solver stops once no weight would move by more than this under a diagonal Newton
+step of the box QP (the scaled KKT residual in b): invisible on a face."""
+ARMIJO_C1 = 1e-4
+MAX_BACKTRACKS = 30
+
+QP_TOLERANCE = 1e-12
+"""Projected Newton stops when the diagonally scaled KKT residual of every frame is below this."""
+QP_MAX_ITER = 200
+QP_CHUNK_FRAMES = 2048
+
+
+def sigmoid_weights(theta: np.ndarray, r: float) -> np.ndarray:
+    """Blendshape weights ``b = 1 / (1 + exp(-r theta))`` (eq. 13), computed without overflow.
+
+    Parameters
+    ----------
+    theta : np.ndarray [shape=(..., J)]
+    r : float, > 0
+
+    Returns
+    -------
+    np.ndarray [shape=(..., J)], in (0, 1)
+    """
+    return 0.5 * (1.0 + np.tanh(0.5 * r * np.asarray(theta, dtype=np.float64)))
+
+
+def paper_energy_and_gradient(
+    theta: np.ndarray,
+    gram: np.ndarray,
+    projection: np.ndarray,
+    delta_energy: float,
+    *,
+    beta: float,
+    r: float,
+) -> tuple[float, np.ndarray]:
+    """E of eq. 12 at b = sigmoid(r theta) (eq. 13) and its gradient in theta (eq. 14).
+
+    Parameters
+    ----------
+    theta : np.ndarray [shape=(J,)]
+    gram : np.ndarray [shape=(J, J)], ``H = K^T K``
+    projection : np.ndarray [shape=(J,)], ``c = K^T d``
+    delta_energy : float, ``d^T d`` (only shifts E)
+    beta, r : float, the constants of eq. 12 and eq. 13
+
+    Returns
+    -------
+    energy : float, ``||K b - d||^2 + beta ||b||^2``
+    gradient : np.ndarray [shape=(J,)],
+        ``2 G (K^T (K b - d) + beta b)`` with ``G = diag(r b (1 - b))``
+    """
+    b = 0.5 * (1.0 + np.tanh(0.5 * r * theta))
+    hb = gram @ b
+    residual_b = hb + beta * b - projection
+    energy = float(b @ (hb + beta * b) - 2.0 * (projection @ b) + delta_energy)
+    gradient = (2.0 * r) * (b * (1.0 - b)) * residual_b
+    return energy, gradient
+
+
+def _evaluate(
+    theta: np.ndarray,
+    gram: np.ndarray,
+    projection: np.ndarray,
+    delta_energy: float,
+    diag_a: np.ndarray,
+    beta: float,
+    r: float,
+) -> tuple[float, np.ndarray, np.ndarray, float]:
+    """E, its theta gradient (eq. 14), a positive diagonal curvature and the KKT residual.
+
+    The exact second derivative along theta_j is ``2 g_j^2 A_jj + 2 r g_j (1 - 2 b_j) e_j``
+    with ``g_j = r b_j (1 - b_j)`` and ``e = A b - c``; the second term can be negative, so its
+    magnitude is used. The KKT residual is ``max |b - clip(b - e / diag(A), 0, 1)|``, in weight
+    units: zero only at the box-QP minimiser.
+    """
+    b = 0.5 * (1.0 + np.tanh(0.5 * r * theta))
+    hb = gram @ b
+    e = hb + beta * b - projection
+    energy = float(b @ (hb + beta * b) - 2.0 * (projection @ b) + delta_energy)
+    slope = r * b * (1.0 - b)
+    gradient = 2.0 * slope * e
+    curvature = 2.0 * slope * (slope * diag_a + r * np.abs((1.0 - 2.0 * b) * e)) + 1e-300
+    # Weights on the theta clamp count as on the box bound: [b_min, 1 - b_min] maps onto [0, 1].
+    b_box = (b - _B_MIN) * (1.0 / (1.0 - 2.0 * _B_MIN))
+    kkt = float(np.max(np.abs(b_box - np.minimum(np.maximum(b_box - e / diag_a, 0.0), 1.0))))
+    return energy, gradient, curvature, kkt
+
+
+def lbfgs_minimise(
+    theta0: np.ndarray,
+    gram: np.ndarray,
+    projection: np.ndarray,
+    delta_energy: float,
+    *,
+    beta: float,
+    r: float,
+    max_iter: int,
+    tol: float = KKT_TOLERANCE,
+    memory: int = LBFGS_MEMORY,
+) -> tuple[np.ndarray, int]:
+    """Minimise eq. 12 over theta (eq. 13) by L-BFGS with the gradient of eq. 14.
+
+    Two-loop recursion whose initial inverse Hessian is diagonal: the inverse magnitude of each
+    theta_j's own second derivative. The textbook scalar start ``s^T y / y^T y`` needs thousands
+    of iterations here (``||K_j||^2`` spans three decades and b (1 - b) many more near
+    saturation; scipy's L-BFGS-B behaves the same); the diagonal one needs tens from a cold start
+    and a few from a warm one. The line search backtracks from the full step (Armijo). theta is
+    kept in the box ``|r theta| <= THETA_LIMIT``; coordinates on that bound whose gradient
+    pushes outwards are held for the iteration.
+
+    This iteration is invariant to rescaling theta, so r changes the iterates only through
+    rounding: after any budget the weights are, to rounding, the same for every r.
+
+    Parameters
+    ----------
+    theta0 : np.ndarray [shape=(J,)], the start (the previous frame's theta)
+    gram, projection, delta_energy, beta, r : as in :func:`paper_energy_and_gradient`
+    max_iter : int, iteration budget
+    tol : float, stop once the KKT residual of the box QP at b is at most this (weight units)
+    memory : int, number of (s, y) pairs kept
+
+    Returns
+    -------
+    theta : np.ndarray [shape=(J,)]
+    iterations : int, iterations taken
+    """
+    limit = THETA_LIMIT / r
+    edge = limit * (1.0 - 1e-12)
+    diag_a = np.diagonal(gram) + beta + 1e-300
+    theta = np.minimum(np.maximum(theta0, -limit), limit)
+    energy, grad, curvature, kkt = _evaluate(theta, gram, projection, delta_energy, diag_a, beta, r)
+    pairs: deque[tuple[np.ndarray, np.ndarray, float]] = deque(maxlen=memory)
+    iterations = 0
+    while iterations < max_iter and kkt > tol:
+        held = ((theta >= edge) & (grad < 0.0)) | ((theta <= -edge) & (grad > 0.0))
+        free_grad = np.where(held, 0.0, grad)
+        q = -free_grad
+        alphas: list[float] = []
+        for s, y, rho in reversed(pairs):
+            a = rho * float(s @ q)
+            alphas.append(a)
+            q = q - a * y
+        q = q / curvature
+        for (s, y, rho), a in zip(pairs, reversed(alphas), strict=True):
+            q = q + (a - rho * float(y @ q)) * s
+        q[held] = 0.0
+        if float(grad @ q) >= 0.0:
+            pairs.clear()
+            q = -free_grad / curvature
+        step = 1.0
+        accepted = False
+        for _ in range(MAX_BACKTRACKS):
+            trial = np.minimum(np.maximum(theta + step * q, -limit), limit)
+            t_energy, t_grad, t_curv, t_kkt = _evaluate(
+                trial, gram, projection, delta_energy, diag_a, beta, r
+            )
+            if t_energy <= energy + ARMIJO_C1 * float(grad @ (trial - theta)):
+                accepted = True
+                break
+            step *= 0.5
+        iterations += 1
+        if not accepted:
+            if pairs:
+                # A stale curvature pair can spoil the direction; retry once from the diagonal.
+                pairs.clear()
+                continue
+            break
+        s_new = trial - theta
+        y_new = t_grad - grad
+        sy = float(s_new @ y_new)
+        if sy > 1e-12 * math.sqrt(float(s_new @ s_new) * float(y_new @ y_new)):
+            pairs.append((s_new, y_new, 1.0 / sy))
+        theta, energy, grad, curvature, kkt = trial, t_energy, t_grad, t_curv, t_kkt
+    return theta, iterations
+
+
+def solve_box_qp(
+    gram: np.ndarray,
+    projections: np.ndarray,
+    *,
+    beta: float,
+    tol: float = QP_TOLERANCE,
+    max_iter: int = QP_MAX_ITER,
+) -> np.ndarray:
+    """Exact minimiser of eq. 12 over the box 0 <= b <= 1 for many frames at once.
+
+    Projected Newton (Bertsekas 1982) on ``f(b) = 1/2 b^T A b - c^T b`` with ``A = H + beta I``:
+    variables at a bound whose gradient pushes outwards (within an epsilon that shrinks with the
+    residual) are held, the rest take a Newton step on their sub-block of A, and an Armijo search
+    along the projection arc keeps descent. Once each frame's active set is right, one full step
+    lands on the minimiser. All frames share A, so the steps are batched linear solves.
+
+    Parameters
+    ----------
+    gram : np.ndarray [shape=(J, J)], ``H = K^T K``
+    projections : np.ndarray [shape=(T, J)], ``c_t = K^T d_t`` per frame
+    beta : float, >= 0
+    tol : float, on ``max |b - clip(b - g / diag(A))|`` per frame
+    max_iter : int
+
+    Returns
+    -------
+    np.ndarray [shape=(T, J)], in [0, 1]
+    """
+    c_all = np.asarray(projections, dtype=np.float64)
+    n_frames, n_b = c_all.shape
+    out = np.zeros((n_frames, n_b))
+    if n_frames == 0 or n_b == 0:
+        return out
+    a = np.asarray(gram, dtype=np.float64) + beta * np.eye(n_b)
+    # A tiny ridge keeps the sub-block solves regular when beta = 0 and K is rank deficient.
+    jitter = 1e-13 * float(np.trace(a)) / n_b + 1e-300
+    a_reg = a + jitter * np.eye(n_b)
+    diag = np.diagonal(a_reg).copy()
+    for start in range(0, n_frames, QP_CHUNK_FRAMES):
+        stop = min(start + QP_CHUNK_FRAMES, n_frames)
+        out[start:stop] = _projected_newton(a, a_reg, diag, c_all[start:stop], tol, max_iter)
+    return out
+
+
+def _projected_newton(
+    a: np.ndarray,
+    a_reg: np.ndarray,
+    diag: np.ndarray,
+    c: np.ndarray,
+    tol: float,
+    max_iter: int,
+) -> np.ndarray:
+    b = np.clip(np.linalg.solve(a_reg, c.T).T, 0.0, 1.0)
+    open_frames = np.arange(c.shape[0])
+    for _ in range(max_iter):
+        bo = b[open_frames]
+        co = c[open_frames]
+        g = bo @ a - co
+        scaled = bo - np.clip(bo - g / diag, 0.0, 1.0)
+        residual = np.max(np.abs(scaled), axis=1)
+        keep = residual > tol
+        if not np.any(keep):
+            return b
+        open_frames = open_frames[keep]
+        bo, co, g, residual = bo[keep], co[keep], g[keep], residual[keep]
+        eps = np.minimum(residual, 1e-3)[:, None]
+        held = ((bo <= eps) & (g > 0.0)) | ((bo >= 1.0 - eps) & (g < 0.0))
+        free = ~held
+        block = a_reg[None, :, :] * (free[:, :, None] & free[:, None, :])
+        idx = np.arange(a.shape[0])
+        block[:, idx, idx] += held
+        newton = np.linalg.solve(block, (-g * free)[:, :, None])[:, :, 0]
+        direction = np.where(free, newton, -g / diag)
+        f0 = 0.5 * np.einsum("tj,tj->t", bo @ a, bo) - np.einsum("tj,tj->t", co, bo)
+        step = np.ones(bo.shape[0])
+        pending = np.ones(bo.shape[0], dtype=bool)
+        new_b = bo.copy()
+        for _ in range(MAX_BACKTRACKS):
+            rows = np.nonzero(pending)[0]
+            trial = np.clip(bo[rows] + step[rows, None] * direction[rows], 0.0, 1.0)
+            f1 = 0.5 * np.einsum("tj,tj->t", trial @ a, trial) - np.einsum(
+                "tj,tj->t", co[rows], trial
+            )
+            armijo = f1 <= f0[rows] + ARMIJO_C1 * np.einsum("tj,tj->t", g[rows], trial - bo[rows])
+            new_b[rows[armijo]] = trial[armijo]
+            pending[rows[armijo]] = False
+            if not np.any(pending):
+                break
+            step[pending] *= 0.5
+        b[open_frames] = new_b
+    logger.warning(
+        "box QP: %d of %d frames did not reach the KKT tolerance %.1e in %d iterations",
+        open_frames.size,
+        c.shape[0],
+        tol,
+        max_iter,
+    )
+    return b
+
+
+class BlendshapeSolver:
+    """Blendshape weights b (J,) from shape deltas ``d = s_t - s_neutral`` by eq. 12-14.
+
+    Parameters
+    ----------
+    key_shapes : np.ndarray [shape=(136, J)], K in aligned-frame pixels (see ``key_shapes``)
+    active : np.ndarray [shape=(J,), bool] or None, key shapes that take part; by default those
+        whose norm is above ``ACTIVE_RELATIVE_THRESHOLD`` of the largest. The others stay at 0.
+    """
+
+    def __init__(self, key_shapes: np.ndarray, active: np.ndarray | None = None) -> None:
+        K = np.asarray(key_shapes, dtype=np.float64)
+        if K.ndim != 2 or K.shape[0] != SHAPE_DIM or K.shape[1] == 0:
+            raise ParameterError(f"key_shapes must be (136, J) with J >= 1, got {K.shape}")
+        if not np.all(np.isfinite(K)):
+            raise ParameterError(
+                "key_shapes hold NaN or infinite values; rebuild them from the head"
+            )
+        if active is None:
+            mask = active_key_shapes(K)
+        else:
+            mask = np.asarray(active, dtype=bool)
+            if mask.shape != (K.shape[1],):
+                raise ParameterError(f"active must be a ({K.shape[1]},) mask, got {mask.shape}")
+        self.key_shapes = K
+        self.active = mask
+        self._K = np.ascontiguousarray(K[:, mask])
+        self._gram = self._K.T @ self._K
+
+    @property
+    def n_blendshapes(self) -> int:
+        return int(self.key_shapes.shape[1])
+
+    @property
+    def gram(self) -> np.ndarray:
+        """``H = K^T K`` (J_active, J_active) over the active key shapes."""
+        return self._gram
+
+    def energy(self, weights: np.ndarray, delta: np.ndarray, *, beta: float) -> float:
+        """E of eq. 12 for weights (J,) and one shape delta (136,) or (68, 2)."""
+        b = np.asarray(weights, dtype=np.float64).reshape(-1)
+        d = np.asarray(delta, dtype=np.float64).reshape(-1)
+        residual = self.key_shapes @ b - d
+        return float(residual @ residual + beta * (b @ b))
+
+    def solve(
+        self, deltas: np.ndarray, config: SolverConfig, *, tol: float = KKT_TOLERANCE
+    ) -> np.ndarray:
+        """Weights for every frame.
+
+        Parameters
+        ----------
+        deltas : np.ndarray [shape=(T, 136) or (T, 68, 2)], ``s_t - s_neutral``, aligned-frame px
+        config : SolverConfig, ``solver='qp'`` for the exact batch solve, ``'paper'`` for the
+            warm-started per-frame L-BFGS of eq. 13-14 (the same numbers as :meth:`stream`)
+        tol : float, the paper solver's stopping KKT residual in weight units (``'qp'`` always
+            solves to rounding)
+
+        Returns
+        -------
+        np.ndarray [shape=(T, J)], in [0, 1]; inactive blendshapes are 0
+        """
+        d = self._check_deltas(deltas)
+        out = np.zeros((d.shape[0], self.n_blendshapes))
+        if not np.any(self.active):
+            return out
+        if config.solver == "qp":
+            out[:, self.active] = solve_box_qp(self._gram, d @ self._K, beta=config.beta)
+        else:
+            stream = self.stream(config, tol=tol)
+            # The paper's path is sequential: each frame starts from the previous frame's theta.
+            for t in range(d.shape[0]):
+                out[t] = stream._step_checked(d[t])
+        return out
+
+    def stream(self, config: SolverConfig, *, tol: float = KKT_TOLERANCE) -> StreamingSolver:
+        """A per-frame solver for the live path, warm-started from frame to frame."""
+        return StreamingSolver(self, config, tol=tol)
+
+    def _check_deltas(self, deltas: np.ndarray) -> np.ndarray:
+        d = np.asarray(deltas, dtype=np.float64)
+        if d.ndim == 3 and d.shape[1:] == (N_LANDMARKS, 2):
+            d = d.reshape(d.shape[0], SHAPE_DIM)
+        if d.ndim != 2 or d.shape[1] != SHAPE_DIM:
+            raise ParameterError(
+                f"shape deltas must be (T, 136) or (T, 68, 2), got {np.shape(deltas)}"
+            )
+        bad = ~np.all(np.isfinite(d), axis=1)
+        if np.any(bad):
+            raise ParameterError(
+                f"shape deltas hold NaN or infinite values in {int(bad.sum())} frames "
+                f"(first: frame {int(np.argmax(bad))}); check the converter output"
+            )
+        return d
+
+
+class StreamingSolver:
+    """The paper's per-frame solve (eq. 13-14), warm-started from the previous frame's theta.
+
+    Made by :meth:`BlendshapeSolver.stream`. Theta starts at 0 (every weight at 0.5) and after a
+    :meth:`reset`.
+    """
+
+    def __init__(
+        self, solver: BlendshapeSolver, config: SolverConfig, *, tol: float = KKT_TOLERANCE
+    ) -> None:
+        if not (math.isfinite(tol) and tol > 0.0):
+            raise ParameterError(f"the solver tolerance must be positive, got {tol}")
+        self._solver = solver
+        self.config = config
+        self.tol = tol
+        self._n_active = int(np.count_nonzero(solver.active))
+        self._theta = np.full(self._n_active, REST_THETA / config.r)
+        self.last_iterations = 0
+
+    @property
+    def theta(self) -> np.ndarray:
+        """The current theta (J_active,), the warm start of the next frame."""
+        return self._theta.copy()
+
+    def reset(self) -> None:
+        """Forget the warm start: the next frame starts from theta = 0."""
+        self._theta = np.full(self._n_active, REST_THETA / self.config.r)
+        self.last_iterations = 0
+
+    def step(self, delta: np.ndarray) -> np.ndarray:
+        """Weights (J,) for one shape delta (136,) or (68, 2) in aligned-frame pixels."""
+        d = np.asarray(delta, dtype=np.float64).reshape(-1)
+        if d.shape != (SHAPE_DIM,):
+            raise ParameterError(f"a shape delta must have 136 values, got shape {np.shape(delta)}")
+        if not np.all(np.isfinite(d)):
+            raise ParameterError(
+                "the shape delta holds NaN or infinite values; check the converter output"
+            )
+        return self._step_checked(d)
+
+    def _step_checked(self, d: np.ndarray) -> np.ndarray:
+        out = np.zeros(self._solver.n_blendshapes)
+        if self._n_active == 0:
+            return out
+        cfg = self.config
+        if cfg.solver == "qp":
+            out[self._solver.active] = solve_box_qp(
+                self._solver._gram, (d @ self._solver._K)[None, :], beta=cfg.beta
+            )[0]
+            return out
+        self._theta, self.last_iterations = lbfgs_minimise(
+            self._theta,
+            self._solver._gram,
+            self._solver._K.T @ d,
+            float(d @ d),
+            beta=cfg.beta,
+            r=cfg.r,
+            max_iter=cfg.max_iter,
+            tol=self.tol,
+        )
+        out[self._solver.active] = sigmoid_weights(self._theta, cfg.r)
+        return out

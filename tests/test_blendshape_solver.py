@@ -1,0 +1,226 @@
+"""The blendshape solver (eq. 12-14): gradient, recovery, shrinkage, bounds, QP, r, streaming."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.optimize import lsq_linear
+from shared_data import require_shared
+
+from lipsync_studio.config import SolverConfig
+from lipsync_studio.core.blendshape_solver import (
+    BlendshapeSolver,
+    paper_energy_and_gradient,
+    sigmoid_weights,
+    solve_box_qp,
+)
+from lipsync_studio.core.key_shapes import KeyShapes, fit_similarity, key_shapes
+from lipsync_studio.errors import ParameterError
+
+
+def _grid_frames(path: Path) -> np.ndarray:
+    with np.load(path) as z:
+        frames = z["landmarks"].astype(np.float64)
+    return frames[np.all(np.isfinite(frames), axis=(1, 2))]
+
+
+@pytest.fixture(scope="module")
+def ict_setup() -> tuple[KeyShapes, list[str], np.ndarray]:
+    """ICT-FaceKit key shapes for GRID s1, and real shape deltas of two utterances (T, 68, 2)."""
+    with np.load(require_shared("ict_facekit", "ict_facekit_expressions.npz")) as z:
+        lm = z["landmarks_multipie68"].astype(np.int64)
+        neutral = z["neutral"][lm].astype(np.float64)
+        deltas = z["expression_deltas"][:, lm].astype(np.float64)
+        names = [str(n) for n in z["expression_names"]]
+    utts = require_shared("grid_s1", "utts")
+    files = sorted(utts.glob("*.npz"))[:2]
+    if len(files) < 2:
+        pytest.fail(f"need GRID landmark files (*.npz) in {utts}; check LIPSYNC_DATA")
+    first = _grid_frames(files[0])
+    speaker_neutral = first[0] - first[0].mean(axis=0)
+    ks = key_shapes(neutral, deltas, speaker_neutral)
+    shape_deltas = [
+        fit_similarity(frame, speaker_neutral).apply(frame) - speaker_neutral
+        for f in files
+        for frame in _grid_frames(f)
+    ]
+    return ks, names, np.asarray(shape_deltas)
+
+
+def _well_posed_key_shapes(rng: np.random.Generator, n_b: int = 12) -> np.ndarray:
+    return rng.normal(size=(136, n_b)) * rng.uniform(0.5, 5.0, size=n_b)
+
+
+@pytest.mark.parametrize("r", [0.05, 0.2, 1.0])
+def test_gradient_matches_finite_differences(rng: np.random.Generator, r: float) -> None:
+    K = _well_posed_key_shapes(rng)
+    d = rng.normal(size=136) * 3.0
+    gram, c, dd = K.T @ K, K.T @ d, float(d @ d)
+    theta = rng.normal(size=K.shape[1]) * 3.0 / r
+    energy, grad = paper_energy_and_gradient(theta, gram, c, dd, beta=10.0, r=r)
+    b = sigmoid_weights(theta, r)
+    assert energy == pytest.approx(float(np.sum((K @ b - d) ** 2) + 10.0 * b @ b), rel=1e-12)
+    h = 1e-5 / r
+    numeric = np.empty_like(theta)
+    for j in range(theta.size):
+        e = np.zeros_like(theta)
+        e[j] = h
+        plus = paper_energy_and_gradient(theta + e, gram, c, dd, beta=10.0, r=r)[0]
+        minus = paper_energy_and_gradient(theta - e, gram, c, dd, beta=10.0, r=r)[0]
+        numeric[j] = (plus - minus) / (2.0 * h)
+    np.testing.assert_allclose(grad, numeric, rtol=1e-6, atol=1e-8 * np.abs(grad).max())
+
+
+def test_qp_matches_bounded_least_squares(
+    ict_setup: tuple[KeyShapes, list[str], np.ndarray],
+) -> None:
+    ks, _, deltas = ict_setup
+    solver = BlendshapeSolver(ks.K)
+    beta = 10.0
+    got = solver.solve(deltas[::3], SolverConfig(solver="qp", beta=beta))
+    stacked = np.vstack([ks.K, np.sqrt(beta) * np.eye(ks.n_blendshapes)])
+    for t in range(0, got.shape[0], 5):
+        rhs = np.concatenate([deltas[::3][t].reshape(-1), np.zeros(ks.n_blendshapes)])
+        ref = lsq_linear(stacked, rhs, bounds=(0.0, 1.0), method="bvls", tol=1e-12).x
+        np.testing.assert_allclose(got[t], ref, atol=1e-8)
+    assert np.any(got == 0.0) and np.any((got > 0.0) & (got < 1.0))
+
+
+def test_qp_recovers_known_weights_on_ict(
+    ict_setup: tuple[KeyShapes, list[str], np.ndarray], rng: np.random.Generator
+) -> None:
+    ks, _, _ = ict_setup
+    truth = rng.uniform(0.05, 0.95, size=(20, ks.n_blendshapes))
+    got = BlendshapeSolver(ks.K).solve(truth @ ks.K.T, SolverConfig(solver="qp", beta=0.0))
+    np.testing.assert_allclose(got, truth, atol=1e-6)
+
+
+def test_paper_recovers_known_weights(rng: np.random.Generator) -> None:
+    K = _well_posed_key_shapes(rng)
+    truth = rng.uniform(0.1, 0.9, size=(5, K.shape[1]))
+    got = BlendshapeSolver(K).solve(truth @ K.T, SolverConfig(beta=1e-9, max_iter=500), tol=1e-9)
+    np.testing.assert_allclose(got, truth, atol=1e-4)
+
+
+def test_weights_shrink_monotonically_as_beta_grows(
+    ict_setup: tuple[KeyShapes, list[str], np.ndarray],
+) -> None:
+    ks, _, deltas = ict_setup
+    solver = BlendshapeSolver(ks.K)
+    betas = [0.0, 1.0, 10.0, 100.0, 1000.0, 1e4]
+    norms = np.array(
+        [
+            np.linalg.norm(solver.solve(deltas, SolverConfig(solver="qp", beta=b)), axis=1)
+            for b in betas
+        ]
+    )
+    assert np.all(np.diff(norms, axis=0) <= 1e-9)
+    assert norms[-1].mean() < 0.5 * norms[0].mean()
+
+
+def test_converged_paper_solver_agrees_with_qp_for_any_r(
+    ict_setup: tuple[KeyShapes, list[str], np.ndarray],
+) -> None:
+    """At full convergence r does not matter: every r reaches the box-QP minimiser."""
+    ks, _, deltas = ict_setup
+    solver = BlendshapeSolver(ks.K)
+    frames = deltas[10:40]
+    qp = solver.solve(frames, SolverConfig(solver="qp"))
+    for r in (0.05, 0.2, 1.0):
+        paper = solver.solve(frames, SolverConfig(solver="paper", r=r, max_iter=3000), tol=1e-7)
+        np.testing.assert_allclose(paper, qp, atol=1e-2)
+        assert np.mean(np.abs(paper - qp)) < 1e-3
+
+
+def test_budget_not_r_is_what_changes_the_answer(
+    ict_setup: tuple[KeyShapes, list[str], np.ndarray],
+) -> None:
+    """Under a small budget the paper's solver stops short of the QP minimiser, by the same
+    amount whatever r is: our L-BFGS is invariant to rescaling theta, so r only moves rounding."""
+    ks, _, deltas = ict_setup
+    solver = BlendshapeSolver(ks.K)
+    frame = deltas[20:21]
+    qp = solver.solve(frame, SolverConfig(solver="qp"))
+    short = [solver.solve(frame, SolverConfig(r=r, max_iter=3)) for r in (0.05, 0.2, 1.0)]
+    for weights in short:
+        assert np.max(np.abs(weights - qp)) > 0.05
+        np.testing.assert_allclose(weights, short[1], atol=1e-6)
+
+
+@pytest.mark.parametrize("method", ["qp", "paper"])
+def test_no_nan_and_within_bounds_for_silent_and_extreme_input(
+    ict_setup: tuple[KeyShapes, list[str], np.ndarray], rng: np.random.Generator, method: str
+) -> None:
+    ks, _, deltas = ict_setup
+    solver = BlendshapeSolver(ks.K)
+    extreme = np.concatenate(
+        [
+            np.zeros((3, 136)),
+            rng.normal(size=(3, 136)) * 1e6,
+            -1e8 * ks.K[:, :3].T,
+            1e8 * ks.K[:, :3].T,
+            deltas[:10].reshape(10, 136),
+        ]
+    )
+    weights = solver.solve(extreme, SolverConfig(solver=method))
+    assert weights.shape == (extreme.shape[0], ks.n_blendshapes)
+    assert np.all(np.isfinite(weights))
+    assert np.all((weights >= 0.0) & (weights <= 1.0))
+    assert np.all(weights[:3] < 1e-3)  # the neutral face needs no blendshape
+
+
+def test_streaming_equals_batch_and_reset_restarts(
+    ict_setup: tuple[KeyShapes, list[str], np.ndarray],
+) -> None:
+    ks, _, deltas = ict_setup
+    solver = BlendshapeSolver(ks.K)
+    config = SolverConfig(max_iter=8)
+    batch = solver.solve(deltas[:50], config)
+    stream = solver.stream(config)
+    streamed = np.array([stream.step(d) for d in deltas[:50]])
+    np.testing.assert_array_equal(streamed, batch)
+    stream.reset()
+    again = np.array([stream.step(d.reshape(-1)) for d in deltas[:5]])
+    np.testing.assert_array_equal(again, batch[:5])
+
+
+def test_inactive_blendshapes_stay_zero(rng: np.random.Generator) -> None:
+    K = _well_posed_key_shapes(rng, n_b=6)
+    K[:, 2] = 0.0
+    solver = BlendshapeSolver(K)
+    assert not solver.active[2] and solver.active.sum() == 5
+    truth = np.full((4, 6), 0.5)
+    d = truth @ K.T
+    for method in ("qp", "paper"):
+        weights = solver.solve(d, SolverConfig(solver=method, beta=0.0, max_iter=300), tol=1e-9)
+        assert np.all(weights[:, 2] == 0.0)
+        np.testing.assert_allclose(np.delete(weights, 2, axis=1), 0.5, atol=1e-4)
+    masked = BlendshapeSolver(K, active=np.array([True, False, False, True, True, True]))
+    assert np.all(masked.solve(d, SolverConfig(solver="qp"))[:, 1] == 0.0)
+
+
+def test_box_qp_handles_bounds_exactly(rng: np.random.Generator) -> None:
+    """Targets outside the box land on it: one key shape, d = 3 K gives b = 1, d = -K gives 0."""
+    K = rng.normal(size=(136, 1))
+    c = np.array([[3.0], [-1.0], [0.5]]) * float(K[:, 0] @ K[:, 0])
+    got = solve_box_qp(K.T @ K, c, beta=0.0)
+    np.testing.assert_allclose(got[:, 0], [1.0, 0.0, 0.5], atol=1e-12)
+
+
+def test_bad_input_raises_parameter_error(rng: np.random.Generator) -> None:
+    K = _well_posed_key_shapes(rng)
+    solver = BlendshapeSolver(K)
+    bad = np.zeros((3, 136))
+    bad[1, 5] = np.nan
+    with pytest.raises(ParameterError, match="frame 1"):
+        solver.solve(bad, SolverConfig())
+    with pytest.raises(ParameterError):
+        solver.solve(np.zeros((3, 135)), SolverConfig())
+    with pytest.raises(ParameterError):
+        solver.stream(SolverConfig()).step(np.full(136, np.inf))
+    with pytest.raises(ParameterError):
+        BlendshapeSolver(np.zeros((135, 4)))
+    with pytest.raises(ParameterError):
+        BlendshapeSolver(K, active=np.ones(3, dtype=bool))
