@@ -1,0 +1,341 @@
+"""The head renderer: draws one head, or several side by side, into any framebuffer.
+
+Everything is uploaded once (mesh, occlusion, and for the GPU path all deltas); per frame only
+the weight vector of each head changes. The same object serves the off-screen renderer and
+the GUI, which hands it ``ctx.detect_framebuffer(widget.defaultFramebufferObject())``.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Sequence
+from dataclasses import dataclass
+from importlib import resources
+
+import moderngl
+import numpy as np
+
+from lipsync_studio.config import RenderConfig
+from lipsync_studio.data.head import Head
+from lipsync_studio.errors import ParameterError, RenderError
+from lipsync_studio.render.camera import OrbitCamera
+from lipsync_studio.render.labels import LabelTextures
+from lipsync_studio.render.mesh_buffers import BlendshapeMesh
+
+log = logging.getLogger(__name__)
+
+BLEND_MODES: tuple[str, ...] = ("cpu", "gpu")
+"""Where blendshapes are blended: numpy (the default, see render/bench.py) or the vertex shader."""
+
+MAX_GPU_ACTIVE = 256
+"""Size of the active-shape uniform arrays in ``head_gpu_blend.vert``."""
+
+MAX_HEADS = 4
+
+
+@dataclass(frozen=True)
+class Shading:
+    """Blinn-Phong parameters of one material kind."""
+
+    specular: float
+    shininess: float
+    wrap: float
+    exposure: float = 1.0
+    """Light reaching the surface: below 1 inside the mouth, where the lips shade it."""
+
+
+SHADING: dict[str, Shading] = {
+    "skin": Shading(0.10, 20.0, 0.35),
+    "lips": Shading(0.22, 36.0, 0.30),
+    "teeth": Shading(0.30, 60.0, 0.15, 0.85),
+    "gums": Shading(0.25, 40.0, 0.25, 0.5),
+    "tongue": Shading(0.28, 40.0, 0.25, 0.5),
+    "mouth": Shading(0.05, 10.0, 0.30, 0.4),
+    "sclera": Shading(0.35, 80.0, 0.20),
+    "iris": Shading(0.45, 90.0, 0.10),
+    "pupil": Shading(0.55, 110.0, 0.0),
+    "lashes": Shading(0.02, 8.0, 0.50),
+    "brows": Shading(0.02, 8.0, 0.50),
+}
+"""Shading by material kind; a kind not listed is shaded as skin."""
+
+
+def shader_source(name: str) -> str:
+    """Text of ``render/shaders/<name>``."""
+    return resources.files("lipsync_studio.render").joinpath("shaders", name).read_text("utf-8")
+
+
+def vertex_shader_source(name: str) -> str:
+    """A head vertex shader with the shared lighting code (GLSL has no #include) in front."""
+    return "#version 330 core\n" + shader_source("lighting.glsl") + shader_source(name)
+
+
+def face_box(head: Head) -> tuple[np.ndarray, np.ndarray]:
+    """The box to frame: the 68 landmarks (brows to chin) with a margin, clipped to the mesh.
+
+    Returns
+    -------
+    (lower, upper) : each np.ndarray [shape=(3,)]
+    """
+    landmarks = head.neutral[head.landmark_vertices].astype(np.float64)
+    lo, hi = landmarks.min(axis=0), landmarks.max(axis=0)
+    centre, half = (lo + hi) / 2.0, (hi - lo) / 2.0
+    # Room for the forehead above the brows and a little air around the jaw.
+    half = half * np.array([1.12, 1.0, 1.0])
+    lower = centre - half
+    upper = centre + half
+    upper[1] += 0.22 * (hi[1] - lo[1])
+    lower[1] -= 0.08 * (hi[1] - lo[1])
+    mesh_lo, mesh_hi = head.neutral.min(axis=0), head.neutral.max(axis=0)
+    return np.maximum(lower, mesh_lo), np.minimum(upper, mesh_hi)
+
+
+class HeadRenderer:
+    """Draws ``heads`` copies of one Head side by side, each with its own weights and label.
+
+    Parameters
+    ----------
+    ctx : moderngl.Context, current context (standalone EGL or the widget's)
+    head : Head
+    config : RenderConfig, background colours and field of view (size and samples: the target's)
+    heads : int, how many copies side by side (1..4)
+    blend : str, ``"cpu"`` or ``"gpu"`` (see ``BLEND_MODES``)
+
+    Attributes
+    ----------
+    camera : OrbitCamera, shared by every copy; framed on the face
+    """
+
+    def __init__(self, ctx: moderngl.Context, head: Head, *, config: RenderConfig | None = None,
+                 heads: int = 1, blend: str = "cpu") -> None:
+        if not 1 <= heads <= MAX_HEADS:
+            raise ParameterError(f"heads must be 1..{MAX_HEADS}, got {heads}")
+        if blend not in BLEND_MODES:
+            raise ParameterError(f"blend must be one of {', '.join(BLEND_MODES)}, got {blend!r}")
+        if blend == "gpu" and head.n_blendshapes > MAX_GPU_ACTIVE:
+            raise ParameterError(f"{head.name}: {head.n_blendshapes} blendshapes exceed the GPU "
+                                 f"path's {MAX_GPU_ACTIVE}; use blend='cpu'")
+        self.ctx = ctx
+        self.head = head
+        self.config = config or RenderConfig()
+        self.n_heads = heads
+        self.blend_mode = blend
+        self.mesh = BlendshapeMesh(head)
+        lower, upper = face_box(head)
+        self.camera = OrbitCamera.framing(lower, upper, fov_degrees=self.config.fov_degrees)
+        self._last_weights: list[np.ndarray | None] = [None] * heads
+        try:
+            self._build()
+        except moderngl.Error as exc:
+            raise RenderError(f"could not set up drawing for head {head.name!r}: {exc}") from exc
+        self.labels = LabelTextures(ctx)
+
+    def _build(self) -> None:
+        ctx, mesh, head = self.ctx, self.mesh, self.head
+        self._background = ctx.program(vertex_shader=shader_source("background.vert"),
+                                       fragment_shader=shader_source("background.frag"))
+        self._background_vao = ctx.vertex_array(self._background, [])
+        self._label = ctx.program(vertex_shader=shader_source("label.vert"),
+                                  fragment_shader=shader_source("label.frag"))
+        self._label_vao = ctx.vertex_array(self._label, [])
+        fragment = shader_source("head.frag")
+        self._index = ctx.buffer(mesh.indices.tobytes())
+        self._occlusion = ctx.buffer(mesh.occlusion.tobytes())
+        self._buffers: list[moderngl.Buffer] = []
+        self._vaos: list[moderngl.VertexArray] = []
+        if self.blend_mode == "cpu":
+            self._program = ctx.program(vertex_shader=vertex_shader_source("head.vert"),
+                                        fragment_shader=fragment)
+            n_bytes = head.n_vertices * 12
+            for _ in range(self.n_heads):
+                positions = ctx.buffer(reserve=n_bytes, dynamic=True)
+                normals = ctx.buffer(reserve=n_bytes, dynamic=True)
+                self._buffers += [positions, normals]
+                self._vaos.append(ctx.vertex_array(self._program, [
+                    (positions, "3f", "in_position"), (normals, "3f", "in_normal"),
+                    (self._occlusion, "1f", "in_occlusion")], index_buffer=self._index,
+                    index_element_size=4))
+        else:
+            self._program = ctx.program(vertex_shader=vertex_shader_source("head_gpu_blend.vert"),
+                                        fragment_shader=fragment)
+            self._build_gpu_deltas()
+            positions = ctx.buffer(mesh.blend(np.zeros(head.n_blendshapes)).tobytes())
+            normals = ctx.buffer(mesh.normals(head.neutral).tobytes())
+            self._buffers += [positions, normals]
+            vao = ctx.vertex_array(self._program, [
+                (positions, "3f", "in_position"), (normals, "3f", "in_normal"),
+                (self._occlusion, "1f", "in_occlusion")], index_buffer=self._index,
+                index_element_size=4)
+            self._vaos = [vao] * self.n_heads
+
+    def _build_gpu_deltas(self) -> None:
+        """Upload position deltas and the normal deltas they cause, as RGB32F textures."""
+        head, mesh = self.head, self.mesh
+        n, j = head.n_vertices, head.n_blendshapes
+        base_normals = mesh.normals(head.neutral)
+        # Normals are not linear in the weights; blending per-shape normal offsets and
+        # renormalising in the fragment shader is the usual approximation.
+        normal_deltas = np.stack([mesh.normals(head.neutral + head.deltas[k]) - base_normals
+                                  for k in range(j)]) if j else np.zeros((0, n, 3), np.float32)
+        width = min(int(self.ctx.info.get("GL_MAX_TEXTURE_SIZE", 8192)), 8192)
+        texels = max(j * n, 1)
+        rows = -(-texels // width)
+        if rows > width:
+            raise RenderError(f"{head.name}: {j} blendshapes of {n} vertices do not fit in one "
+                              "texture; use blend='cpu'")
+        self._delta_textures = []
+        for data in (head.deltas, normal_deltas):
+            padded = np.zeros((rows * width, 3), dtype=np.float32)
+            padded[: j * n] = np.asarray(data, dtype=np.float32).reshape(-1, 3)
+            texture = self.ctx.texture((width, rows), 3, padded.tobytes(), dtype="f4")
+            texture.filter = (moderngl.NEAREST, moderngl.NEAREST)
+            self._delta_textures.append(texture)
+        self._program["u_position_deltas"] = 0
+        self._program["u_normal_deltas"] = 1
+        self._program["u_n_vertices"] = n
+
+    def set_weights(self, slot: int, weights: np.ndarray) -> None:
+        """Weights (J,) of head ``slot``; recomputes and uploads the mesh only if they changed."""
+        w = np.asarray(weights, dtype=np.float32).reshape(-1)
+        if w.shape[0] != self.head.n_blendshapes:
+            raise ParameterError(f"head {self.head.name!r} has {self.head.n_blendshapes} "
+                                 f"blendshapes, got {w.shape[0]} weights for head {slot}")
+        last = self._last_weights[slot]
+        if last is not None and np.array_equal(last, w):
+            return
+        self._last_weights[slot] = w.copy()
+        if self.blend_mode == "cpu":
+            positions, normals = self.mesh.deform(w)
+            self._buffers[2 * slot].write(positions.tobytes())
+            self._buffers[2 * slot + 1].write(normals.tobytes())
+
+    def _upload_gpu_weights(self, slot: int) -> None:
+        w = self._last_weights[slot]
+        shapes = np.zeros(MAX_GPU_ACTIVE, dtype=np.int32)
+        values = np.zeros(MAX_GPU_ACTIVE, dtype=np.float32)
+        active = np.flatnonzero(np.abs(w) > 1e-6) if w is not None else np.zeros(0, np.int64)
+        shapes[: active.size] = active
+        if w is not None:
+            values[: active.size] = w[active]
+        self._program["u_active"] = int(active.size)
+        _write(self._program, "u_shape", shapes)
+        _write(self._program, "u_weight", values)
+
+    def draw(self, framebuffer: moderngl.Framebuffer, weights: Sequence[np.ndarray] | None = None,
+             *, labels: Sequence[str] | None = None,
+             viewport: tuple[int, int, int, int] | None = None) -> None:
+        """Draw the background and every head into ``framebuffer``.
+
+        Parameters
+        ----------
+        framebuffer : moderngl.Framebuffer, e.g. an off-screen target or the widget's default one
+        weights : list of np.ndarray [shape=(J,)], one per head; None keeps the last ones
+        labels : list of str, one per head (empty strings draw nothing); None for no labels
+        viewport : (x, y, width, height) in pixels, bottom-left origin; all of it if None
+        """
+        ctx = self.ctx
+        if weights is not None:
+            if len(weights) != self.n_heads:
+                raise ParameterError(f"renderer draws {self.n_heads} heads, got {len(weights)} "
+                                     "weight vectors")
+            for slot, w in enumerate(weights):
+                self.set_weights(slot, w)
+        if labels is not None and len(labels) != self.n_heads:
+            raise ParameterError(f"renderer draws {self.n_heads} heads, got {len(labels)} labels")
+        x, y, width, height = viewport if viewport is not None else (0, 0, *framebuffer.size)
+        framebuffer.use()
+        ctx.viewport = (x, y, width, height)
+        ctx.scissor = (x, y, width, height)
+        framebuffer.clear(0.0, 0.0, 0.0, 1.0, depth=1.0, viewport=(x, y, width, height))
+        ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE | moderngl.BLEND)
+        cfg = self.config
+        self._background["u_top"] = cfg.background_top
+        self._background["u_bottom"] = cfg.background_bottom
+        self._background_vao.render(moderngl.TRIANGLES, vertices=3)
+        ctx.enable(moderngl.DEPTH_TEST)
+        ctx.depth_func = "<"
+        ctx.front_face = "ccw"
+        ctx.cull_face = "back"
+        for slot in range(self.n_heads):
+            sub = _split(x, y, width, height, self.n_heads, slot)
+            ctx.viewport = sub
+            self._draw_head(slot, sub[2] / max(sub[3], 1))
+        ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)
+        if labels is not None:
+            for slot, text in enumerate(labels):
+                if text:
+                    self._draw_label(text, _split(x, y, width, height, self.n_heads, slot))
+        ctx.scissor = None
+
+    def _draw_head(self, slot: int, aspect: float) -> None:
+        view, projection = self.camera.matrices(aspect)
+        program = self._program
+        _write(program, "u_view", view.T)
+        _write(program, "u_projection", projection.T)
+        if self.blend_mode == "gpu":
+            self._upload_gpu_weights(slot)
+            self._delta_textures[0].use(0)
+            self._delta_textures[1].use(1)
+        vao = self._vaos[slot]
+        for r in self.mesh.ranges:
+            material = self.head.materials[r.material]
+            shading = SHADING.get(material.kind, SHADING["skin"])
+            program["u_albedo"] = tuple(float(c) for c in material.color)
+            program["u_specular"] = shading.specular
+            program["u_shininess"] = shading.shininess
+            program["u_wrap"] = shading.wrap
+            program["u_exposure"] = shading.exposure
+            if r.two_sided:
+                self.ctx.disable(moderngl.CULL_FACE)
+            else:
+                self.ctx.enable(moderngl.CULL_FACE)
+            vao.render(moderngl.TRIANGLES, vertices=r.count, first=r.first)
+
+    def _draw_label(self, text: str, viewport: tuple[int, int, int, int]) -> None:
+        x, y, width, height = viewport
+        box = int(np.clip(height * 0.06, 18, 64))
+        texture = self.labels.get(text, box)
+        tw, th = texture.size
+        tw = min(tw, width)
+        # Top centre of this head's viewport, a little below the edge.
+        margin = int(box * 0.5)
+        px0 = x + (width - tw) // 2
+        py1 = y + height - margin
+        self.ctx.viewport = (px0, py1 - th, tw, th)
+        self.ctx.enable(moderngl.BLEND)
+        self.ctx.blend_func = moderngl.ONE, moderngl.ONE_MINUS_SRC_ALPHA
+        texture.use(0)
+        self._label["u_text"] = 0
+        self._label["u_rect"] = (-1.0, -1.0, 1.0, 1.0)
+        self._label_vao.render(moderngl.TRIANGLE_STRIP, vertices=4)
+        self.ctx.disable(moderngl.BLEND)
+        self.ctx.viewport = viewport
+
+    def release(self) -> None:
+        """Free every GL object this renderer made (call with its context current)."""
+        self.labels.release()
+        for vao in set(self._vaos):
+            vao.release()
+        for buffer in self._buffers:
+            buffer.release()
+        for texture in getattr(self, "_delta_textures", []):
+            texture.release()
+        self._index.release()
+        self._occlusion.release()
+        for obj in (self._background_vao, self._label_vao, self._background, self._label,
+                    self._program):
+            obj.release()
+
+
+def _write(program: moderngl.Program, name: str, value: np.ndarray) -> None:
+    """Upload a matrix or array uniform from numpy (row-major matrices arrive transposed)."""
+    uniform = program[name]
+    assert isinstance(uniform, moderngl.Uniform), name
+    uniform.write(np.ascontiguousarray(value).tobytes())
+
+
+def _split(x: int, y: int, width: int, height: int, n: int, slot: int) -> tuple[int, int, int, int]:
+    """Viewport of head ``slot`` of ``n`` side by side; the last one takes any rounding slack."""
+    left = x + (width * slot) // n
+    right = x + (width * (slot + 1)) // n
+    return (left, y, right - left, height)

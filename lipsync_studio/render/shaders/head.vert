@@ -1,0 +1,17 @@
+// Positions and normals arrive already blended (CPU path): camera transform and lighting.
+uniform mat4 u_view;
+uniform mat4 u_projection;
+
+in vec3 in_position;
+in vec3 in_normal;
+in float in_occlusion;
+
+out vec3 v_color;
+
+void main() {
+    vec4 p = u_view * vec4(in_position, 1.0);
+    // The view matrix is rigid, so its rotation part transforms normals too.
+    vec3 n = normalize(mat3(u_view) * in_normal);
+    v_color = shade(p.xyz, facing_camera(p.xyz, n), in_occlusion);
+    gl_Position = u_projection * p;
+}
