@@ -1,0 +1,101 @@
+"""Atomic file writes: a temporary file in the destination folder, then ``os.replace``.
+
+A reader never sees a half-written export, and a failed export (read-only folder, full disk,
+a bug in an encoder) leaves whatever was at the destination before, plus no temporary file.
+"""
+
+from __future__ import annotations
+
+import errno
+import logging
+import os
+import tempfile
+from collections.abc import Callable
+from pathlib import Path
+from typing import BinaryIO
+
+from lipsync_studio.errors import ExportError
+
+logger = logging.getLogger(__name__)
+
+_DEFAULT_MODE = 0o644
+
+
+def _write_all(fh: BinaryIO, data: bytes | bytearray | memoryview) -> None:
+    """Write every byte of ``data`` to ``fh`` (one place, so tests can make it fail)."""
+    fh.write(data)
+
+
+def _reason(err: OSError) -> str:
+    if err.errno == errno.ENOSPC:
+        return "the disk is full; free some space or write elsewhere"
+    if err.errno == errno.EDQUOT:
+        return "the disk quota is exceeded; free some space or write elsewhere"
+    if err.errno in (errno.EACCES, errno.EPERM, errno.EROFS):
+        return "the folder is not writable (read-only or no permission); choose another output path"
+    return f"{err.strerror or err}"
+
+
+def atomic_write(path: str | Path, produce: Callable[[BinaryIO], None]) -> Path:
+    """Write a file atomically.
+
+    Parameters
+    ----------
+    path : destination; its folder must exist
+    produce : called with a binary file object open on the temporary file; writes the content
+
+    Returns
+    -------
+    Path, the destination
+
+    Raises
+    ------
+    ExportError
+        saying which file and why, when the folder is missing or unwritable, the disk is full,
+        or ``produce`` failed; the destination is then untouched and no temporary file remains.
+    """
+    dest = Path(path).expanduser()
+    folder = dest.parent if str(dest.parent) else Path(".")
+    if not folder.is_dir():
+        raise ExportError(
+            f"cannot write {dest}: the folder {folder} does not exist; create it first"
+        )
+    if dest.is_dir():
+        raise ExportError(f"cannot write {dest}: it is a folder; give a file name")
+    try:
+        fd, tmp_name = tempfile.mkstemp(dir=folder, prefix=f".{dest.name}.", suffix=".part")
+    except OSError as e:
+        raise ExportError(f"cannot write {dest}: {_reason(e)}") from e
+    tmp = Path(tmp_name)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            produce(fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        mode = dest.stat().st_mode & 0o777 if dest.exists() else _DEFAULT_MODE
+        os.chmod(tmp, mode)
+        os.replace(tmp, dest)
+    except BaseException as e:
+        try:
+            tmp.unlink()
+        except FileNotFoundError:
+            pass
+        if isinstance(e, ExportError):
+            raise
+        if isinstance(e, OSError):
+            raise ExportError(f"cannot write {dest}: {_reason(e)}") from e
+        if isinstance(e, Exception):
+            raise ExportError(f"cannot write {dest}: {type(e).__name__}: {e}") from e
+        raise
+    logger.info("wrote %s (%d bytes)", dest, dest.stat().st_size)
+    return dest
+
+
+def atomic_write_bytes(path: str | Path, data: bytes | bytearray | memoryview) -> Path:
+    """Write ``data`` to ``path`` atomically (see :func:`atomic_write`)."""
+    return atomic_write(path, lambda fh: _write_all(fh, data))
+
+
+def atomic_write_text(path: str | Path, text: str) -> Path:
+    """Write UTF-8 ``text`` to ``path`` atomically, with ``\\n`` line ends."""
+    return atomic_write_bytes(path, text.encode("utf-8"))
