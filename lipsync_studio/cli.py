@@ -60,6 +60,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"lipsync {args.command}: interrupted", file=sys.stderr)
         return 130
+    except Exception as exc:
+        if args.verbose:
+            raise
+        logging.getLogger(__name__).debug("internal error", exc_info=True)
+        print(
+            f"lipsync {args.command}: internal error: {type(exc).__name__}: {exc} "
+            "(run with -v for the traceback and report it)",
+            file=sys.stderr,
+        )
+        return 1
 
 
 if __name__ == "__main__":

@@ -95,7 +95,7 @@ def run(args: argparse.Namespace) -> int:
         train_config=cfg,
         feature_names=corpus.feature_names,
         n_jobs=args.jobs,
-        progress=update,
+        progress=lambda stage, done, total: update(done, total, stage),
         corpus_name=Path(args.corpus).resolve().name,
     )
     close()

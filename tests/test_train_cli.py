@@ -1,0 +1,107 @@
+"""Training and evaluating through the CLI, on a landmarks corpus and on a features corpus."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import soundfile as sf
+
+from lipsync_studio.core.shape_model import inner_lip_gap
+
+
+def _cli(*args: str) -> subprocess.CompletedProcess[str]:
+    env = dict(os.environ, PYTHONWARNINGS="ignore")
+    return subprocess.run([sys.executable, "-m", "lipsync_studio.cli", *args], capture_output=True, text=True, env=env)
+
+
+def _link_corpus(grid_utts: Path, names: list[str], root: Path) -> Path:
+    root.mkdir()
+    for n in names:
+        for ext in (".wav", ".npz", ".align"):
+            (root / f"{n}{ext}").symlink_to(grid_utts / f"{n}{ext}")
+    return root
+
+
+def _features_corpus(grid_utts: Path, names: list[str], root: Path) -> Path:
+    """Rig-weight-like features at 30 fps made from the tracked landmarks: lip opening, mouth width
+    and jaw drop, each scaled to [0, 1], with names; the audio is the utterance's own."""
+    root.mkdir()
+    for n in names:
+        lm = np.load(grid_utts / f"{n}.npz")["landmarks"].astype(np.float64)
+        ok = np.all(np.isfinite(lm), axis=(1, 2))
+        lm = lm[ok] if ok.all() else lm[np.argmax(ok):]
+        t25 = np.arange(len(lm)) / 25.0
+        iod = np.linalg.norm(lm[:, 45] - lm[:, 36], axis=1)
+        feats = np.stack(
+            [
+                inner_lip_gap(lm) * 4.0,
+                np.linalg.norm(lm[:, 54] - lm[:, 48], axis=1) / iod - 0.6,
+                (lm[:, 8, 1] - lm[:, 33, 1]) / iod - 0.9,
+            ],
+            axis=1,
+        )
+        t30 = np.arange(int(t25[-1] * 30) + 1) / 30.0
+        f30 = np.stack([np.interp(t30, t25, feats[:, j]) for j in range(3)], axis=1)
+        y, sr = sf.read(grid_utts / f"{n}.wav")
+        sf.write(root / f"{n}.wav", y[int(np.argmax(ok)) * sr // 25 :], sr)
+        np.savez(root / f"{n}.npz", features=np.clip(f30, 0, 1), fps=30.0, names=np.array(["open", "wide", "jaw"]))
+    return root
+
+
+def test_landmarks_corpus_end_to_end(grid_utts: Path, grid_names: list[str], tmp_path: Path) -> None:
+    train = _link_corpus(grid_utts, grid_names[:60], tmp_path / "train")
+    test = _link_corpus(grid_utts, grid_names[-20:], tmp_path / "test")
+    model = tmp_path / "m.npz"
+    proc = _cli("train", str(train), "-o", str(model), "--mixtures", "2", "--aux-mixtures", "4",
+                "--history", "5", "--histories", "5", "--max-iter", "20", "--jobs", "1")
+    assert proc.returncode == 0, proc.stderr
+    assert "60 utterances" in proc.stderr
+    proc = _cli("evaluate", str(test), "--model", str(model), "--json")
+    assert proc.returncode == 0, proc.stderr
+    result = json.loads(proc.stdout)
+    assert result["utterances"] == 20 and result["frames"] > 4000
+    assert set(result["methods"]) == {"conventional", "proposed", "trajectory"}
+    for r in result["methods"].values():
+        assert set(r) == {"rmse", "mouth_rmse_iod_pct", "smoothness_ratio", "corr"}
+        assert 0 < r["mouth_rmse_iod_pct"] < 5 and r["corr"] > 0.1
+    methods = result["methods"]
+    assert methods["proposed"]["smoothness_ratio"] < methods["conventional"]["smoothness_ratio"]
+
+
+def test_features_corpus_end_to_end(grid_utts: Path, grid_names: list[str], tmp_path: Path) -> None:
+    train = _features_corpus(grid_utts, grid_names[:60], tmp_path / "train")
+    test = _features_corpus(grid_utts, grid_names[-15:], tmp_path / "test")
+    model = tmp_path / "f.npz"
+    proc = _cli("train", str(train), "-o", str(model), "--mixtures", "2", "--aux-mixtures", "4",
+                "--history", "5", "--histories", "5", "--max-iter", "20", "--jobs", "1")
+    assert proc.returncode == 0, proc.stderr
+    assert "features model" in proc.stdout
+    proc = _cli("evaluate", str(test), "--model", str(model), "--json")
+    assert proc.returncode == 0, proc.stderr
+    result = json.loads(proc.stdout)
+    for r in result["methods"].values():
+        assert r["mouth_rmse_iod_pct"] is None and r["corr"] > 0.2
+    out = tmp_path / "w.json"
+    proc = _cli("convert", str(test / f"{grid_names[-1]}.wav"), "-o", str(out), "--model", str(model), "--fps", "30")
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads(out.read_text())
+    assert doc["names"] == ["open", "wide", "jaw"] and doc["fps"] == 30
+    w = np.array(doc["weights"])
+    assert w.shape[1] == 3 and 0 <= w.min() and w.max() <= 1
+    # A landmarks corpus evaluated with the features model is refused with one line.
+    proc = _cli("evaluate", str(grid_utts), "--model", str(model), "--limit", "3")
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert "landmarks corpus" in proc.stderr.strip().splitlines()[-1]
+
+
+@pytest.mark.parametrize("args", [["train"], ["evaluate", "/nonexistent"], ["convert", "/nonexistent.wav", "-o", "x.json"]])
+def test_bad_arguments_exit_2_with_one_line(args: list[str]) -> None:
+    proc = _cli(*args)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().count("\n") == 0 and "Traceback" not in proc.stderr
