@@ -36,8 +36,8 @@ def varying_weights(head: Head, frames: int, *, active: int = 12, seed: int = 0)
 
 
 def render_bench(head: Head, *, size: tuple[int, int] = (800, 600), frames: int = 120,
-                 heads: int = 1, blend: str = "cpu", samples: int = 4, read_back: bool = True,
-                 warmup: int = 5) -> dict[str, float | int | str]:
+                 heads: int = 1, blend: str = "cpu", samples: int = 0, edge_filter: bool = True,
+                 read_back: bool = True, warmup: int = 5) -> dict[str, float | int | str]:
     """Frames per second of off-screen rendering of ``head``.
 
     Parameters
@@ -47,8 +47,10 @@ def render_bench(head: Head, *, size: tuple[int, int] = (800, 600), frames: int 
     frames : timed frames, each with new weights
     heads : copies side by side (3 for a compare video)
     blend : ``"cpu"`` or ``"gpu"``
-    samples : MSAA samples
-    read_back : read every frame into numpy (as a video writer does); else ``glFinish`` only
+    samples : MSAA samples; 0 (the default) draws one sample per pixel...
+    edge_filter : ...and smooths edges with the FXAA-style pass (render/edge_filter.py)
+    read_back : read every frame into numpy (as the video writer does, edge filter included);
+        else ``glFinish`` only
 
     Returns
     -------
@@ -59,7 +61,7 @@ def render_bench(head: Head, *, size: tuple[int, int] = (800, 600), frames: int 
     """
     config = RenderConfig(width=size[0], height=size[1], samples=samples)
     weights = varying_weights(head, frames + warmup)
-    with OffscreenRenderer(head, config, heads=heads, blend=blend) as r:
+    with OffscreenRenderer(head, config, heads=heads, blend=blend, edge_filter=edge_filter) as r:
         def frame(i: int) -> None:
             r.draw([weights[(i + k * 7) % weights.shape[0]] for k in range(heads)])
             if read_back:
@@ -82,6 +84,7 @@ def render_bench(head: Head, *, size: tuple[int, int] = (800, 600), frames: int 
         r.ctx.finish()
         update_elapsed = time.perf_counter() - update_start
         gl_renderer = str(r.ctx.info.get("GL_RENDERER", "?"))
+        filtered = r.target.edge_filter is not None
     return {
         "render_fps": frames / elapsed,
         "ms_per_frame": 1000.0 * elapsed / frames,
@@ -92,6 +95,7 @@ def render_bench(head: Head, *, size: tuple[int, int] = (800, 600), frames: int 
         "height": size[1],
         "heads": heads,
         "samples": samples,
+        "edge_filter": int(filtered),
         "blend": blend,
         "read_back": int(read_back),
         "n_vertices": head.n_vertices,

@@ -55,25 +55,40 @@ def create_offscreen_context(*, backend: str | None = None) -> moderngl.Context:
 
 
 class OffscreenTarget:
-    """A multisampled colour+depth framebuffer and a single-sample one to resolve it into.
+    """A colour+depth framebuffer to draw into, and what turns it into a picture.
+
+    Multisampled (``samples`` >= 2): drawn with MSAA and resolved into a single-sample texture.
+    Single-sample: drawn once per pixel and, with ``edge_filter``, smoothed by an FXAA-style pass
+    (render/edge_filter.py) when read; on llvmpipe this is several times cheaper than 4x MSAA.
 
     Parameters
     ----------
     ctx : moderngl.Context
     size : (int, int), width and height in pixels
     samples : int, MSAA samples (0 or 1 for none); clamped to what the driver offers
+    edge_filter : bool, smooth edges after drawing when not multisampled
     """
 
-    def __init__(self, ctx: moderngl.Context, size: tuple[int, int], *, samples: int = 4) -> None:
+    def __init__(self, ctx: moderngl.Context, size: tuple[int, int], *, samples: int = 4,
+                 edge_filter: bool = True) -> None:
+        from lipsync_studio.render.edge_filter import EdgeFilter
+
         self.ctx = ctx
         self.size = (int(size[0]), int(size[1]))
         self.samples = min(int(samples), int(ctx.max_samples)) if samples > 1 else 0
+        self.edge_filter = EdgeFilter(ctx) if edge_filter and self.samples == 0 else None
         try:
+            # What read() reads: the MSAA resolve, the edge filter's output, or the drawing itself.
             self._resolved = ctx.framebuffer(color_attachments=[ctx.texture(self.size, 4)])
             if self.samples > 1:
                 self.framebuffer = ctx.framebuffer(
                     color_attachments=[ctx.renderbuffer(self.size, 4, samples=self.samples)],
                     depth_attachment=ctx.depth_renderbuffer(self.size, samples=self.samples),
+                )
+            elif self.edge_filter is not None:
+                self.framebuffer = ctx.framebuffer(
+                    color_attachments=[ctx.texture(self.size, 4)],
+                    depth_attachment=ctx.depth_renderbuffer(self.size),
                 )
             else:
                 self._resolved.release()
@@ -86,15 +101,23 @@ class OffscreenTarget:
             raise RenderError(f"could not create a {self.size[0]}x{self.size[1]} framebuffer with "
                               f"{self.samples} samples ({exc}); try a smaller --size") from exc
 
-    def read(self) -> np.ndarray:
-        """Resolve the samples and read the picture back, top row first.
+    def read(self, region: tuple[int, int, int, int] | None = None) -> np.ndarray:
+        """Resolve the samples (or smooth the edges) and read the picture back, top row first.
+
+        Parameters
+        ----------
+        region : (x, y, width, height), bottom-left origin: where edges can be (the heads); the
+            edge filter leaves the rest as drawn. Everywhere if None.
 
         Returns
         -------
         np.ndarray [shape=(H, W, 3), uint8]
         """
-        if self.framebuffer is not self._resolved:
+        if self.edge_filter is not None:
+            self.edge_filter.apply(self.framebuffer, self._resolved, region=region)
+        elif self.framebuffer is not self._resolved:
             self.ctx.copy_framebuffer(self._resolved, self.framebuffer)
+        # RGB with byte alignment: Mesa packs it while copying, cheaper than dropping alpha in numpy.
         raw = self._resolved.read(components=3, alignment=1)
         width, height = self.size
         image = np.frombuffer(raw, dtype=np.uint8).reshape(height, width, 3)
@@ -102,5 +125,15 @@ class OffscreenTarget:
 
     def release(self) -> None:
         if self.framebuffer is not self._resolved:
+            for attachment in (*self.framebuffer.color_attachments,
+                               self.framebuffer.depth_attachment):
+                if attachment is not None:
+                    attachment.release()
             self.framebuffer.release()
+        for attachment in self._resolved.color_attachments:
+            attachment.release()
+        if self._resolved.depth_attachment is not None:
+            self._resolved.depth_attachment.release()
         self._resolved.release()
+        if self.edge_filter is not None:
+            self.edge_filter.release()

@@ -27,6 +27,7 @@ class OffscreenRenderer:
     heads : int, copies side by side (e.g. 3 for conventional | proposed | truth)
     blend : str, ``"cpu"`` or ``"gpu"``
     ctx : moderngl.Context or None, an existing context to share; a headless one is made if None
+    edge_filter : bool, smooth edges with an FXAA-style pass when ``config.samples`` is 0 or 1
 
     Examples
     --------
@@ -36,12 +37,13 @@ class OffscreenRenderer:
     """
 
     def __init__(self, head: Head, config: RenderConfig | None = None, *, heads: int = 1,
-                 blend: str = "cpu", ctx: moderngl.Context | None = None) -> None:
+                 blend: str = "cpu", ctx: moderngl.Context | None = None,
+                 edge_filter: bool = True) -> None:
         self.config = config or RenderConfig()
         self.ctx = ctx if ctx is not None else create_offscreen_context()
         self._owns_ctx = ctx is None
         self.target = OffscreenTarget(self.ctx, (self.config.width, self.config.height),
-                                      samples=self.config.samples)
+                                      samples=self.config.samples, edge_filter=edge_filter)
         self.renderer = HeadRenderer(self.ctx, head, config=self.config, heads=heads, blend=blend)
 
     @property
@@ -62,7 +64,8 @@ class OffscreenRenderer:
 
     def read(self) -> np.ndarray:
         """The last drawn picture, (H, W, 3) uint8, top row first."""
-        return self.target.read()
+        # Labels are drawn by Pillow, already smooth: only the heads need the edge filter.
+        return self.target.read(self.renderer.drawn_region)
 
     def render(self, weights_per_head: Sequence[np.ndarray] | None = None,
                labels: Sequence[str] | None = None) -> np.ndarray:

@@ -14,6 +14,7 @@ from importlib import resources
 
 import moderngl
 import numpy as np
+import scipy.spatial
 
 from lipsync_studio.config import RenderConfig
 from lipsync_studio.data.head import Head
@@ -104,6 +105,8 @@ class HeadRenderer:
     Attributes
     ----------
     camera : OrbitCamera, shared by every copy; framed on the face
+    drawn_region : (x, y, width, height), pixels of the last frame the heads may cover (bottom-left
+        origin); outside it lies only background, which the edge filter can skip
     """
 
     def __init__(self, ctx: moderngl.Context, head: Head, *, config: RenderConfig | None = None,
@@ -124,6 +127,22 @@ class HeadRenderer:
         lower, upper = face_box(head)
         self.camera = OrbitCamera.framing(lower, upper, fov_degrees=self.config.fov_degrees)
         self._last_weights: list[np.ndarray | None] = [None] * heads
+        # What a head can cover on screen: the projection of the neutral's convex hull (the
+        # vertices no shape moves lie inside it) and of the vertices some shape moves, as blended
+        # (CPU path). The GPU path has no blended positions on the CPU; it widens the hull by
+        # how far the active shapes can move a vertex (largest delta of each, times |b_j|).
+        # Only vertices of drawn triangles count (heads carry hidden shells and loose vertices).
+        drawn = np.zeros(head.n_vertices, dtype=bool)
+        drawn[self.mesh.indices.ravel()] = True
+        deltas = np.asarray(head.deltas, dtype=np.float32)
+        movable = np.abs(deltas).max(axis=(0, 2)) > 0.0 if head.n_blendshapes else ~drawn
+        self._movable = np.flatnonzero(movable & drawn)
+        self._reach = (np.linalg.norm(deltas[:, drawn], axis=2).max(axis=1)
+                       if head.n_blendshapes else np.zeros(0, np.float32))
+        self._outline = _hull_points(head.neutral[drawn])
+        self._moved: list[np.ndarray | None] = [None] * heads
+        self.drawn_region: tuple[int, int, int, int] = (0, 0, 0, 0)
+        self._background_cache: tuple[tuple[object, ...], moderngl.Framebuffer] | None = None
         try:
             self._build()
         except moderngl.Error as exc:
@@ -205,7 +224,9 @@ class HeadRenderer:
             return
         self._last_weights[slot] = w.copy()
         if self.blend_mode == "cpu":
-            positions, normals = self.mesh.deform(w)
+            # The vertex shader normalises, so the CPU skips it.
+            positions, normals = self.mesh.deform(w, unit=False)
+            self._moved[slot] = positions[self._movable]
             self._buffers[2 * slot].write(positions.tobytes())
             self._buffers[2 * slot + 1].write(normals.tobytes())
 
@@ -248,24 +269,93 @@ class HeadRenderer:
         ctx.scissor = (x, y, width, height)
         framebuffer.clear(0.0, 0.0, 0.0, 1.0, depth=1.0, viewport=(x, y, width, height))
         ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE | moderngl.BLEND)
-        cfg = self.config
-        self._background["u_top"] = cfg.background_top
-        self._background["u_bottom"] = cfg.background_bottom
-        self._background_vao.render(moderngl.TRIANGLES, vertices=3)
+        self._draw_background(framebuffer, (x, y, width, height))
         ctx.enable(moderngl.DEPTH_TEST)
         ctx.depth_func = "<"
         ctx.front_face = "ccw"
         ctx.cull_face = "back"
+        regions = []
         for slot in range(self.n_heads):
             sub = _split(x, y, width, height, self.n_heads, slot)
             ctx.viewport = sub
             self._draw_head(slot, sub[2] / max(sub[3], 1))
+            regions.append(self._head_region(slot, sub))
+        self.drawn_region = _union(regions)
         ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)
         if labels is not None:
             for slot, text in enumerate(labels):
                 if text:
                     self._draw_label(text, _split(x, y, width, height, self.n_heads, slot))
         ctx.scissor = None
+
+    def _draw_background(self, framebuffer: moderngl.Framebuffer,
+                         viewport: tuple[int, int, int, int]) -> None:
+        """The gradient: drawn once into a texture and copied, when the frame allows a copy.
+
+        On llvmpipe the full-screen gradient shader costs ~2 ms a frame at 800x600, a copy
+        ~0.2 ms. A copy needs a single-sample target filled from its origin; otherwise (an MSAA
+        target, a viewport inside the framebuffer) the gradient is drawn.
+        """
+        cfg, ctx = self.config, self.ctx
+        size = (int(framebuffer.size[0]), int(framebuffer.size[1]))
+        whole = viewport == (0, 0, *size)
+        if not (whole and framebuffer.samples == 0):
+            self._background["u_top"] = cfg.background_top
+            self._background["u_bottom"] = cfg.background_bottom
+            self._background_vao.render(moderngl.TRIANGLES, vertices=3)
+            return
+        key = (size, cfg.background_top, cfg.background_bottom)
+        if self._background_cache is None or self._background_cache[0] != key:
+            self._release_background_cache()
+            cached = ctx.framebuffer(color_attachments=[ctx.texture(size, 4)])
+            cached.use()
+            self._background["u_top"] = cfg.background_top
+            self._background["u_bottom"] = cfg.background_bottom
+            self._background_vao.render(moderngl.TRIANGLES, vertices=3)
+            self._background_cache = (key, cached)
+        ctx.copy_framebuffer(framebuffer, self._background_cache[1])
+        framebuffer.use()
+        ctx.viewport = viewport
+
+    def _release_background_cache(self) -> None:
+        if self._background_cache is not None:
+            cached = self._background_cache[1]
+            for attachment in cached.color_attachments:
+                attachment.release()
+            cached.release()
+            self._background_cache = None
+
+    def _head_region(self, slot: int, viewport: tuple[int, int, int, int]) -> tuple[int, int, int, int]:
+        """Pixels of ``viewport`` that head ``slot`` can cover (x, y, width, height)."""
+        x, y, width, height = viewport
+        w, moved = self._last_weights[slot], self._moved[slot]
+        grow = float(np.abs(w) @ self._reach) if moved is None and w is not None else 0.0
+        view, projection = self.camera.matrices(width / max(height, 1))
+        to_clip = (projection @ view).astype(np.float32)
+        lo, hi = np.full(2, np.inf), np.full(2, -np.inf)
+        nearest = np.inf
+        for points in (self._outline, moved):
+            if points is None or len(points) == 0:
+                continue
+            # Only x, y and w of clip space: three matrix-vector products, not a full transform.
+            clip_w = points @ to_clip[3, :3] + to_clip[3, 3]
+            nearest = min(nearest, float(clip_w.min()))
+            if nearest <= 1e-6:
+                return viewport  # the head reaches the eye: no useful bound
+            for axis in (0, 1):
+                ndc = (points @ to_clip[axis, :3] + to_clip[axis, 3]) / clip_w
+                lo[axis] = min(lo[axis], float(ndc.min()))
+                hi[axis] = max(hi[axis], float(ndc.max()))
+        nearest -= grow
+        if not np.isfinite(nearest) or nearest <= 1e-6:
+            return viewport
+        # The growth seen at the nearest depth, and two pixels for rounding and the filter's taps.
+        margin = grow * float(projection[1, 1]) * 0.5 * height / nearest + 2.0
+        x0 = max(int(np.floor(x + (lo[0] + 1.0) * 0.5 * width - margin)), x)
+        x1 = min(int(np.ceil(x + (hi[0] + 1.0) * 0.5 * width + margin)), x + width)
+        y0 = max(int(np.floor(y + (lo[1] + 1.0) * 0.5 * height - margin)), y)
+        y1 = min(int(np.ceil(y + (hi[1] + 1.0) * 0.5 * height + margin)), y + height)
+        return (x0, y0, max(x1 - x0, 0), max(y1 - y0, 0))
 
     def _draw_head(self, slot: int, aspect: float) -> None:
         view, projection = self.camera.matrices(aspect)
@@ -320,6 +410,7 @@ class HeadRenderer:
             buffer.release()
         for texture in getattr(self, "_delta_textures", []):
             texture.release()
+        self._release_background_cache()
         self._index.release()
         self._occlusion.release()
         for obj in (self._background_vao, self._label_vao, self._background, self._label,
@@ -332,6 +423,28 @@ def _write(program: moderngl.Program, name: str, value: np.ndarray) -> None:
     uniform = program[name]
     assert isinstance(uniform, moderngl.Uniform), name
     uniform.write(np.ascontiguousarray(value).tobytes())
+
+
+def _hull_points(vertices: np.ndarray) -> np.ndarray:
+    """The vertices (H, 3) float32 on the convex hull of ``vertices`` (N, 3): what can be outermost
+    on screen from any view. All of them for a flat or tiny mesh, which has no 3-D hull."""
+    v = np.asarray(vertices, dtype=np.float32)
+    try:
+        return np.ascontiguousarray(v[scipy.spatial.ConvexHull(v).vertices])
+    except scipy.spatial.QhullError:
+        return v
+
+
+def _union(regions: Sequence[tuple[int, int, int, int]]) -> tuple[int, int, int, int]:
+    """The smallest (x, y, width, height) holding every non-empty region."""
+    boxes = [r for r in regions if r[2] > 0 and r[3] > 0]
+    if not boxes:
+        return (0, 0, 0, 0)
+    x0 = min(r[0] for r in boxes)
+    y0 = min(r[1] for r in boxes)
+    x1 = max(r[0] + r[2] for r in boxes)
+    y1 = max(r[1] + r[3] for r in boxes)
+    return (x0, y0, x1 - x0, y1 - y0)
 
 
 def _split(x: int, y: int, width: int, height: int, n: int, slot: int) -> tuple[int, int, int, int]:

@@ -10,8 +10,10 @@ out vec3 v_color;
 
 void main() {
     vec4 p = u_view * vec4(in_position, 1.0);
-    // The view matrix is rigid, so its rotation part transforms normals too.
-    vec3 n = normalize(mat3(u_view) * in_normal);
-    v_color = shade(p.xyz, facing_camera(p.xyz, n), in_occlusion);
+    // The view matrix is rigid, so its rotation part transforms normals too. Normals arrive as
+    // area-weighted sums, not unit; one whose triangles cancel out faces the camera.
+    vec3 n = mat3(u_view) * in_normal;
+    n = dot(n, n) > 1e-30 ? normalize(n) : vec3(0.0, 0.0, 1.0);
+    v_color = display_color(shade(p.xyz, facing_camera(p.xyz, n), in_occlusion));
     gl_Position = u_projection * p;
 }

@@ -29,6 +29,6 @@ void main() {
     }
     vec4 p = u_view * vec4(position, 1.0);
     vec3 n = normalize(mat3(u_view) * normal);
-    v_color = shade(p.xyz, facing_camera(p.xyz, n), in_occlusion);
+    v_color = display_color(shade(p.xyz, facing_camera(p.xyz, n), in_occlusion));
     gl_Position = u_projection * p;
 }

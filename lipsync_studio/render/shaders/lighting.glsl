@@ -2,6 +2,9 @@
 // rim behind), a sky/ground ambient, and the mouth-interior occlusion. Evaluated per vertex:
 // on llvmpipe per-pixel lighting doubled the frame time, and the heads are dense enough
 // (5k-27k vertices) that the difference does not show. Prepended to the vertex shaders.
+// The display transform (display_color) runs per vertex too, so the fragment shader only
+// writes the interpolated colour: llvmpipe shades every partly covered 4x4 block of each
+// small triangle, and a per-pixel pow() cost a fifth of the frame.
 uniform vec3 u_albedo;          // linear RGB
 uniform float u_specular;
 uniform float u_shininess;
@@ -40,4 +43,12 @@ vec3 shade(vec3 p, vec3 n, float occlusion) {
     float edge = 1.0 - max(dot(n, v), 0.0);
     color += edge * edge * one_light(n, v, RIM_DIR, RIM_COLOR);
     return color * occlusion * u_exposure;
+}
+
+// Linear radiance to display sRGB: a gentle shoulder so highlights do not clip, then gamma.
+// Interpolating display values across a triangle of a few pixels is indistinguishable from
+// interpolating linear ones.
+vec3 display_color(vec3 linear) {
+    vec3 color = linear / (1.0 + 0.25 * linear);
+    return pow(clamp(color, 0.0, 1.0), vec3(1.0 / 2.2));
 }
