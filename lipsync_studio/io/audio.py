@@ -51,9 +51,14 @@ def _read_soundfile(path: Path) -> tuple[np.ndarray, int]:
 
 
 def _read_librosa(path: Path) -> tuple[np.ndarray, int]:
+    import warnings
+
     import librosa
 
-    data, rate = librosa.load(str(path), sr=None, mono=False)
+    with warnings.catch_warnings():
+        # librosa warns as it falls back to audioread for MP3; the result is what matters.
+        warnings.simplefilter("ignore")
+        data, rate = librosa.load(str(path), sr=None, mono=False)
     data = np.atleast_2d(data).T.astype(np.float32)
     return data, int(rate)
 
@@ -96,7 +101,7 @@ def load_audio(path: str | Path, sample_rate: int = 16000) -> Audio:
         except Exception as exc:  # each reader has its own error types; the last one is reported
             errors.append(str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
     if data is None:
-        raise AudioFileError(f"{path}: not a readable audio file ({errors[-1]}); use WAV, FLAC, OGG or MP3")
+        raise AudioFileError(f"{path}: not a readable audio file ({errors[0]}); use WAV, FLAC, OGG or MP3")
     if data.shape[0] == 0:
         raise AudioFileError(f"{path}: the file holds no samples")
     if rate < MIN_SAMPLE_RATE:

@@ -1,0 +1,109 @@
+"""Conversion benchmarks, measured side by side in one run and reported as ratios.
+
+- realtime_factor: audio seconds over compute seconds for file -> MFCC -> proposed, on 60 s.
+- stream_frame_ms: median cost of one 10 ms frame of streaming MFCC + proposed conversion.
+- stream_frame_ms_with_solve: the same plus the paper solver (eq. 13-14) for the frame.
+- <method>_frames_per_s beside sklearn_predict_proba_frames_per_s on the same GMM.
+- solve_frames_per_s: batch box-QP and per-frame paper solver.
+"""
+
+from __future__ import annotations
+
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from lipsync_studio.config import ConvertConfig, SolverConfig
+from lipsync_studio.io.audio import load_audio
+from lipsync_studio.pipeline.pipeline import Pipeline
+
+
+def _best_of(fn: Any, repeats: int = 3) -> float:
+    best = np.inf
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - start)
+    return float(best)
+
+
+def long_audio(samples: np.ndarray, seconds: float, rate: int) -> np.ndarray:
+    """Repeat a clip to ``seconds`` of audio."""
+    n = int(seconds * rate)
+    reps = int(np.ceil(n / len(samples)))
+    return np.tile(samples, reps)[:n]
+
+
+def conversion_bench(pipeline: Pipeline, audio_path: str | Path, *, seconds: float = 60.0) -> dict[str, Any]:
+    """Figures for the conversion path (see the module docstring)."""
+    import soundfile as sf
+
+    model = pipeline.model
+    rate = model.feature_config.sample_rate
+    clip = load_audio(audio_path, rate).samples
+    y = long_audio(clip, seconds, rate)
+    out: dict[str, Any] = {"audio_seconds": seconds}
+    with tempfile.TemporaryDirectory() as tmp:
+        wav = Path(tmp) / "bench.wav"
+        sf.write(wav, y, rate, subtype="PCM_16")
+
+        def file_to_pca() -> None:
+            audio = load_audio(wav, rate)
+            model.convert(pipeline.mfcc(audio), "proposed")
+
+        out["realtime_factor"] = seconds / _best_of(file_to_pca)
+    mfcc = pipeline.extractor(y)
+    x = model.standardise_x(mfcc)
+    frames = len(x)
+    for method in model.methods:
+        out[f"{method}_frames_per_s"] = frames / _best_of(lambda m=method: model.convert(mfcc, m), 2)
+    conventional = model.conventional
+    if conventional is not None:
+        gm = conventional.to_sklearn()
+        xs = x[:, : conventional.dx_]
+        out["sklearn_predict_proba_frames_per_s"] = frames / _best_of(lambda: gm.predict_proba(xs))
+        out["our_posterior_frames_per_s"] = frames / _best_of(lambda: conventional.log_posterior(xs))
+        out["conventional_vs_sklearn_predict_proba"] = (
+            out["conventional_frames_per_s"] / out["sklearn_predict_proba_frames_per_s"]
+        )
+    out.update(stream_bench(pipeline, y[: 10 * rate]))
+    solver = pipeline.solver
+    if solver is not None:
+        shapes = model.visual_model.inverse_transform(model.convert(mfcc[:3000], "proposed"))
+        deltas = shapes - pipeline.neutral_shape
+        qp = SolverConfig(solver="qp")
+        paper = SolverConfig(solver="paper")
+        out["solve_frames_per_s"] = {
+            "qp": len(deltas) / _best_of(lambda: solver.solve(deltas, qp)),
+            "paper": len(deltas) / _best_of(lambda: solver.solve(deltas, paper), 1),
+        }
+    return out
+
+
+def stream_bench(pipeline: Pipeline, y: np.ndarray) -> dict[str, float]:
+    """Median per-frame cost of the streaming path, fed one 10 ms hop at a time."""
+    hop = pipeline.model.feature_config.hop_length
+    result: dict[str, float] = {}
+    for key, with_solve in (("stream_frame_ms", False), ("stream_frame_ms_with_solve", True)):
+        if with_solve and pipeline.solver is None:
+            continue
+        session = pipeline.stream(ConvertConfig(method="proposed"))
+        times = []
+        for start in range(0, len(y) - hop, hop):
+            block = y[start : start + hop]
+            t0 = time.perf_counter()
+            if with_solve:
+                session.push(block)
+            else:
+                mfcc = session.features.push(block)
+                for row in mfcc:
+                    session.converter.step(row)
+            times.append(time.perf_counter() - t0)
+        # The first frames fill the window; time the steady state.
+        result[key] = float(np.median(times[5:]) * 1000.0)
+    result["frame_period_ms"] = 1000.0 * hop / pipeline.model.feature_config.sample_rate
+    result["stream_frame_fraction_of_period"] = result["stream_frame_ms"] / result["frame_period_ms"]
+    return result
