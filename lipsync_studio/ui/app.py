@@ -1,0 +1,112 @@
+"""`lipsync-studio [AUDIO] [--model M] [--head H] [--screenshot PNG] [--quit-after SECONDS]`."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import sys
+from pathlib import Path
+
+logger = logging.getLogger(__name__)
+
+NO_DISPLAY = (
+    "lipsync-studio: no display (neither DISPLAY nor WAYLAND_DISPLAY is set); run it in a desktop "
+    "session or under `xvfb-run -a lipsync-studio`, or use `lipsync convert` and `lipsync render` "
+    "without a window"
+)
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(prog="lipsync-studio", description="Speech-driven facial animation, live.")
+    p.add_argument("audio", nargs="?", help="audio file to open (default: the bundled demo)")
+    p.add_argument("--model", help="model file (.npz; default: the bundled model)")
+    p.add_argument("--head", help="head: default, ict, an .npz, a glTF or a folder of OBJ files")
+    p.add_argument("--compare", action="store_true", help="start with conventional | proposed side by side")
+    p.add_argument(
+        "--screenshot", metavar="PNG", help="save the whole window once the first conversion is drawn"
+    )
+    p.add_argument(
+        "--quit-after", metavar="SECONDS", type=float, help="close cleanly after this many seconds"
+    )
+    p.add_argument("--at", metavar="SECONDS", type=float, default=0.0, help="put the playhead here at start")
+    p.add_argument("--size", metavar="WxH", default="", help="window size, e.g. 1600x1000")
+    return p.parse_args(argv)
+
+
+def has_display() -> bool:
+    """A display server to connect to (always true on Windows and macOS)."""
+    if not sys.platform.startswith("linux"):
+        return True
+    if os.environ.get("QT_QPA_PLATFORM", "").startswith(("offscreen", "minimal")):
+        return True
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    if not has_display():
+        print(NO_DISPLAY, file=sys.stderr)
+        return 2
+    if args.quit_after is not None and args.quit_after <= 0:
+        print("lipsync-studio: --quit-after must be positive", file=sys.stderr)
+        return 2
+    from PySide6.QtCore import QTimer
+    from PySide6.QtGui import QSurfaceFormat
+    from PySide6.QtWidgets import QApplication
+
+    from lipsync_studio.resources import demo_audio_path
+    from lipsync_studio.ui.head_view import default_surface_format
+    from lipsync_studio.ui.logging_setup import setup_logging
+    from lipsync_studio.ui.main_window import MainWindow
+
+    log_path = setup_logging()
+    QSurfaceFormat.setDefaultFormat(default_surface_format())
+    app = QApplication.instance() or QApplication(sys.argv[:1])
+    app.setApplicationName("Lipsync Studio")
+    app.setOrganizationName("lipsync-studio")
+    window = MainWindow(model=args.model, head=args.head)
+    if args.size:
+        try:
+            w, h = (int(v) for v in args.size.lower().split("x"))
+            window.resize(w, h)
+        except ValueError:
+            window.show_error(f"--size must look like 1600x1000, got {args.size!r}")
+    elif not window.settings.geometry()[0]:
+        window.resize(1500, 950)
+    if args.compare:
+        window.state.set_compare(True)
+    window.show()
+    audio = args.audio or str(demo_audio_path())
+    window.open_audio(audio)
+    if args.at > 0:
+        window.state.set_position(args.at)
+    logger.info("lipsync-studio started; log file %s", log_path)
+    status = {"code": 0}
+    if args.screenshot:
+        target = Path(args.screenshot)
+
+        def save() -> None:
+            window.resultsDrawn.disconnect(save_soon)
+            image = window.grab()
+            target.parent.mkdir(parents=True, exist_ok=True)
+            if not image.save(str(target)):
+                window.show_error(f"{target}: could not write the screenshot")
+                status["code"] = 1
+            else:
+                logger.info("saved screenshot %s", target)
+
+        def save_soon() -> None:
+            # Let the plots and labels finish their own repaint before grabbing the window.
+            QTimer.singleShot(300, save)
+
+        window.resultsDrawn.connect(save_soon)
+    if args.quit_after is not None:
+        QTimer.singleShot(int(args.quit_after * 1000), window.close)
+    app.exec()
+    window.shutdown()
+    return status["code"]
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,97 @@
+"""What the app remembers between runs, in QSettings: layout, recent files, devices, parameters."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from PySide6.QtCore import QByteArray, QSettings
+
+from lipsync_studio.errors import ParameterError
+from lipsync_studio.ui.state import AppState
+
+MAX_RECENT = 10
+
+
+class Settings:
+    """A thin typed layer over ``QSettings``.
+
+    Parameters
+    ----------
+    settings : the QSettings to use; the user's own (organisation "lipsync-studio") by default.
+        Tests pass an INI file in a temporary folder.
+    """
+
+    def __init__(self, settings: QSettings | None = None) -> None:
+        self.q = settings if settings is not None else QSettings("lipsync-studio", "Lipsync Studio")
+
+    # -- window layout -------------------------------------------------------------------------
+    def geometry(self) -> tuple[QByteArray | None, QByteArray | None]:
+        g, s = self.q.value("window/geometry"), self.q.value("window/state")
+        return (g if isinstance(g, QByteArray) else None, s if isinstance(s, QByteArray) else None)
+
+    def save_geometry(self, geometry: QByteArray, state: QByteArray) -> None:
+        self.q.setValue("window/geometry", geometry)
+        self.q.setValue("window/state", state)
+
+    # -- recent files --------------------------------------------------------------------------
+    def recent_files(self) -> list[str]:
+        value: Any = self.q.value("files/recent", [])
+        if isinstance(value, str):
+            value = [value]
+        return [str(v) for v in (value or [])][:MAX_RECENT]
+
+    def add_recent(self, path: str) -> list[str]:
+        files = [path] + [p for p in self.recent_files() if p != path]
+        self.q.setValue("files/recent", files[:MAX_RECENT])
+        return files[:MAX_RECENT]
+
+    # -- devices and parameters ----------------------------------------------------------------
+    def devices(self) -> tuple[str, str]:
+        return str(self.q.value("audio/output", "") or ""), str(self.q.value("audio/input", "") or "")
+
+    def save_devices(self, output: str, input_: str) -> None:
+        self.q.setValue("audio/output", output)
+        self.q.setValue("audio/input", input_)
+
+    def save_parameters(self, state: AppState) -> None:
+        s = state.solver
+        for key, value in (
+            ("method", state.method),
+            ("history", state.history or 0),
+            ("beta", s.beta),
+            ("r", s.r),
+            ("max_iter", s.max_iter),
+            ("solver", s.solver),
+            ("compare", int(state.compare)),
+            ("loop", int(state.loop)),
+        ):
+            self.q.setValue(f"parameters/{key}", value)
+        self.q.sync()
+
+    def restore_parameters(self, state: AppState) -> list[str]:
+        """Apply saved parameters to ``state``; returns messages for values that were refused."""
+        refused: list[str] = []
+        q: Any = self.q
+        if not q.contains("parameters/beta"):
+            return refused
+        try:
+            state.set_solver(
+                beta=float(q.value("parameters/beta")),
+                r=float(q.value("parameters/r")),
+                max_iter=int(q.value("parameters/max_iter")),
+                solver=str(q.value("parameters/solver")),
+            )
+        except (ParameterError, TypeError, ValueError) as exc:
+            refused.append(f"saved solver settings ignored: {exc}")
+        method = str(q.value("parameters/method", ""))
+        try:
+            if method:
+                state.set_method(method)
+        except ParameterError as exc:
+            refused.append(f"saved method ignored: {exc}")
+        history = int(q.value("parameters/history", 0) or 0)
+        if history in state.histories:
+            state.set_history(history)
+        state.set_compare(bool(int(q.value("parameters/compare", 0) or 0)))
+        state.loop = bool(int(q.value("parameters/loop", 0) or 0))
+        return refused

@@ -1,0 +1,139 @@
+"""Measure the worst event-loop stall of the real window while a 60 s file converts and L retrains.
+
+A ``QTimer`` fires every ``PROBE_MS``; a stall is how much later than that a tick arrives.
+Run as ``python -m lipsync_studio.ui.stall_probe [--model M]``: prints one JSON object.
+``lipsync_studio.commands.gui_bench`` runs it in a child process (the CLI never imports the UI).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+PROBE_MS = 5
+RETRAIN_CAP_SECONDS = 60.0
+"""Retraining is watched for at most this long, then cancelled (the stall is what is measured)."""
+
+
+class StallProbe:
+    """Records the largest gap between timer ticks beyond the interval, in ms."""
+
+    def __init__(self) -> None:
+        from PySide6.QtCore import QTimer
+
+        self.timer = QTimer()
+        self.timer.setInterval(PROBE_MS)
+        self.timer.timeout.connect(self._tick)
+        self.worst_ms = 0.0
+        self.ticks = 0
+        self._last = 0.0
+
+    def start(self) -> None:
+        self.worst_ms, self.ticks = 0.0, 0
+        self._last = time.perf_counter()
+        self.timer.start()
+
+    def stop(self) -> float:
+        self.timer.stop()
+        return self.worst_ms
+
+    def _tick(self) -> None:
+        now = time.perf_counter()
+        self.worst_ms = max(self.worst_ms, 1000.0 * (now - self._last) - PROBE_MS)
+        self._last = now
+        self.ticks += 1
+
+
+def _wait(app: Any, done: Any, seconds: float) -> bool:
+    deadline = time.perf_counter() + seconds
+    while not done() and time.perf_counter() < deadline:
+        app.processEvents()
+        time.sleep(0.001)
+    return bool(done())
+
+
+def measure(model: str | None = None, seconds: float = 60.0) -> dict[str, Any]:
+    """Open the window, convert a ``seconds``-long clip, then train a new L; report the stalls."""
+    import soundfile as sf
+    from PySide6.QtCore import QSettings
+    from PySide6.QtGui import QSurfaceFormat
+    from PySide6.QtWidgets import QApplication
+
+    from lipsync_studio.config import SHIPPED_HISTORIES
+    from lipsync_studio.io.audio import load_audio
+    from lipsync_studio.resources import demo_audio_path
+    from lipsync_studio.ui.head_view import default_surface_format
+    from lipsync_studio.ui.main_window import MainWindow
+
+    QSurfaceFormat.setDefaultFormat(default_surface_format())
+    app = QApplication.instance() or QApplication(sys.argv[:1])
+    out: dict[str, Any] = {"probe_interval_ms": PROBE_MS, "clip_seconds": seconds}
+    with tempfile.TemporaryDirectory() as tmp:
+        demo = load_audio(demo_audio_path())
+        reps = int(np.ceil(seconds * demo.sample_rate / len(demo.samples)))
+        clip = np.tile(demo.samples, reps)[: int(seconds * demo.sample_rate)]
+        wav = Path(tmp) / "long.wav"
+        sf.write(str(wav), clip, demo.sample_rate)
+        settings = QSettings(str(Path(tmp) / "bench.ini"), QSettings.Format.IniFormat)
+        window = MainWindow(
+            model=model, settings=settings, retrain_options={"cache_dir": Path(tmp) / "cache"}
+        )
+        window.resize(1400, 900)
+        window.show()
+        _wait(app, lambda: False, 1.0)
+        probe = StallProbe()
+        drawn: list[bool] = []
+        window.resultsDrawn.connect(lambda: drawn.append(True))
+        probe.start()
+        start = time.perf_counter()
+        window.open_audio(wav)
+        ok = _wait(app, lambda: bool(drawn), 600)
+        out["convert_seconds"] = round(time.perf_counter() - start, 2)
+        out["convert_stall_ms"] = round(probe.stop(), 1)
+        out["convert_ok"] = ok
+        histories = window.pipeline.model.histories if window.pipeline else ()
+        new = next(h for h in range(2, 100) if h not in histories and h not in SHIPPED_HISTORIES)
+        done: list[int] = []
+        window.trainingDone.connect(done.append)
+        probe.start()
+        start = time.perf_counter()
+        window.choose_history(str(new))
+        trained = _wait(app, lambda: bool(done) or window.retrain is None, RETRAIN_CAP_SECONDS)
+        out["retrain_seconds"] = round(time.perf_counter() - start, 2)
+        if not done and window.retrain is not None:
+            window.cancel_training()
+            _wait(app, lambda: window.retrain is None, 60)
+        out["retrain_stall_ms"] = round(probe.stop(), 1)
+        out["retrain_completed"] = bool(done)
+        out["retrain_history"] = new
+        if not trained or not done:
+            out["retrain_note"] = (
+                window.errors[-1]
+                if window.errors
+                else (f"cancelled after {RETRAIN_CAP_SECONDS:.0f} s of training")
+            )
+        window.close()
+        window.deleteLater()
+        app.processEvents()
+    out["gui_max_stall_ms"] = max(out["convert_stall_ms"], out["retrain_stall_ms"])
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m lipsync_studio.ui.stall_probe")
+    p.add_argument("--model")
+    p.add_argument("--seconds", type=float, default=60.0)
+    args = p.parse_args(argv)
+    print(json.dumps(measure(args.model, args.seconds)))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

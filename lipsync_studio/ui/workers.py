@@ -1,0 +1,267 @@
+"""Work off the GUI thread: conversion and re-solving, live conversion, training a new L.
+
+Each worker is a ``QThread`` whose ``run`` only calls the pipeline and emits results; the
+signals are queued to slots on the main thread, which alone touches widgets and GL. Requests to
+the conversion worker go through a mailbox where the latest request of each kind wins, so a
+slider dragged across its range re-solves only as often as the solver keeps up.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from PySide6.QtCore import QObject, QThread, Signal
+
+from lipsync_studio.config import ConvertConfig, SolverConfig
+from lipsync_studio.core.evaluation import rmse, smoothness_ratio
+from lipsync_studio.errors import LipsyncError
+from lipsync_studio.io.audio import Audio, load_audio
+from lipsync_studio.io.audio_device import Recorder
+from lipsync_studio.pipeline.pipeline import Pipeline, StreamingSession
+from lipsync_studio.pipeline.retrain import RetrainCancelled, ensure_history
+from lipsync_studio.ui.state import COMPARE_METHODS, ClipResult
+
+logger = logging.getLogger(__name__)
+
+
+def clip_metrics(pca: dict[str, np.ndarray]) -> dict[str, dict[str, float]]:
+    """RMSE (eq. 15) and smoothness ratio of every method's PCA track against the truth."""
+    truth = pca.get("truth")
+    if truth is None:
+        return {}
+    return {
+        m: {"rmse": rmse(p, truth), "smoothness_ratio": smoothness_ratio([p], [truth])}
+        for m, p in pca.items()
+        if m != "truth"
+    }
+
+
+def convert_clip(pipeline: Pipeline, audio: Audio, config: ConvertConfig) -> ClipResult:
+    """Convert a clip with the current method and with both compared methods, plus the truth.
+
+    Computing conventional and proposed every time makes the Compare toggle instant.
+    """
+    methods = [config.method] + [
+        m for m in COMPARE_METHODS if m != config.method and m in pipeline.model.methods
+    ]
+    mfcc = pipeline.mfcc(audio)
+    result = ClipResult(fps=config.fps)
+    for method in methods:
+        conversion = pipeline.convert_mfcc(mfcc, audio.seconds, _with_method(config, method))
+        result.pca[method] = conversion.pca
+        result.weights[method] = conversion.weights
+    times = np.arange(len(result.pca[config.method])) / config.fps
+    truth = pipeline.truth_pca(audio.path, times) if audio.path else None
+    if truth is not None:
+        result.pca["truth"] = truth
+        result.weights["truth"] = pipeline.weights(truth, config.solver)
+    result.metrics = clip_metrics(result.pca)
+    return result
+
+
+def _with_method(config: ConvertConfig, method: str) -> ConvertConfig:
+    from dataclasses import replace
+
+    return replace(config, method=method)
+
+
+def resolve_clip(
+    pipeline: Pipeline, pca: dict[str, np.ndarray], solver: SolverConfig
+) -> dict[str, np.ndarray]:
+    """Weights of every track for new solver settings (eq. 12-14), no reconversion."""
+    return {m: pipeline.weights(p, solver) for m, p in pca.items()}
+
+
+@dataclass(frozen=True)
+class ConvertRequest:
+    """Convert ``path`` (or the given ``audio``) with ``config``; ``generation`` orders requests."""
+
+    generation: int
+    pipeline: Pipeline
+    path: str
+    config: ConvertConfig
+    audio: Audio | None = None
+
+
+@dataclass(frozen=True)
+class SolveRequest:
+    """Re-solve the weights of ``pca`` for ``solver``; ``basis`` is the conversion it belongs to."""
+
+    generation: int
+    basis: int
+    pipeline: Pipeline
+    pca: dict[str, np.ndarray]
+    solver: SolverConfig
+
+
+class PipelineWorker(QThread):
+    """Converts clips and re-solves weights, newest request first, on its own thread.
+
+    Signals
+    -------
+    converted(int, object, object) : generation, Audio, ClipResult
+    solved(int, int, object) : generation, basis generation, dict method -> weights
+    failed(str) : an error message a person can act on
+    busy(bool)
+    """
+
+    converted = Signal(int, object, object)
+    solved = Signal(int, int, object)
+    failed = Signal(str)
+    busy = Signal(bool)
+
+    def __init__(self, parent: QObject | None = None) -> None:
+        super().__init__(parent)
+        self.setObjectName("lipsync-pipeline-worker")
+        self._lock = threading.Condition()
+        self._convert: ConvertRequest | None = None
+        self._solve: SolveRequest | None = None
+        self._stopping = False
+
+    def request_convert(self, request: ConvertRequest) -> None:
+        with self._lock:
+            self._convert = request
+            self._solve = None
+            self._lock.notify()
+
+    def request_solve(self, request: SolveRequest) -> None:
+        with self._lock:
+            self._solve = request
+            self._lock.notify()
+
+    def stop(self) -> None:
+        """Finish the current job, drop pending ones, and end the thread."""
+        with self._lock:
+            self._stopping = True
+            self._convert = self._solve = None
+            self._lock.notify()
+        self.wait()
+
+    def run(self) -> None:
+        while True:
+            with self._lock:
+                while not self._stopping and self._convert is None and self._solve is None:
+                    self._lock.wait()
+                if self._stopping:
+                    return
+                job: ConvertRequest | SolveRequest | None = self._convert or self._solve
+                if isinstance(job, ConvertRequest):
+                    self._convert = None
+                else:
+                    self._solve = None
+            self.busy.emit(True)
+            try:
+                if isinstance(job, ConvertRequest):
+                    start = time.perf_counter()
+                    audio = job.audio or load_audio(job.path, job.pipeline.model.feature_config.sample_rate)
+                    result = convert_clip(job.pipeline, audio, job.config)
+                    logger.info(
+                        "converted %s (%.1f s) in %.2f s",
+                        job.path,
+                        audio.seconds,
+                        time.perf_counter() - start,
+                    )
+                    self.converted.emit(job.generation, audio, result)
+                elif isinstance(job, SolveRequest):
+                    weights = resolve_clip(job.pipeline, job.pca, job.solver)
+                    self.solved.emit(job.generation, job.basis, weights)
+            except LipsyncError as exc:
+                self.failed.emit(str(exc))
+            except Exception as exc:  # noqa: BLE001 - shown to the user, logged with traceback
+                logger.exception("conversion failed")
+                self.failed.emit(f"conversion failed: {exc!r} (see the log file)")
+            finally:
+                self.busy.emit(False)
+
+
+class LiveWorker(QThread):
+    """Causal conversion of a recording as it is made (the streaming session's ``push``).
+
+    Signals
+    -------
+    frames(object, float) : weights [shape=(J,)] of the newest frame, compute ms per block
+    failed(str)
+    """
+
+    frames = Signal(object, float)
+    failed = Signal(str)
+
+    def __init__(self, recorder: Recorder, session: StreamingSession, parent: QObject | None = None) -> None:
+        super().__init__(parent)
+        self.setObjectName("lipsync-live-worker")
+        self.recorder = recorder
+        self.session = session
+        self.frames_converted = 0
+        self.blocks = 0
+        self.compute_seconds = 0.0
+
+    def run(self) -> None:
+        try:
+            for block in self.recorder.live_blocks():
+                if block is None:
+                    continue
+                start = time.perf_counter()
+                _, weights = self.session.push(block)
+                elapsed = time.perf_counter() - start
+                self.blocks += 1
+                self.compute_seconds += elapsed
+                self.frames_converted += len(weights)
+                if len(weights):
+                    self.frames.emit(weights[-1].copy(), 1000.0 * elapsed)
+        except LipsyncError as exc:
+            self.failed.emit(str(exc))
+        except Exception as exc:  # noqa: BLE001 - shown to the user, logged with traceback
+            logger.exception("live conversion failed")
+            self.failed.emit(f"live conversion failed: {exc!r} (see the log file)")
+
+
+class RetrainWorker(QThread):
+    """Train (or load from the cache) the principal GMM for one L.
+
+    Signals
+    -------
+    progress(str, int, int) : stage, done, total
+    trained(int, bool) : L, whether EM ran now (False: loaded from the cache)
+    failed(str)
+    cancelled(int)
+    """
+
+    progress = Signal(str, int, int)
+    trained = Signal(int, bool)
+    failed = Signal(str)
+    cancelled = Signal(int)
+
+    def __init__(
+        self, pipeline: Pipeline, history: int, parent: QObject | None = None, **kwargs: object
+    ) -> None:
+        super().__init__(parent)
+        self.setObjectName("lipsync-retrain-worker")
+        self.pipeline = pipeline
+        self.history = history
+        self.kwargs = kwargs
+        self._stop = threading.Event()
+
+    def cancel(self) -> None:
+        self._stop.set()
+
+    def run(self) -> None:
+        try:
+            _, trained = ensure_history(
+                self.pipeline.model,
+                self.history,
+                progress=lambda stage, done, total: self.progress.emit(stage, done, total),
+                should_stop=self._stop.is_set,
+                **self.kwargs,  # type: ignore[arg-type]
+            )
+            self.trained.emit(self.history, trained)
+        except RetrainCancelled:
+            self.cancelled.emit(self.history)
+        except LipsyncError as exc:
+            self.failed.emit(str(exc))
+        except Exception as exc:  # noqa: BLE001 - shown to the user, logged with traceback
+            logger.exception("training L=%d failed", self.history)
+            self.failed.emit(f"training L={self.history} failed: {exc!r} (see the log file)")

@@ -1,0 +1,127 @@
+"""A private X server (Xvfb) and sound server (PulseAudio with a null sink) for GUI and audio tests.
+
+Both run as children of the test session, in a temporary folder, and are stopped at its end.
+They work as root on a fresh Debian with ``xvfb`` and ``pulseaudio`` installed. Nothing here
+skips: a missing program or a server that does not come up fails the test with what to do.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import pytest
+
+NULL_SINK = "lipsync_null"
+
+
+def _need(program: str, package: str) -> str:
+    path = shutil.which(program)
+    if path is None:
+        pytest.fail(
+            f"{program} is not installed; install it (Debian: apt-get install {package})", pytrace=False
+        )
+    return path
+
+
+def _wait(predicate, seconds: float, what: str, log: Path) -> None:  # type: ignore[no-untyped-def]
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        if predicate():
+            return
+        time.sleep(0.05)
+    text = log.read_text(errors="replace")[-2000:] if log.exists() else ""
+    pytest.fail(f"{what} did not start within {seconds:.0f} s; its log:\n{text}", pytrace=False)
+
+
+@contextmanager
+def xvfb(folder: Path, size: str = "1600x1000x24") -> Iterator[str]:
+    """Start ``Xvfb`` on a free display number; yields the DISPLAY value."""
+    program = _need("Xvfb", "xvfb")
+    number = next(
+        n
+        for n in range(91, 200)
+        if not Path(f"/tmp/.X{n}-lock").exists() and not Path(f"/tmp/.X11-unix/X{n}").exists()
+    )
+    log = folder / "xvfb.log"
+    with open(log, "wb") as out:
+        proc = subprocess.Popen(
+            [program, f":{number}", "-screen", "0", size, "-nolisten", "tcp"],
+            stdout=out,
+            stderr=subprocess.STDOUT,
+        )
+    try:
+        _wait(lambda: Path(f"/tmp/.X11-unix/X{number}").exists() or proc.poll() is not None, 15, "Xvfb", log)
+        if proc.poll() is not None:
+            pytest.fail(f"Xvfb exited at once: {log.read_text(errors='replace')[-2000:]}", pytrace=False)
+        yield f":{number}"
+    finally:
+        _terminate(proc)
+
+
+@contextmanager
+def pulseaudio_null_sink(folder: Path) -> Iterator[str]:
+    """Start a private PulseAudio whose default sink is a null sink and default source its monitor.
+
+    Yields the PULSE_SERVER value. PortAudio's ALSA ``pulse`` device then plays into the null sink
+    and records from its monitor, so a test can hear what it plays.
+    """
+    program = _need("pulseaudio", "pulseaudio")
+    folder.mkdir(parents=True, exist_ok=True)
+    socket = folder / "native"
+    config = folder / "lipsync.pa"
+    config.write_text(
+        f"load-module module-native-protocol-unix auth-anonymous=1 socket={socket}\n"
+        f"load-module module-null-sink sink_name={NULL_SINK} rate=48000\n"
+        f"set-default-sink {NULL_SINK}\n"
+        f"set-default-source {NULL_SINK}.monitor\n"
+    )
+    env = dict(
+        os.environ,
+        HOME=str(folder),
+        XDG_RUNTIME_DIR=str(folder),
+        PULSE_RUNTIME_PATH=str(folder / "rt"),
+        XDG_CONFIG_HOME=str(folder / "config"),
+    )
+    log = folder / "pulseaudio.log"
+    with open(log, "wb") as out:
+        # -n: no system default.pa; -F: only our modules. Works as root without --system.
+        proc = subprocess.Popen(
+            [
+                program,
+                "-n",
+                "-F",
+                str(config),
+                "--exit-idle-time=-1",
+                "--daemonize=no",
+                "--disallow-exit",
+                "--disable-shm=yes",
+                "--log-target=stderr",
+            ],
+            stdout=out,
+            stderr=subprocess.STDOUT,
+            env=env,
+        )
+    try:
+        _wait(lambda: socket.exists() or proc.poll() is not None, 15, "PulseAudio", log)
+        if proc.poll() is not None:
+            pytest.fail(
+                f"PulseAudio exited at once: {log.read_text(errors='replace')[-2000:]}", pytrace=False
+            )
+        yield f"unix:{socket}"
+    finally:
+        _terminate(proc)
+
+
+def _terminate(proc: subprocess.Popen[bytes]) -> None:
+    """Stop a helper process, killing it if it does not exit within 5 s."""
+    proc.terminate()
+    try:
+        proc.wait(5)
+    except subprocess.TimeoutExpired:
+        proc.kill()

@@ -1,0 +1,143 @@
+"""Playback and recording through a private PulseAudio null sink: what is played is heard."""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+import soundfile as sf
+from desktop_env import pulseaudio_null_sink
+
+from lipsync_studio.errors import AudioDeviceError, ParameterError
+from lipsync_studio.io.audio_device import Player, Recorder, find_device, list_devices, recording_path
+
+RATE = 16000
+
+
+@pytest.fixture(scope="module", autouse=True)
+def pulse(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
+    with pulseaudio_null_sink(tmp_path_factory.mktemp("pulse")) as server:
+        old = os.environ.get("PULSE_SERVER")
+        os.environ["PULSE_SERVER"] = server
+        yield server
+        if old is None:
+            os.environ.pop("PULSE_SERVER", None)
+        else:
+            os.environ["PULSE_SERVER"] = old
+
+
+def sine(freq: float, seconds: float, amplitude: float = 0.5) -> np.ndarray:
+    t = np.arange(int(seconds * RATE)) / RATE
+    return (amplitude * np.sin(2 * np.pi * freq * t)).astype(np.float32)
+
+
+def dominant_frequency(x: np.ndarray, rate: int) -> float:
+    spectrum = np.abs(np.fft.rfft(x * np.hanning(len(x))))
+    return float(np.fft.rfftfreq(len(x), 1.0 / rate)[np.argmax(spectrum)])
+
+
+def test_devices_are_listed() -> None:
+    outputs, inputs = list_devices("output"), list_devices("input")
+    assert any(d.name == "pulse" for d in outputs)
+    assert any(d.name == "pulse" for d in inputs)
+    assert all(d.outputs > 0 for d in outputs) and all(d.inputs > 0 for d in inputs)
+
+
+def test_unknown_device_says_which_exist() -> None:
+    with pytest.raises(AudioDeviceError, match="pulse"):
+        find_device("no such sound card", "output")
+    with pytest.raises(ParameterError):
+        list_devices("sideways")
+
+
+def test_empty_clip_is_refused() -> None:
+    with pytest.raises(ParameterError, match="empty"):
+        Player(np.zeros(0, np.float32), device="pulse")
+
+
+def wait_until(predicate, seconds: float = 8.0) -> bool:  # type: ignore[no-untyped-def]
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.01)
+    return False
+
+
+def test_player_clock_follows_the_frames_played() -> None:
+    player = Player(sine(300, 3.0), device="pulse")
+    player.start()
+    try:
+        # PulseAudio may take a second to start pulling on a loaded machine; the clock waits too.
+        assert wait_until(lambda: player.position_seconds() > 0.1), "playback never started"
+        readings = []
+        for _ in range(40):
+            time.sleep(0.02)
+            readings.append((player.position_seconds(), player.frames_played / RATE))
+        # The clock never runs ahead of what was handed to the device, and it moves.
+        assert all(pos <= handed + 1e-6 for pos, handed in readings)
+        assert readings[-1][0] > readings[0][0] + 0.3
+        deadline = time.monotonic() + 5
+        deadline += 3.0
+        while not player.finished and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert player.finished
+        assert player.position_seconds() == pytest.approx(3.0, abs=1e-3)
+    finally:
+        player.stop()
+
+
+def test_seek_moves_the_clock() -> None:
+    player = Player(sine(300, 3.0), device="pulse")
+    player.seek(2.0)
+    assert player.position_seconds() == pytest.approx(2.0)
+    player.start()
+    try:
+        time.sleep(0.3)
+        assert 2.0 <= player.position_seconds() < 2.6
+    finally:
+        player.stop()
+
+
+def test_recording_hears_the_played_tone_and_the_file_is_complete_while_recording(tmp_path: Path) -> None:
+    path = recording_path(tmp_path)
+    recorder = Recorder(path, device="pulse")
+    recorder.start()
+    received: list[np.ndarray] = []
+    consumer = threading.Thread(
+        target=lambda: received.extend(b for b in recorder.live_blocks() if b is not None)
+    )
+    consumer.start()
+    player = Player(sine(440, 2.5), device="pulse")
+    player.start()
+    assert wait_until(lambda: recorder.level > 0.1), "the played tone never reached the recorder"
+    time.sleep(0.5)
+    # Mid-recording the WAV header already describes what is on disk: a crash would lose nothing.
+    mid = sf.info(str(path))
+    assert mid.frames > 0.4 * RATE
+    assert mid.frames * 2 + 44 <= path.stat().st_size
+    time.sleep(0.8)
+    player.stop()
+    stats = recorder.stop()
+    consumer.join(5)
+    data, rate = sf.read(str(path), dtype="float32")
+    assert rate == RATE
+    assert len(data) == stats.frames == sum(len(b) for b in received)
+    assert stats.seconds > 1.0
+    loud = data[np.abs(data) > 0.1]
+    assert len(loud) > 0.2 * RATE, "the played tone was not recorded"
+    start = int(np.argmax(np.abs(data) > 0.1))
+    assert dominant_frequency(data[start : start + RATE // 2], RATE) == pytest.approx(440, abs=5)
+    assert 0.4 < np.max(np.abs(data)) < 0.6
+
+
+def test_recorder_reports_an_unwritable_file(tmp_path: Path) -> None:
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    with pytest.raises(AudioDeviceError, match="recording file"):
+        Recorder(blocker / "sub" / "rec.wav", device="pulse").start()

@@ -1,0 +1,316 @@
+"""The desktop app under Xvfb (xcb) with a private PulseAudio null sink, driven by pytest-qt."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+import soundfile as sf
+from desktop_env import pulseaudio_null_sink, xvfb
+
+from lipsync_studio.config import SHIPPED_HISTORIES
+from lipsync_studio.core.evaluation import rmse
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture(scope="session", autouse=True)
+def desktop(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, str]]:
+    """X server, sound server and private user folders, set up before the QApplication exists."""
+    root = tmp_path_factory.mktemp("desktop")
+    with xvfb(root) as display, pulseaudio_null_sink(root / "pulse") as pulse:
+        env = {
+            "DISPLAY": display,
+            "QT_QPA_PLATFORM": "xcb",
+            "PULSE_SERVER": pulse,
+            "XDG_DATA_HOME": str(root / "data"),
+            "XDG_CONFIG_HOME": str(root / "config"),
+        }
+        old = {k: os.environ.get(k) for k in env}
+        os.environ.update(env)
+        os.environ.pop("WAYLAND_DISPLAY", None)
+        from PySide6.QtGui import QSurfaceFormat
+
+        from lipsync_studio.ui.head_view import default_surface_format
+
+        QSurfaceFormat.setDefaultFormat(default_surface_format())
+        yield env
+        for k, v in old.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+@pytest.fixture(scope="session")
+def model_file(small_model, grid_utts: Path, grid_names: list[str], tmp_path_factory) -> Path:  # type: ignore[no-untyped-def]
+    """The small real-data model (L in {3, 5}) saved with its corpus and training names."""
+    from lipsync_studio.io.model_file import save_model
+
+    small_model.meta["corpus"] = str(grid_utts)
+    small_model.meta["train_utterances"] = grid_names[:120]
+    return Path(save_model(small_model, tmp_path_factory.mktemp("model") / "small.npz"))
+
+
+@pytest.fixture(scope="session")
+def utterance(grid_utts: Path, grid_names: list[str]) -> Path:
+    """A corpus utterance the small model did not train on, with its landmark track beside it."""
+    path = grid_utts / f"{grid_names[200]}.wav"
+    assert path.with_suffix(".npz").is_file()
+    return path
+
+
+@pytest.fixture
+def window(qtbot, model_file: Path, tmp_path: Path):  # type: ignore[no-untyped-def]
+    from PySide6.QtCore import QSettings
+
+    from lipsync_studio.ui.main_window import MainWindow
+
+    settings = QSettings(str(tmp_path / "settings.ini"), QSettings.Format.IniFormat)
+    w = MainWindow(
+        model=str(model_file), settings=settings, retrain_options={"cache_dir": tmp_path / "cache"}
+    )
+    w.resize(1400, 900)
+    w.show()
+    qtbot.waitExposed(w)
+    yield w
+    w.close()
+    w.deleteLater()
+
+
+def open_and_wait(qtbot, window, path: Path) -> None:  # type: ignore[no-untyped-def]
+    with qtbot.waitSignal(window.resultsDrawn, timeout=60000):
+        window.open_audio(path)
+
+
+def test_playback_advances_the_playhead_with_the_audio_clock(qtbot, window, utterance: Path) -> None:  # type: ignore[no-untyped-def]
+    open_and_wait(qtbot, window, utterance)
+    assert window.state.results.has_truth
+    assert window.play()
+    player = window.player
+    qtbot.waitUntil(lambda: window.state.position > 0.3, timeout=10000)
+    samples = []
+    for _ in range(25):
+        qtbot.wait(20)
+        samples.append((window.state.position, player.frames_played / player.sample_rate))
+    # The playhead is the audio clock: it moves, and never ahead of the frames handed to the device.
+    assert samples[-1][0] > samples[0][0] + 0.2
+    assert all(pos <= handed + 1e-6 for pos, handed in samples)
+    assert abs(window.plots.playhead_seconds() - window.state.position) < 0.1
+    window.stop_playback()
+    stopped = window.state.position
+    qtbot.wait(200)
+    assert window.state.position == pytest.approx(stopped)
+    # The head shows the frame at the playhead.
+    i = window.state.frame_index()
+    np.testing.assert_array_equal(
+        window.head_view._weights[0], window.state.results.weights[window.state.method][i]
+    )
+
+
+def test_moving_beta_changes_the_weights(qtbot, window, utterance: Path) -> None:  # type: ignore[no-untyped-def]
+    open_and_wait(qtbot, window, utterance)
+    before = window.state.results.weights["proposed"].copy()
+    with qtbot.waitSignal(window.state.resultsChanged, timeout=30000):
+        window.controls.beta.box.setValue(200.0)
+    after = window.state.results.weights["proposed"]
+    assert window.state.solver.beta == pytest.approx(200.0)
+    assert after.shape == before.shape
+    assert not np.allclose(after, before)
+    # The ridge term of eq. 12 shrinks the weights as beta grows.
+    assert np.linalg.norm(after) < np.linalg.norm(before)
+    # The PCA trajectories are untouched: only the solver ran.
+    assert window.state.results.pca["proposed"].shape[0] == before.shape[0]
+
+
+def test_shipped_L_switches_at_once_and_a_new_L_trains_and_caches(
+    qtbot, window, utterance: Path, tmp_path: Path
+) -> None:  # type: ignore[no-untyped-def]
+    open_and_wait(qtbot, window, utterance)
+    shipped = window.pipeline.model.histories
+    other = next(h for h in shipped if h != window.state.history)
+    with qtbot.waitSignal(window.resultsDrawn, timeout=60000):
+        window.choose_history(str(other))
+        assert window.state.history == other and window.retrain is None
+    shipped_pca = window.state.results.pca["proposed"].copy()
+    new = next(h for h in range(2, 40) if h not in shipped and h not in SHIPPED_HISTORIES)
+    with qtbot.waitSignal(window.trainingDone, timeout=300000) as blocker:
+        window.choose_history(str(new))
+        assert window.retrain is not None and window.controls.train_row.isVisibleTo(window.controls)
+    assert blocker.args == [new]
+    assert window.state.history == new
+    assert new in window.pipeline.model.histories
+    cached = list((tmp_path / "cache").glob(f"*_L{new}.npz"))
+    assert len(cached) == 1
+    # The clip is converted again with the new L, and the trajectory differs from the shipped L's.
+    qtbot.waitUntil(lambda: window._result_generation == window._generation, timeout=60000)
+    assert not np.allclose(window.state.results.pca["proposed"], shipped_pca)
+    # A fresh pipeline gets the new L from the cache, without training.
+    from lipsync_studio.pipeline.pipeline import Pipeline
+    from lipsync_studio.pipeline.retrain import ensure_history
+
+    fresh = Pipeline.load(window.pipeline.model_path)
+    gmm, trained = ensure_history(fresh.model, new, cache_dir=tmp_path / "cache")
+    assert not trained
+    np.testing.assert_allclose(gmm.means_, window.pipeline.model.markov.principal_gmms[new].means_)
+
+
+def test_training_a_new_L_can_be_cancelled(qtbot, window, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    window.choose_history("37")
+    worker = window.retrain
+    assert worker is not None
+    with qtbot.waitSignal(worker.cancelled, timeout=60000):
+        window.cancel_training()
+    qtbot.waitUntil(lambda: window.retrain is None, timeout=10000)
+    assert 37 not in window.pipeline.model.histories
+    assert not list((tmp_path / "cache").glob("*_L37.npz"))
+    assert window.state.history != 37
+
+
+def test_compare_shows_truth_and_metrics(qtbot, window, utterance: Path) -> None:  # type: ignore[no-untyped-def]
+    open_and_wait(qtbot, window, utterance)
+    window.controls.compare.setChecked(True)
+    qtbot.waitUntil(lambda: len(window.head_view._weights) == 3, timeout=5000)
+    assert window.head_view._labels == ["Conventional", "Proposed", "Ground truth"]
+    r = window.state.results
+    expected = rmse(r.pca["proposed"], r.pca["truth"])
+    assert r.metrics["proposed"]["rmse"] == pytest.approx(expected)
+    assert f"{expected:.2f}" in window.controls.metrics.text()
+    visible = [c for c in window.plots._pca_curves.values() if c.isVisible()]
+    assert len(visible) == 3 * len(window.state.selected_pca)
+
+
+def test_record_from_the_null_sink_monitor_while_playing(
+    qtbot, window, utterance: Path, tmp_path: Path
+) -> None:  # type: ignore[no-untyped-def]
+    open_and_wait(qtbot, window, utterance)
+    assert window.controls.record_button.isEnabled()
+    window.state.input_device = "pulse"
+    window.state.output_device = "pulse"
+    target = tmp_path / "take.wav"
+    assert window.start_recording(target)
+    live = window.live_worker
+    assert window.play()
+    qtbot.waitUntil(lambda: window.recorder is not None and window.recorder.level > 0.01, timeout=10000)
+    start_frames = window.recorder.frames_written
+    qtbot.waitUntil(lambda: window.recorder.frames_written - start_frames >= 2 * 16000, timeout=15000)
+    with qtbot.waitSignal(window.resultsDrawn, timeout=60000):
+        path = window.stop_recording()
+    assert path == target
+    stats = window.last_recording
+    info = sf.info(str(target))
+    assert info.samplerate == 16000 and info.frames == stats.frames >= 2 * 16000
+    data, _ = sf.read(str(target), dtype="float32")
+    assert np.max(np.abs(data)) > 0.01, "nothing was heard from the monitor"
+    # Live causal conversion: one frame per 10 ms of what was recorded, less the window still open.
+    assert live.frames_converted >= stats.frames // 160 - 3
+    assert live.frames_converted > 190
+    # Afterwards the recording is the open clip, converted offline.
+    assert window.state.audio_path == str(target)
+    assert window.state.results.n_frames == pytest.approx(stats.seconds * 100, abs=2)
+
+
+def test_export_json(qtbot, window, utterance: Path, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    from lipsync_studio.io.export import read_track
+
+    open_and_wait(qtbot, window, utterance)
+    written = window.export(json=tmp_path / "out.json")
+    assert written == [tmp_path / "out.json"]
+    track = read_track(tmp_path / "out.json")
+    assert track.names == window.pipeline.names
+    np.testing.assert_allclose(track.weights, window.state.results.weights["proposed"], atol=1e-5)
+    assert track.params["beta"] == window.state.solver.beta
+
+
+def test_no_widget_or_thread_leaks(qtbot, model_file: Path, utterance: Path, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    from PySide6.QtCore import QSettings
+    from PySide6.QtWidgets import QApplication
+
+    from lipsync_studio.ui.main_window import MainWindow
+
+    before_threads = {t.ident for t in threading.enumerate()}
+    before_widgets = set(map(id, QApplication.topLevelWidgets()))
+    w = MainWindow(
+        model=str(model_file), settings=QSettings(str(tmp_path / "s.ini"), QSettings.Format.IniFormat)
+    )
+    w.show()
+    open_and_wait(qtbot, w, utterance)
+    w.play()
+    qtbot.wait(300)
+    import shiboken6
+
+    worker = w.worker
+    w.close()
+    assert not worker.isRunning()
+    assert w.player is not None and not w.player.playing
+    w.deleteLater()
+    qtbot.wait(100)
+    QApplication.processEvents()
+    assert not shiboken6.isValid(w) and not shiboken6.isValid(worker)
+    leaked = [x for x in QApplication.topLevelWidgets() if id(x) not in before_widgets and x.isVisible()]
+    assert leaked == []
+    deadline = time.monotonic() + 5
+    while time.monotonic() < deadline and any(
+        t.ident not in before_threads and t.name.startswith("lipsync") for t in threading.enumerate()
+    ):
+        time.sleep(0.05)
+    assert [
+        t.name
+        for t in threading.enumerate()
+        if t.ident not in before_threads and t.name.startswith("lipsync")
+    ] == []
+
+
+def run_app(args: list[str], env: dict[str, str], timeout: float = 120) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "lipsync_studio.ui.app", *args],
+        cwd=REPO,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+
+
+def test_screenshot_and_quit_after(model_file: Path, utterance: Path, tmp_path: Path) -> None:
+    from PIL import Image
+
+    png = tmp_path / "shot.png"
+    start = time.monotonic()
+    done = run_app(
+        [
+            str(utterance),
+            "--model",
+            str(model_file),
+            "--compare",
+            "--size",
+            "1200x800",
+            "--screenshot",
+            str(png),
+            "--quit-after",
+            "15",
+        ],
+        dict(os.environ),
+    )
+    assert done.returncode == 0, done.stderr
+    assert time.monotonic() - start < 60
+    image = np.asarray(Image.open(png).convert("RGB"))
+    assert image.shape[:2] == (800, 1200)
+    head = image[60:400, :800]
+    assert head.std() > 20, "the head view looks empty"
+
+
+def test_without_a_display_it_says_how_to_get_one(tmp_path: Path) -> None:
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY", "QT_QPA_PLATFORM")}
+    done = run_app(["--quit-after", "1"], env, timeout=60)
+    assert done.returncode == 2
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1
+    assert "DISPLAY" in lines[0] and "lipsync convert" in lines[0]
