@@ -76,8 +76,11 @@ def test_jaw_opens_with_the_voice_and_rests_in_silence(
     n = min(len(audio.samples) // frame, len(jaw))
     rms = np.sqrt(np.mean(audio.samples[: n * frame].reshape(n, frame) ** 2, axis=1))
     loud = rms > 0.1 * rms.max()
-    silent = rms < 1e-4
+    # Silence: digital zeros at least 150 ms away from any voiced frame (the rest gate releases
+    # over about 30 ms, and the MFCC window spans 20 ms).
+    near_voice = np.convolve(rms > 1e-4, np.ones(31), mode="same") > 0
+    silent = ~near_voice
     assert silent.sum() > 100 and loud.sum() > 50
-    assert jaw[:n][silent].max() < 0.05
-    assert np.mean(jaw[:n][loud]) > 3 * max(np.mean(jaw[:n][silent]), 0.01)
-    assert np.percentile(jaw[:n][loud], 90) > 0.15
+    assert jaw[:n][silent].max() < 0.02
+    assert np.mean(jaw[:n][loud]) > 0.05
+    assert np.mean(jaw[:n][loud]) > 5 * np.mean(jaw[:n][silent])

@@ -17,7 +17,9 @@ from lipsync_studio.core.shape_model import inner_lip_gap
 
 def _cli(*args: str) -> subprocess.CompletedProcess[str]:
     env = dict(os.environ, PYTHONWARNINGS="ignore")
-    return subprocess.run([sys.executable, "-m", "lipsync_studio.cli", *args], capture_output=True, text=True, env=env)
+    return subprocess.run(
+        [sys.executable, "-m", "lipsync_studio.cli", *args], capture_output=True, text=True, env=env
+    )
 
 
 def _link_corpus(grid_utts: Path, names: list[str], root: Path) -> Path:
@@ -35,7 +37,7 @@ def _features_corpus(grid_utts: Path, names: list[str], root: Path) -> Path:
     for n in names:
         lm = np.load(grid_utts / f"{n}.npz")["landmarks"].astype(np.float64)
         ok = np.all(np.isfinite(lm), axis=(1, 2))
-        lm = lm[ok] if ok.all() else lm[np.argmax(ok):]
+        lm = lm[ok] if ok.all() else lm[np.argmax(ok) :]
         t25 = np.arange(len(lm)) / 25.0
         iod = np.linalg.norm(lm[:, 45] - lm[:, 36], axis=1)
         feats = np.stack(
@@ -50,7 +52,9 @@ def _features_corpus(grid_utts: Path, names: list[str], root: Path) -> Path:
         f30 = np.stack([np.interp(t30, t25, feats[:, j]) for j in range(3)], axis=1)
         y, sr = sf.read(grid_utts / f"{n}.wav")
         sf.write(root / f"{n}.wav", y[int(np.argmax(ok)) * sr // 25 :], sr)
-        np.savez(root / f"{n}.npz", features=np.clip(f30, 0, 1), fps=30.0, names=np.array(["open", "wide", "jaw"]))
+        np.savez(
+            root / f"{n}.npz", features=np.clip(f30, 0, 1), fps=30.0, names=np.array(["open", "wide", "jaw"])
+        )
     return root
 
 
@@ -58,8 +62,24 @@ def test_landmarks_corpus_end_to_end(grid_utts: Path, grid_names: list[str], tmp
     train = _link_corpus(grid_utts, grid_names[:60], tmp_path / "train")
     test = _link_corpus(grid_utts, grid_names[-20:], tmp_path / "test")
     model = tmp_path / "m.npz"
-    proc = _cli("train", str(train), "-o", str(model), "--mixtures", "2", "--aux-mixtures", "4",
-                "--history", "5", "--histories", "5", "--max-iter", "20", "--jobs", "1")
+    proc = _cli(
+        "train",
+        str(train),
+        "-o",
+        str(model),
+        "--mixtures",
+        "2",
+        "--aux-mixtures",
+        "4",
+        "--history",
+        "5",
+        "--histories",
+        "5",
+        "--max-iter",
+        "20",
+        "--jobs",
+        "1",
+    )
     assert proc.returncode == 0, proc.stderr
     assert "60 utterances" in proc.stderr
     proc = _cli("evaluate", str(test), "--model", str(model), "--json")
@@ -78,8 +98,24 @@ def test_features_corpus_end_to_end(grid_utts: Path, grid_names: list[str], tmp_
     train = _features_corpus(grid_utts, grid_names[:60], tmp_path / "train")
     test = _features_corpus(grid_utts, grid_names[-15:], tmp_path / "test")
     model = tmp_path / "f.npz"
-    proc = _cli("train", str(train), "-o", str(model), "--mixtures", "2", "--aux-mixtures", "4",
-                "--history", "5", "--histories", "5", "--max-iter", "20", "--jobs", "1")
+    proc = _cli(
+        "train",
+        str(train),
+        "-o",
+        str(model),
+        "--mixtures",
+        "2",
+        "--aux-mixtures",
+        "4",
+        "--history",
+        "5",
+        "--histories",
+        "5",
+        "--max-iter",
+        "20",
+        "--jobs",
+        "1",
+    )
     assert proc.returncode == 0, proc.stderr
     assert "features model" in proc.stdout
     proc = _cli("evaluate", str(test), "--model", str(model), "--json")
@@ -88,7 +124,9 @@ def test_features_corpus_end_to_end(grid_utts: Path, grid_names: list[str], tmp_
     for r in result["methods"].values():
         assert r["mouth_rmse_iod_pct"] is None and r["corr"] > 0.2
     out = tmp_path / "w.json"
-    proc = _cli("convert", str(test / f"{grid_names[-1]}.wav"), "-o", str(out), "--model", str(model), "--fps", "30")
+    proc = _cli(
+        "convert", str(test / f"{grid_names[-1]}.wav"), "-o", str(out), "--model", str(model), "--fps", "30"
+    )
     assert proc.returncode == 0, proc.stderr
     doc = json.loads(out.read_text())
     assert doc["names"] == ["open", "wide", "jaw"] and doc["fps"] == 30
@@ -100,7 +138,9 @@ def test_features_corpus_end_to_end(grid_utts: Path, grid_names: list[str], tmp_
     assert "landmarks corpus" in proc.stderr.strip().splitlines()[-1]
 
 
-@pytest.mark.parametrize("args", [["train"], ["evaluate", "/nonexistent"], ["convert", "/nonexistent.wav", "-o", "x.json"]])
+@pytest.mark.parametrize(
+    "args", [["train"], ["evaluate", "/nonexistent"], ["convert", "/nonexistent.wav", "-o", "x.json"]]
+)
 def test_bad_arguments_exit_2_with_one_line(args: list[str]) -> None:
     proc = _cli(*args)
     assert proc.returncode == 2

@@ -114,33 +114,34 @@ def paper_energy_and_gradient(
     return energy, gradient
 
 
-def _evaluate(
-    theta: np.ndarray,
-    gram: np.ndarray,
-    projection: np.ndarray,
-    delta_energy: float,
-    diag_a: np.ndarray,
-    beta: float,
-    r: float,
-) -> tuple[float, np.ndarray, np.ndarray, float]:
-    """E, its theta gradient (eq. 14), a positive diagonal curvature and the KKT residual.
+def _energy(
+    theta: np.ndarray, gram: np.ndarray, projection: np.ndarray, delta_energy: float, beta: float, r: float
+) -> tuple[float, np.ndarray, np.ndarray]:
+    """E of eq. 12 at b = sigmoid(r theta), with b and H b kept for :func:`_derivatives`."""
+    b = 0.5 * (1.0 + np.tanh(0.5 * r * theta))
+    hb = gram @ b
+    energy = float(b @ (hb + beta * b) - 2.0 * (projection @ b) + delta_energy)
+    return energy, b, hb
+
+
+def _derivatives(
+    b: np.ndarray, hb: np.ndarray, projection: np.ndarray, diag_a: np.ndarray, beta: float, r: float
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """The theta gradient (eq. 14), a positive diagonal curvature and the KKT residual at b.
 
     The exact second derivative along theta_j is ``2 g_j^2 A_jj + 2 r g_j (1 - 2 b_j) e_j``
     with ``g_j = r b_j (1 - b_j)`` and ``e = A b - c``; the second term can be negative, so its
     magnitude is used. The KKT residual is ``max |b - clip(b - e / diag(A), 0, 1)|``, in weight
     units: zero only at the box-QP minimiser.
     """
-    b = 0.5 * (1.0 + np.tanh(0.5 * r * theta))
-    hb = gram @ b
     e = hb + beta * b - projection
-    energy = float(b @ (hb + beta * b) - 2.0 * (projection @ b) + delta_energy)
     slope = r * b * (1.0 - b)
     gradient = 2.0 * slope * e
     curvature = 2.0 * slope * (slope * diag_a + r * np.abs((1.0 - 2.0 * b) * e)) + 1e-300
     # Weights on the theta clamp count as on the box bound: [b_min, 1 - b_min] maps onto [0, 1].
     b_box = (b - _B_MIN) * (1.0 / (1.0 - 2.0 * _B_MIN))
     kkt = float(np.max(np.abs(b_box - np.minimum(np.maximum(b_box - e / diag_a, 0.0), 1.0))))
-    return energy, gradient, curvature, kkt
+    return gradient, curvature, kkt
 
 
 def lbfgs_minimise(
@@ -185,7 +186,8 @@ def lbfgs_minimise(
     edge = limit * (1.0 - 1e-12)
     diag_a = np.diagonal(gram) + beta + 1e-300
     theta = np.minimum(np.maximum(theta0, -limit), limit)
-    energy, grad, curvature, kkt = _evaluate(theta, gram, projection, delta_energy, diag_a, beta, r)
+    energy, b, hb = _energy(theta, gram, projection, delta_energy, beta, r)
+    grad, curvature, kkt = _derivatives(b, hb, projection, diag_a, beta, r)
     pairs: deque[tuple[np.ndarray, np.ndarray, float]] = deque(maxlen=memory)
     iterations = 0
     while iterations < max_iter and kkt > tol:
@@ -208,9 +210,8 @@ def lbfgs_minimise(
         accepted = False
         for _ in range(MAX_BACKTRACKS):
             trial = np.minimum(np.maximum(theta + step * q, -limit), limit)
-            t_energy, t_grad, t_curv, t_kkt = _evaluate(
-                trial, gram, projection, delta_energy, diag_a, beta, r
-            )
+            # Only the energy decides the line search; derivatives are taken where it stops.
+            t_energy, t_b, t_hb = _energy(trial, gram, projection, delta_energy, beta, r)
             if t_energy <= energy + ARMIJO_C1 * float(grad @ (trial - theta)):
                 accepted = True
                 break
@@ -222,6 +223,7 @@ def lbfgs_minimise(
                 pairs.clear()
                 continue
             break
+        t_grad, t_curv, t_kkt = _derivatives(t_b, t_hb, projection, diag_a, beta, r)
         s_new = trial - theta
         y_new = t_grad - grad
         sy = float(s_new @ y_new)

@@ -16,7 +16,6 @@ from typing import Any
 
 import numpy as np
 import scipy.linalg
-from scipy.special import logsumexp
 
 from lipsync_studio.errors import ModelFileError, ParameterError
 
@@ -168,7 +167,10 @@ class JointGMM:
         self._check_fitted()
         z = np.matmul(x[None], self._prec_chol.transpose(0, 2, 1)) - self._prec_mu[:, None, :]
         log_joint = self._log_norm[:, None] - 0.5 * np.einsum("mti,mti->mt", z, z)
-        return (log_joint - logsumexp(log_joint, axis=0, keepdims=True)).T
+        # logsumexp over mixtures, written out: scipy's adds ~0.1 ms per call on the live path.
+        peak = log_joint.max(axis=0, keepdims=True)
+        log_total = peak + np.log(np.exp(log_joint - peak).sum(axis=0, keepdims=True))
+        return (log_joint - log_total).T
 
     def component_means(self, x: np.ndarray) -> np.ndarray:
         """E_{m,t}^(y) = mu_m^(y) + A_m (x_t - mu_m^(x)) (eq. 5), [shape=(M, T, Dy)]."""

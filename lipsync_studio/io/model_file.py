@@ -27,6 +27,9 @@ def save_model(model: AudioVisualModel, path: str | Path) -> Path:
         with os.fdopen(fd, "wb") as fh:
             arrays: dict[str, Any] = dict(model.to_arrays())
             np.savez_compressed(fh, **arrays)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; a model file is ordinary data
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
