@@ -16,7 +16,9 @@ APT_RUN=(libportaudio2 libsndfile1 libegl1 libgl1 libglx-mesa0 libgles2 libxkbco
          libxcb-icccm4 libxcb-keysyms1 libxcb-image0 libxcb-render-util0 libxcb-shape0
          libxcb-xinerama0 libxcb-randr0 libxcb-cursor0 libxcb-xkb1 libdbus-1-3 libfontconfig1
          xvfb xauth)
-APT_TEST=(espeak-ng sox pulseaudio pulseaudio-utils nodejs npm binutils)
+APT_TEST=(espeak-ng sox pulseaudio pulseaudio-utils binutils)
+# The glTF validator comes from npm; a machine with its own Node.js keeps it.
+command -v npm >/dev/null 2>&1 || APT_TEST+=(nodejs npm)
 
 need=()
 pkgs=("${APT_RUN[@]}")
