@@ -11,7 +11,11 @@ from shared_data import require_shared
 
 from lipsync_studio.data.head import Head, Material
 from lipsync_studio.data.heads import (
+    KIND_COLORS,
+    derive_untextured_materials,
     expand_sparse_deltas,
+    fit_sphere,
+    inside_polygon,
     load_head,
     save_npz_head,
     sparse_deltas,
@@ -362,6 +366,108 @@ def test_own_npz_round_trip(tmp_path: Path, ict: Head) -> None:
     np.testing.assert_array_equal(head.deltas[~small], ict.deltas[~small])
     assert np.abs(head.deltas[small]).max() == 0.0
     assert [m.kind for m in head.materials] == [m.kind for m in ict.materials]
+
+
+# ICT-FaceKit materials derived from geometry (iris, pupil, lips)
+# ---------------------------------------------------------------------------------------------
+
+
+def test_fit_sphere_recovers_a_known_sphere(rng: np.random.Generator) -> None:
+    centre, radius = np.array([3.0, -1.5, 8.0]), 1.6
+    u = rng.normal(size=(300, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    cap = u[u[:, 2] > 0.2]  # a cap only, as an eyeball half hidden in its socket would give
+    c, r = fit_sphere(centre + radius * cap)
+    np.testing.assert_allclose(c, centre, atol=1e-9)
+    assert r == pytest.approx(radius, abs=1e-9)
+    with pytest.raises(HeadError, match="coplanar"):
+        fit_sphere(np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0], [2, 3, 0]], dtype=float))
+
+
+def test_inside_polygon_on_a_concave_shape() -> None:
+    ell = np.array([[0, 0], [4, 0], [4, 1], [1, 1], [1, 3], [0, 3]], dtype=float)
+    points = np.array([[0.5, 0.5], [3.5, 0.5], [0.5, 2.5], [2.0, 2.0], [5.0, 0.5], [-0.1, 1.0]])
+    np.testing.assert_array_equal(inside_polygon(points, ell), [True, True, True, False, False, False])
+
+
+def _kinds(head: Head) -> np.ndarray:
+    return np.array([m.kind for m in head.materials])[head.face_material]
+
+
+def test_ict_iris_and_pupil_sit_at_the_front_of_each_eyeball(ict: Head) -> None:
+    derived = ict.extras["derived_materials"]
+    assert isinstance(derived, dict)
+    eyes = derived["eyes"]
+    assert isinstance(eyes, list) and len(eyes) == 2
+    kinds = _kinds(ict)
+    centroids = ict.neutral[ict.triangles].mean(axis=1)
+    eye_faces = np.isin(kinds, ["sclera", "iris", "pupil"])
+    sides = []
+    for eye in eyes:
+        centre = np.asarray(eye["centre"])
+        radius = float(eye["radius"])
+        # the two eyeballs are found apart, at plausible eye positions and sizes (cm)
+        assert 1.0 < radius < 2.0 and 2.0 < abs(centre[0]) < 4.5
+        mine = eye_faces & (np.linalg.norm(centroids - centre, axis=1) < 1.5 * radius)
+        direction = centroids - centre
+        cos = direction[:, 2] / np.linalg.norm(direction, axis=1)
+        iris, pupil, sclera = mine & (kinds == "iris"), mine & (kinds == "pupil"), mine & (kinds == "sclera")
+        # angles from the outer shell's centre; the inner shell's lies 0.1 cm deeper
+        assert np.all(cos[iris] > np.cos(np.radians(30.0))) and np.all(cos[pupil] > np.cos(np.radians(12.0)))
+        assert np.all(cos[sclera] < np.cos(np.radians(22.0)))
+        # the frontmost point of the eyeball is pupil, and the pupil is centred on the eyeball
+        assert kinds[np.flatnonzero(mine)[np.argmax(centroids[mine, 2])]] == "pupil"
+        np.testing.assert_allclose(centroids[pupil, :2].mean(axis=0), centre[:2], atol=0.1)
+        assert 0 < pupil.sum() < iris.sum() < sclera.sum()
+        counts = eye["triangles"]
+        assert isinstance(counts, dict)
+        assert (counts["iris"], counts["pupil"]) == (int(iris.sum()), int(pupil.sum()))
+        sides.append(np.sign(centre[0]))
+    assert sorted(sides) == [-1.0, 1.0]
+    # only the derived caps are iris: the kit's whole-sphere iris shells were split up
+    assert not np.any((kinds == "iris") & ~eye_faces)
+
+
+def test_ict_lips_lie_inside_the_outer_lip_contour(ict: Head) -> None:
+    kinds = _kinds(ict)
+    lips = kinds == "lips"
+    lm = ict.neutral[ict.landmark_vertices]
+    centroids = ict.neutral[ict.triangles[lips]].mean(axis=1)
+    assert 200 < lips.sum() < 3000
+    # within the mouth corners (48, 54) and between the top of the upper lip and the bottom of the
+    # lower lip, in front of every tooth
+    assert np.all((centroids[:, 0] > lm[48, 0]) & (centroids[:, 0] < lm[54, 0]))
+    assert np.all((centroids[:, 1] > lm[48:60, 1].min()) & (centroids[:, 1] < lm[48:60, 1].max()))
+    teeth_front = ict.neutral[np.unique(ict.triangles[kinds == "teeth"]), 2].max()
+    assert np.all(centroids[:, 2] > teeth_front)
+    # the middle of both lips (inner-lip landmarks 62, 66) is lips; the nose tip (30) and chin (8) are not
+    for landmark, kind in ((62, "lips"), (66, "lips"), (30, "skin"), (8, "skin")):
+        touching = np.any(ict.triangles == ict.landmark_vertices[landmark], axis=1)
+        assert set(kinds[touching]) == {kind}, landmark
+    derived = ict.extras["derived_materials"]
+    assert isinstance(derived, dict) and isinstance(derived["lips"], dict)
+    assert derived["lips"]["triangles"] == int(lips.sum())
+    lip_material = next(m for m in ict.materials if m.kind == "lips")
+    assert lip_material.color == KIND_COLORS["lips"]
+
+
+def test_derivation_leaves_existing_parts_alone(ict: Head) -> None:
+    face_material, materials, derived = derive_untextured_materials(
+        ict.neutral, ict.triangles, ict.face_material, ict.materials, ict.landmark_vertices
+    )
+    assert derived["eyes"] == [] and derived["lips"] is None
+    np.testing.assert_array_equal(face_material, ict.face_material)
+    assert materials == ict.materials
+    with pytest.raises(HeadError, match="pupil_half_angle"):
+        derive_untextured_materials(
+            ict.neutral,
+            ict.triangles,
+            ict.face_material,
+            ict.materials,
+            ict.landmark_vertices,
+            iris_half_angle=5.0,
+            pupil_half_angle=9.0,
+        )
 
 
 # ---------------------------------------------------------------------------------------------

@@ -382,7 +382,11 @@ def save_npz_head(head: Head, path: str | os.PathLike[str], *, tolerance: float 
 
 
 def load_ict_npz(path: str | os.PathLike[str]) -> Head:
-    """Load the ICT-FaceKit npz (keys as in its README in the shared data)."""
+    """Load the ICT-FaceKit npz (keys as in its README in the shared data).
+
+    The iris, pupil and lips, which the kit paints from textures, are derived from the geometry
+    by :func:`derive_untextured_materials`; ``extras["derived_materials"]`` says what was made.
+    """
     p = Path(path)
     return _ict_from_arrays(_open_npz(p), p)
 
@@ -426,9 +430,17 @@ def _ict_from_arrays(z: Mapping[str, np.ndarray], path: Path) -> Head:
     if face_mat.size and (face_mat.min() < 0 or face_mat.max() >= len(mat_names)):
         raise HeadError(f"{path}: face_material indices must lie in [0, {len(mat_names)})")
     tris, face_mat_out, materials, dropped = _materials_by_kind(tris, face_mat, mat_names, {})
+    neutral = np.asarray(z["neutral"], dtype=np.float64)
+    landmarks = np.asarray(z["landmarks_multipie68"], dtype=np.int64).reshape(-1)
+    if landmarks.shape != (N_LANDMARKS,) or landmarks.min() < 0 or landmarks.max() >= neutral.shape[0]:
+        raise HeadError(f"{path}: landmarks_multipie68 must hold {N_LANDMARKS} vertex indices of the neutral")
+    face_mat_out, materials, derived = derive_untextured_materials(
+        neutral, tris, face_mat_out, materials, landmarks
+    )
     extras: dict[str, object] = {
         "dropped_materials": dropped,
         "uv_dropped": "ICT-FaceKit UVs are per face corner (faces_uv); a per-vertex Head cannot hold them",
+        "derived_materials": derived,
     }
     return _make_head(
         name="ICT-FaceKit",
@@ -443,6 +455,255 @@ def _ict_from_arrays(z: Mapping[str, np.ndarray], path: Path) -> Head:
         source=str(path),
         extras=extras,
     )
+
+
+# ---------------------------------------------------------------------------------------------
+# materials the ICT-FaceKit paints with textures, derived from geometry
+# ---------------------------------------------------------------------------------------------
+
+ICT_IRIS_HALF_ANGLE_DEG = 26.0
+"""Half-angle of the iris cap seen from the eyeball centre. The kit's outer eye shell bulges into
+a cornea out to about 25-30 degrees from its axis, which is where the limbus (iris edge) lies."""
+
+ICT_PUPIL_HALF_ANGLE_DEG = 9.0
+"""Half-angle of the pupil cap: a pupil of about a third of the iris diameter, as in daylight."""
+
+OUTER_LIP_CONTOUR = tuple(range(48, 60))
+"""iBUG 68-point indices of the outer lip contour, corner to corner round the mouth."""
+
+_EYE_KINDS = ("sclera", "iris")
+
+
+def fit_sphere(points: np.ndarray) -> tuple[np.ndarray, float]:
+    """Least-squares sphere through ``points``.
+
+    ``|p - c|^2 = r^2`` is linear in ``(c, r^2 - |c|^2)``: ``2 p.c + k = |p|^2``.
+
+    Parameters
+    ----------
+    points : np.ndarray [shape=(P, 3)], P >= 4, not coplanar
+
+    Returns
+    -------
+    centre : np.ndarray [shape=(3,), float64]
+    radius : float
+    """
+    p = np.asarray(points, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != 3 or p.shape[0] < 4:
+        raise HeadError(f"a sphere needs at least 4 points of shape (P, 3), got {p.shape}")
+    a = np.column_stack([2.0 * p, np.ones(p.shape[0])])
+    solution, _, rank, _ = np.linalg.lstsq(a, (p**2).sum(axis=1), rcond=None)
+    if rank < 4:
+        raise HeadError(f"the {p.shape[0]} points are coplanar or collinear: no sphere fits them")
+    centre = solution[:3]
+    return centre, float(np.sqrt(max(solution[3] + centre @ centre, 0.0)))
+
+
+def inside_polygon(points: np.ndarray, polygon: np.ndarray) -> np.ndarray:
+    """Even-odd test of points against a closed polygon.
+
+    Parameters
+    ----------
+    points : np.ndarray [shape=(P, 2)]
+    polygon : np.ndarray [shape=(K, 2)], vertices in order; the last joins the first
+
+    Returns
+    -------
+    np.ndarray [shape=(P,), bool]
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    poly = np.asarray(polygon, dtype=np.float64)
+    x, y = pts[:, 0:1], pts[:, 1:2]
+    x0, y0 = poly[:, 0], poly[:, 1]
+    x1, y1 = np.roll(x0, -1), np.roll(y0, -1)
+    straddles = (y0 > y) != (y1 > y)
+    # only straddling edges are counted, so y1 != y0 wherever the quotient is used
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x_cross = x0 + (y - y0) * (x1 - x0) / (y1 - y0)
+    return np.count_nonzero(straddles & (x < x_cross), axis=1) % 2 == 1
+
+
+def _add_material(materials: list[Material], name: str, kind: str) -> int:
+    materials.append(Material(name, kind, KIND_COLORS[kind]))
+    return len(materials) - 1
+
+
+def _derive_eyes(
+    neutral: np.ndarray,
+    triangles: np.ndarray,
+    face_mat: np.ndarray,
+    materials: list[Material],
+    *,
+    iris_half_angle: float,
+    pupil_half_angle: float,
+) -> list[dict[str, object]]:
+    """Split each eyeball into sclera, iris and pupil caps about +z; edits ``face_mat`` in place.
+
+    Eye materials (kind sclera or iris) whose fitted spheres share a centre (closer than half the
+    smaller radius) form one eyeball, e.g. the kit's outer cornea/sclera shell and its inner iris
+    shell, both textured over the whole sphere. A triangle whose centroid, seen from its shell's
+    centre, lies within ``pupil_half_angle`` of +z (where the face looks) is pupil, within
+    ``iris_half_angle`` iris, else sclera. The caps are fixed to the mesh, so eyeLook blendshapes
+    that turn the eyeball turn them with it.
+    """
+    kinds = [m.kind for m in materials]
+    if "pupil" in kinds and np.isin(face_mat, [i for i, k in enumerate(kinds) if k == "pupil"]).any():
+        return []
+    centroids = neutral[triangles].mean(axis=1)
+    # faces per material before any is reassigned, so the order of the shells does not matter
+    original = face_mat.copy()
+    shells: list[tuple[int, np.ndarray, float]] = []
+    for m, kind in enumerate(kinds):
+        if kind not in _EYE_KINDS:
+            continue
+        used = np.unique(triangles[original == m])
+        if used.size >= 4:
+            centre, radius = fit_sphere(neutral[used])
+            shells.append((m, centre, radius))
+    eyeballs: list[list[tuple[int, np.ndarray, float]]] = []
+    for shell in shells:
+        for eyeball in eyeballs:
+            if np.linalg.norm(eyeball[0][1] - shell[1]) < 0.5 * min(eyeball[0][2], shell[2]):
+                eyeball.append(shell)
+                break
+        else:
+            eyeballs.append([shell])
+    forward = np.array([0.0, 0.0, 1.0])
+    cos_iris, cos_pupil = np.cos(np.radians(iris_half_angle)), np.cos(np.radians(pupil_half_angle))
+    iris = pupil = -1
+    report: list[dict[str, object]] = []
+    for eyeball in eyeballs:
+        sclera = next((m for m, _, _ in eyeball if kinds[m] == "sclera"), -1)
+        counts = {"sclera": 0, "iris": 0, "pupil": 0}
+        for m, centre, _ in eyeball:
+            faces = np.flatnonzero(original == m)
+            direction = centroids[faces] - centre
+            cos = direction @ forward / np.maximum(np.linalg.norm(direction, axis=1), 1e-12)
+            in_pupil = cos >= cos_pupil
+            in_iris = (cos >= cos_iris) & ~in_pupil
+            if in_pupil.any() and pupil < 0:
+                pupil = _add_material(materials, "pupil (derived)", "pupil")
+            if in_iris.any() and iris < 0:
+                iris = _add_material(materials, "iris (derived)", "iris")
+            face_mat[faces[in_pupil]] = pupil
+            face_mat[faces[in_iris]] = iris
+            rest = faces[~in_pupil & ~in_iris]
+            if kinds[m] != "sclera":
+                if sclera < 0:
+                    sclera = _add_material(materials, "sclera (derived)", "sclera")
+                face_mat[rest] = sclera
+            counts["pupil"] += int(in_pupil.sum())
+            counts["iris"] += int(in_iris.sum())
+            counts["sclera"] += rest.size
+        outer = max(eyeball, key=lambda s: s[2])
+        report.append(
+            {
+                "materials": [materials[m].name for m, _, _ in eyeball],
+                "centre": [round(float(c), 4) for c in outer[1]],
+                "radius": round(outer[2], 4),
+                "forward": forward.tolist(),
+                "triangles": counts,
+            }
+        )
+    return report
+
+
+def _derive_lips(
+    neutral: np.ndarray,
+    triangles: np.ndarray,
+    face_mat: np.ndarray,
+    materials: list[Material],
+    landmark_vertices: np.ndarray,
+) -> dict[str, object] | None:
+    """Mark skin triangles on the lips as lips; edits ``face_mat`` in place.
+
+    A skin triangle is on the lips when its centroid, seen from the front (x, y), lies inside the
+    outer lip contour (landmarks 48-59) and in front of the teeth (z above the frontmost tooth
+    vertex, or above the deepest contour landmark for a head without teeth), which leaves out the
+    mouth socket behind them.
+    """
+    kinds = [m.kind for m in materials]
+    lip_mats = [i for i, k in enumerate(kinds) if k == "lips"]
+    if lip_mats and np.isin(face_mat, lip_mats).any():
+        return None
+    contour = neutral[landmark_vertices[list(OUTER_LIP_CONTOUR)]]
+    teeth = np.isin(face_mat, [i for i, k in enumerate(kinds) if k == "teeth"])
+    if teeth.any():
+        depth = float(neutral[np.unique(triangles[teeth]), 2].max())
+    else:
+        depth = float(contour[:, 2].min())
+    skin = np.flatnonzero(np.isin(face_mat, [i for i, k in enumerate(kinds) if k == "skin"]))
+    centroids = neutral[triangles[skin]].mean(axis=1)
+    on_lips = skin[inside_polygon(centroids[:, :2], contour[:, :2]) & (centroids[:, 2] > depth)]
+    if on_lips.size:
+        face_mat[on_lips] = _add_material(materials, "lips (derived)", "lips")
+    return {
+        "triangles": int(on_lips.size),
+        "contour_landmarks": list(OUTER_LIP_CONTOUR),
+        "depth": round(depth, 4),
+    }
+
+
+def derive_untextured_materials(
+    neutral: np.ndarray,
+    triangles: np.ndarray,
+    face_material: np.ndarray,
+    materials: Sequence[Material],
+    landmark_vertices: np.ndarray,
+    *,
+    iris_half_angle: float = ICT_IRIS_HALF_ANGLE_DEG,
+    pupil_half_angle: float = ICT_PUPIL_HALF_ANGLE_DEG,
+) -> tuple[np.ndarray, tuple[Material, ...], dict[str, object]]:
+    """Material kinds a head paints with textures, derived from its geometry instead.
+
+    The ICT-FaceKit draws the iris and pupil, and the lip colour, from textures we do not have:
+    its eyeballs are whole spheres of one material and its lips are part of the face. Without
+    this the renderer shows blank white eyes and skin-coloured lips. Eyeballs get sclera, iris
+    and pupil caps about +z (see :func:`_derive_eyes`); skin inside the outer lip contour and in
+    front of the teeth becomes lips. A part the head already has (a pupil or lips material with
+    triangles) is left alone. The materials passed in keep their indices; new ones are appended.
+
+    Parameters
+    ----------
+    neutral : np.ndarray [shape=(N, 3)], +y up, the face looking down +z
+    triangles : np.ndarray [shape=(F, 3)]
+    face_material : np.ndarray [shape=(F,)], index into ``materials``
+    materials : sequence of Material
+    landmark_vertices : np.ndarray [shape=(68,)], iBUG order
+    iris_half_angle, pupil_half_angle : float
+        Degrees from the eyeball's forward axis, seen from its centre.
+
+    Returns
+    -------
+    face_material : np.ndarray [shape=(F,), int16]
+    materials : tuple[Material, ...], the input ones followed by the derived ones
+    derived : dict, what was derived ("eyes": one entry per eyeball, "lips"), for ``Head.extras``
+    """
+    if not 0.0 < pupil_half_angle < iris_half_angle < 90.0:
+        raise HeadError(
+            f"need 0 < pupil_half_angle < iris_half_angle < 90 degrees, got {pupil_half_angle} and "
+            f"{iris_half_angle}"
+        )
+    v = np.asarray(neutral, dtype=np.float64)
+    tris = np.asarray(triangles, dtype=np.int64)
+    face_mat = np.array(face_material, dtype=np.int64)
+    mats = list(materials)
+    eyes = _derive_eyes(
+        v, tris, face_mat, mats, iris_half_angle=iris_half_angle, pupil_half_angle=pupil_half_angle
+    )
+    lips = _derive_lips(v, tris, face_mat, mats, np.asarray(landmark_vertices, dtype=np.int64))
+    derived: dict[str, object] = {
+        "eyes": eyes,
+        "lips": lips,
+        "iris_half_angle_deg": iris_half_angle,
+        "pupil_half_angle_deg": pupil_half_angle,
+    }
+    log.info(
+        "derived materials: %d eyeballs split into sclera/iris/pupil, %d lip triangles",
+        len(eyes),
+        0 if lips is None else lips["triangles"],
+    )
+    return face_mat.astype(np.int16), tuple(mats), derived
 
 
 def _materials_by_kind(
@@ -553,7 +814,13 @@ def _landmarks_json(path: Path, key: str) -> np.ndarray:
 
 
 def _obj_folder_head(
-    folder: Path, neutral_name: str, shape_names: Sequence[str], landmarks: np.ndarray, name: str
+    folder: Path,
+    neutral_name: str,
+    shape_names: Sequence[str],
+    landmarks: np.ndarray,
+    name: str,
+    *,
+    derive_materials: bool = False,
 ) -> Head:
     neutral, tris, face_mat, mat_names, colors = _read_obj(folder / neutral_name)
     if not shape_names:
@@ -562,6 +829,16 @@ def _obj_folder_head(
     for j, shape in enumerate(shape_names):
         deltas[j] = _read_obj_vertices(folder / f"{shape}.obj", neutral.shape[0]) - neutral
     tris, face_mat_out, materials, dropped = _materials_by_kind(tris, face_mat, mat_names, colors)
+    extras: dict[str, object] = {"dropped_materials": dropped}
+    if derive_materials:
+        if landmarks.min() < 0 or landmarks.max() >= neutral.shape[0]:
+            raise HeadError(
+                f"{folder}: landmark vertex indices must lie in [0, {neutral.shape[0]}) of {neutral_name}"
+            )
+        face_mat_out, materials, derived = derive_untextured_materials(
+            neutral, tris, face_mat_out, materials, landmarks
+        )
+        extras["derived_materials"] = derived
     return _make_head(
         name=name,
         neutral=neutral.astype(np.float32),
@@ -573,7 +850,7 @@ def _obj_folder_head(
         materials=materials,
         uv=None,
         source=str(folder),
-        extras={"dropped_materials": dropped},
+        extras=extras,
     )
 
 
@@ -581,7 +858,8 @@ def load_ict_folder(folder: str | os.PathLike[str]) -> Head:
     """Load the ICT-FaceKit's published ``FaceXModel`` folder.
 
     Expressions are those listed under ``expressions`` in ``vertex_indices.json`` (identity
-    OBJs and the rest are ignored); landmarks are its ``idx_to_landmark_verts``.
+    OBJs and the rest are ignored); landmarks are its ``idx_to_landmark_verts``. Iris, pupil and
+    lips are derived from the geometry as for :func:`load_ict_npz`.
     """
     f = Path(folder)
     config_path = f / ICT_VERTEX_INDICES
@@ -596,7 +874,7 @@ def load_ict_folder(folder: str | os.PathLike[str]) -> Head:
             f"{f}: expression OBJs listed in {ICT_VERTEX_INDICES} are missing: {', '.join(missing[:5])}"
             f"{' ...' if len(missing) > 5 else ''}; download the complete FaceXModel folder"
         )
-    return _obj_folder_head(f, ICT_NEUTRAL_OBJ, expressions, landmarks, "ICT-FaceKit")
+    return _obj_folder_head(f, ICT_NEUTRAL_OBJ, expressions, landmarks, "ICT-FaceKit", derive_materials=True)
 
 
 def load_obj_folder(folder: str | os.PathLike[str]) -> Head:
