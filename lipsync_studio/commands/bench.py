@@ -37,7 +37,7 @@ def run(args: argparse.Namespace) -> int:
     if args.export and pipeline.head is not None:
         from lipsync_studio.io.export.bench import bench_export
 
-        figures["export"] = bench_export(pipeline.head)
+        figures.update(bench_export(pipeline.head))
     if args.gui:
         from lipsync_studio.commands.gui_bench import gui_bench
 

@@ -70,10 +70,25 @@ def compare_strip(head: Head, tracks: Sequence[WeightTrack], labels: Sequence[st
     config = RenderConfig(width=tile[0] * len(tracks), height=tile[1])
     rows = [image for _, image in track_frames(head, tracks, labels=labels, config=config,
                                                view=view, frames=frames)]
+    fps = tracks[0].fps if tracks else 30.0
+    rows = [_stamp_time(row, frame / fps) for row, frame in zip(rows, frames, strict=True)]
     strip = np.concatenate(rows, axis=0)
     if path is not None:
         save_png(path, strip)
     return strip
+
+
+def _stamp_time(image: np.ndarray, seconds: float) -> np.ndarray:
+    """Write the row's time into its bottom-left corner, so a reader knows which moment it is."""
+    from PIL import Image, ImageDraw
+
+    pil = Image.fromarray(image)
+    draw = ImageDraw.Draw(pil)
+    text = f"t = {seconds:.2f} s"
+    x, y = 8, image.shape[0] - 24
+    draw.rectangle((x - 4, y - 2, x + 8 * len(text), y + 16), fill=(30, 30, 34))
+    draw.text((x, y), text, fill=(235, 235, 235))
+    return np.asarray(pil)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
