@@ -91,3 +91,19 @@ def test_methods_rank_on_held_out_real_data(small_model, grid_utts, grid_names) 
     assert res["proposed"]["rmse"] < res["conventional"]["rmse"]
     assert res["proposed"]["smoothness_ratio"] < 0.75 * res["conventional"]["smoothness_ratio"]
     assert res["trajectory"]["smoothness_ratio"] < res["proposed"]["smoothness_ratio"]
+
+
+def test_long_inputs_in_chunks_and_windows_match_one_piece(small_model, small_corpus, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    """Chunked causal conversion is exact; windowed MLPG stays within 1% of the whole solve."""
+    import lipsync_studio.core.conversion as conversion
+    import lipsync_studio.core.model as model_module
+
+    mfcc = np.vstack([u.mfcc for u in small_corpus.utterances[:4]])
+    whole = {m: small_model.convert(mfcc, m, 5) for m in small_model.methods}
+    monkeypatch.setattr(model_module, "CONVERT_CHUNK", 157)
+    monkeypatch.setattr(conversion, "MLPG_WINDOW", 300)
+    for method in ("conventional", "proposed"):
+        np.testing.assert_allclose(small_model.convert(mfcc, method, 5), whole[method], atol=1e-9)
+    windowed = small_model.convert(mfcc, "trajectory")
+    scale = np.abs(whole["trajectory"]).max()
+    assert np.abs(windowed - whole["trajectory"]).max() < 0.01 * scale

@@ -313,9 +313,7 @@ def _projected_newton(
         for _ in range(MAX_BACKTRACKS):
             rows = np.nonzero(pending)[0]
             trial = np.clip(bo[rows] + step[rows, None] * direction[rows], 0.0, 1.0)
-            f1 = 0.5 * np.einsum("tj,tj->t", trial @ a, trial) - np.einsum(
-                "tj,tj->t", co[rows], trial
-            )
+            f1 = 0.5 * np.einsum("tj,tj->t", trial @ a, trial) - np.einsum("tj,tj->t", co[rows], trial)
             armijo = f1 <= f0[rows] + ARMIJO_C1 * np.einsum("tj,tj->t", g[rows], trial - bo[rows])
             new_b[rows[armijo]] = trial[armijo]
             pending[rows[armijo]] = False
@@ -323,7 +321,7 @@ def _projected_newton(
                 break
             step[pending] *= 0.5
         b[open_frames] = new_b
-    logger.warning(
+    logger.debug(
         "box QP: %d of %d frames did not reach the KKT tolerance %.1e in %d iterations",
         open_frames.size,
         c.shape[0],
@@ -348,9 +346,7 @@ class BlendshapeSolver:
         if K.ndim != 2 or K.shape[0] != SHAPE_DIM or K.shape[1] == 0:
             raise ParameterError(f"key_shapes must be (136, J) with J >= 1, got {K.shape}")
         if not np.all(np.isfinite(K)):
-            raise ParameterError(
-                "key_shapes hold NaN or infinite values; rebuild them from the head"
-            )
+            raise ParameterError("key_shapes hold NaN or infinite values; rebuild them from the head")
         if active is None:
             mask = active_key_shapes(K)
         else:
@@ -379,7 +375,12 @@ class BlendshapeSolver:
         return float(residual @ residual + beta * (b @ b))
 
     def solve(
-        self, deltas: np.ndarray, config: SolverConfig, *, tol: float = KKT_TOLERANCE
+        self,
+        deltas: np.ndarray,
+        config: SolverConfig,
+        *,
+        tol: float = KKT_TOLERANCE,
+        start: StreamingSolver | None = None,
     ) -> np.ndarray:
         """Weights for every frame.
 
@@ -390,6 +391,8 @@ class BlendshapeSolver:
             warm-started per-frame L-BFGS of eq. 13-14 (the same numbers as :meth:`stream`)
         tol : float, the paper solver's stopping KKT residual in weight units (``'qp'`` always
             solves to rounding)
+        start : StreamingSolver or None, for ``'paper'``: continue from this solver's warm start
+            (so a long clip solved in chunks gives the same numbers as in one piece)
 
         Returns
         -------
@@ -402,7 +405,7 @@ class BlendshapeSolver:
         if config.solver == "qp":
             out[:, self.active] = solve_box_qp(self._gram, d @ self._K, beta=config.beta)
         else:
-            stream = self.stream(config, tol=tol)
+            stream = start if start is not None else self.stream(config, tol=tol)
             # The paper's path is sequential: each frame starts from the previous frame's theta.
             for t in range(d.shape[0]):
                 out[t] = stream._step_checked(d[t])
@@ -417,9 +420,7 @@ class BlendshapeSolver:
         if d.ndim == 3 and d.shape[1:] == (N_LANDMARKS, 2):
             d = d.reshape(d.shape[0], SHAPE_DIM)
         if d.ndim != 2 or d.shape[1] != SHAPE_DIM:
-            raise ParameterError(
-                f"shape deltas must be (T, 136) or (T, 68, 2), got {np.shape(deltas)}"
-            )
+            raise ParameterError(f"shape deltas must be (T, 136) or (T, 68, 2), got {np.shape(deltas)}")
         bad = ~np.all(np.isfinite(d), axis=1)
         if np.any(bad):
             raise ParameterError(
@@ -436,9 +437,7 @@ class StreamingSolver:
     :meth:`reset`.
     """
 
-    def __init__(
-        self, solver: BlendshapeSolver, config: SolverConfig, *, tol: float = KKT_TOLERANCE
-    ) -> None:
+    def __init__(self, solver: BlendshapeSolver, config: SolverConfig, *, tol: float = KKT_TOLERANCE) -> None:
         if not (math.isfinite(tol) and tol > 0.0):
             raise ParameterError(f"the solver tolerance must be positive, got {tol}")
         self._solver = solver
@@ -464,9 +463,7 @@ class StreamingSolver:
         if d.shape != (SHAPE_DIM,):
             raise ParameterError(f"a shape delta must have 136 values, got shape {np.shape(delta)}")
         if not np.all(np.isfinite(d)):
-            raise ParameterError(
-                "the shape delta holds NaN or infinite values; check the converter output"
-            )
+            raise ParameterError("the shape delta holds NaN or infinite values; check the converter output")
         return self._step_checked(d)
 
     def _step_checked(self, d: np.ndarray) -> np.ndarray:

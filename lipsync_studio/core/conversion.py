@@ -183,6 +183,10 @@ def mlpg(means: np.ndarray, precisions: np.ndarray) -> np.ndarray:
     return c.reshape(t, d)
 
 
+MLPG_WINDOW = 3000
+MLPG_OVERLAP = 100
+
+
 class TrajectoryConverter:
     """Toda's trajectory GMM with the suboptimal mixture sequence and MLPG.
 
@@ -198,14 +202,26 @@ class TrajectoryConverter:
         self._precisions = np.linalg.inv(gmm.conditional_cov_)
 
     def predict(self, x: np.ndarray) -> np.ndarray:
-        """Convert one whole utterance, [shape=(T, Dx)] -> [shape=(T, Dy)]."""
-        if x.shape[0] == 0:
+        """Convert one whole utterance, [shape=(T, Dx)] -> [shape=(T, Dy)].
+
+        Sequences longer than ``MLPG_WINDOW`` frames are solved in windows overlapping by
+        ``MLPG_OVERLAP`` frames on each side, keeping each window's centre: MLPG couples frames
+        only through the delta window, so its influence across 1 s is negligible, and memory
+        stays bounded for hour-long inputs.
+        """
+        t = x.shape[0]
+        if t == 0:
             return np.zeros((0, self.gmm.dy_ // 2))
         source = with_deltas(x)
-        mixture = np.argmax(self.gmm.log_posterior(source), axis=1)
-        cond = self.gmm.component_means(source)
-        means = cond[mixture, np.arange(x.shape[0])]
-        return mlpg(means, self._precisions[mixture])
+        out = np.empty((t, self.gmm.dy_ // 2))
+        for start in range(0, t, MLPG_WINDOW):
+            stop = min(start + MLPG_WINDOW, t)
+            lo, hi = max(start - MLPG_OVERLAP, 0), min(stop + MLPG_OVERLAP, t)
+            part = source[lo:hi]
+            mixture = np.argmax(self.gmm.log_posterior(part), axis=1)
+            means = self.gmm.component_means(part)[mixture, np.arange(hi - lo)]
+            out[start:stop] = mlpg(means, self._precisions[mixture])[start - lo : stop - lo]
+        return out
 
 
 def train_trajectory_gmm(

@@ -80,7 +80,8 @@ class MFCCExtractor:
         power = spectrum.real**2 + spectrum.imag**2
         mel = power @ self.mel_basis + _POWER_FLOOR
         log_mel = np.log(np.maximum(mel, c.log_floor))
-        return scipy.fft.dct(log_mel, type=2, norm="ortho", axis=1)[:, : c.n_mfcc]
+        # Copy the kept columns, so the (T, n_mels) DCT output is not held alive by a view.
+        return scipy.fft.dct(log_mel, type=2, norm="ortho", axis=1)[:, : c.n_mfcc].copy()
 
     def __call__(self, y: np.ndarray) -> np.ndarray:
         """MFCCs of a whole mono signal at ``config.sample_rate``.

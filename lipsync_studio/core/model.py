@@ -40,6 +40,9 @@ MODEL_VERSION = 1
 # the data they were fitted on.
 X_CLIP_MARGIN = 0.5
 
+CONVERT_CHUNK = 30000
+"""Frames (5 minutes) converted at a time by the causal methods, bounding memory on long inputs."""
+
 StageProgress = Callable[[str, int, int], None]
 
 
@@ -127,9 +130,7 @@ def make_segments(
     return segments
 
 
-def neutral_from_silence(
-    segments: Sequence[Segment], visual_model: ShapeModel | FeatureModel
-) -> np.ndarray:
+def neutral_from_silence(segments: Sequence[Segment], visual_model: ShapeModel | FeatureModel) -> np.ndarray:
     """The speaker's neutral: a lips-closed rest pose (the paper's "key shape of the neutral face").
 
     For landmarks corpora, the jaw line and mouth (points 0-16, 48-67) come from silent frames
@@ -236,6 +237,25 @@ class AudioVisualModel:
         x = self.standardise_x(mfcc)
         if x.shape[0] == 0:
             return np.zeros((0, self.visual_model.n_components_))
+        if method != "trajectory" and x.shape[0] > CONVERT_CHUNK:
+            return self._convert_in_chunks(x, method, history or self.history)
+        return self.y_norm.inverse(self._convert_standardised(x, method, history))
+
+    def _convert_in_chunks(self, x: np.ndarray, method: str, history: int) -> np.ndarray:
+        """The causal methods over a long input in chunks, with the same numbers as in one piece.
+
+        Each chunk after the first starts L frames early (the proposed method's memory), so
+        y^p of every kept frame averages auxiliary estimates inside its chunk (eq. 11).
+        """
+        context = history if method == "proposed" else 0
+        out = np.empty((x.shape[0], self.visual_model.n_components_))
+        for start in range(0, x.shape[0], CONVERT_CHUNK):
+            lo = max(start - context, 0)
+            part = self._convert_standardised(x[lo : start + CONVERT_CHUNK], method, history)
+            out[start : start + CONVERT_CHUNK] = self.y_norm.inverse(part[start - lo :])
+        return out
+
+    def _convert_standardised(self, x: np.ndarray, method: str, history: int | None) -> np.ndarray:
         if method == "conventional":
             assert self.conventional is not None
             y = self.conventional.predict(x)
@@ -245,7 +265,7 @@ class AudioVisualModel:
         else:
             assert self.trajectory is not None
             y = self.trajectory.predict(x)
-        return self.y_norm.inverse(y)
+        return y
 
     def streaming(self, method: str = "proposed", history: int | None = None) -> StreamingConverter:
         """A causal frame-by-frame converter (conventional or proposed)."""
@@ -307,6 +327,8 @@ class AudioVisualModel:
         """Inverse of ``to_arrays``; raises ``ModelFileError`` for anything inconsistent."""
         try:
             header = json.loads(str(arrays["header"]))
+            if not isinstance(header, dict):
+                raise ValueError("the header is not a JSON object")
         except (KeyError, ValueError) as exc:
             raise ModelFileError(f"{source}: no readable header; this is not a Lipsync Studio model") from exc
         if header.get("format") != MODEL_FORMAT:
@@ -316,6 +338,12 @@ class AudioVisualModel:
                 f"{source}: model format version {header.get('version')} is not supported "
                 f"(this program reads version {MODEL_VERSION}); retrain it with `lipsync train`"
             )
+        for key, value in arrays.items():
+            # A NaN mean or covariance would not fail here but would make every frame NaN.
+            if value.dtype.kind in "fc" and not np.all(np.isfinite(value)):
+                raise ModelFileError(
+                    f"{source}: the model file holds non-finite values in {key!r}; re-copy or retrain it"
+                )
         try:
 
             def group(prefix: str) -> dict[str, np.ndarray]:

@@ -7,6 +7,7 @@ rate (16 kHz by default), resampled with soxr (librosa's default high-quality re
 from __future__ import annotations
 
 import logging
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -98,7 +99,7 @@ def load_audio(path: str | Path, sample_rate: int = 16000) -> Audio:
         try:
             data, rate = reader(path)
             break
-        except Exception as exc:  # each reader has its own error types; the last one is reported
+        except Exception as exc:  # each reader has its own error types; the first one is reported
             errors.append(str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
     if data is None:
         raise AudioFileError(f"{path}: not a readable audio file ({errors[0]}); use WAV, FLAC, OGG or MP3")
@@ -112,3 +113,76 @@ def load_audio(path: str | Path, sample_rate: int = 16000) -> Audio:
     samples = resample(mono, rate, sample_rate)
     logger.info("read %s: %d Hz, %d channels, %.2f s", path, rate, data.shape[1], len(mono) / rate)
     return Audio(samples, sample_rate, rate, int(data.shape[1]), str(path))
+
+
+@dataclass(frozen=True)
+class AudioInfo:
+    """What a file holds, without its samples."""
+
+    path: str
+    source_rate: int
+    source_channels: int
+    source_frames: int
+
+    @property
+    def seconds(self) -> float:
+        return self.source_frames / self.source_rate
+
+
+def audio_info(path: str | Path) -> AudioInfo | None:
+    """Header facts of a file soundfile can read in blocks (WAV, FLAC, OGG), else None."""
+    import soundfile as sf
+
+    try:
+        info = sf.info(str(path))
+    except Exception:  # not a soundfile format (MP3, or not audio at all): the caller decides
+        return None
+    return AudioInfo(str(path), int(info.samplerate), int(info.channels), int(info.frames))
+
+
+def iter_audio_blocks(
+    path: str | Path, sample_rate: int = 16000, *, block_seconds: float = 10.0
+) -> tuple[AudioInfo, Iterator[np.ndarray]]:
+    """Read a long file block by block as mono float32 at ``sample_rate``, in bounded memory.
+
+    Resampling uses soxr's streaming resampler, so the blocks join up exactly as one signal.
+
+    Returns
+    -------
+    info : AudioInfo
+    blocks : iterator of np.ndarray [shape=(n,), float32]
+
+    Raises
+    ------
+    AudioFileError
+        If the file cannot be read in blocks, or a block holds NaN or infinite samples.
+    """
+    import soundfile as sf
+    import soxr
+
+    path = Path(path)
+    info = audio_info(path)
+    if info is None or info.source_frames == 0:
+        raise AudioFileError(f"{path}: cannot be read in blocks; use WAV, FLAC or OGG for long files")
+    if info.source_rate < MIN_SAMPLE_RATE:
+        raise AudioFileError(f"{path}: sample rate {info.source_rate} Hz is below {MIN_SAMPLE_RATE} Hz")
+
+    def blocks() -> Iterator[np.ndarray]:
+        block = max(int(block_seconds * info.source_rate), 1)
+        stream = None
+        if info.source_rate != sample_rate:
+            stream = soxr.ResampleStream(info.source_rate, sample_rate, 1, dtype="float32", quality="VHQ")
+        with sf.SoundFile(str(path)) as fh:
+            while True:
+                data = fh.read(block, dtype="float32", always_2d=True)
+                last = len(data) < block
+                if len(data) and not np.all(np.isfinite(data)):
+                    raise AudioFileError(f"{path}: the file holds NaN or infinite samples; re-export it")
+                mono = to_mono(data) if len(data) else np.zeros(0, dtype=np.float32)
+                out = mono if stream is None else stream.resample_chunk(mono, last=last)
+                if len(out):
+                    yield np.asarray(out, dtype=np.float32)
+                if last:
+                    break
+
+    return info, blocks()

@@ -28,9 +28,13 @@ from lipsync_studio.core.timing import interpolate_track, mfcc_frame_times
 from lipsync_studio.core.track import WeightTrack
 from lipsync_studio.data.head import Head
 from lipsync_studio.errors import ParameterError
-from lipsync_studio.io.audio import Audio, load_audio
+from lipsync_studio.io.audio import Audio, AudioInfo, audio_info, iter_audio_blocks, load_audio
 
 logger = logging.getLogger(__name__)
+
+WEIGHT_CHUNK = 4096
+LONG_AUDIO_SECONDS = 300.0
+"""Files longer than this are read block by block: their MFCCs, not their samples, are kept."""
 
 
 def output_frame_times(seconds: float, fps: float) -> np.ndarray:
@@ -53,14 +57,14 @@ class Conversion:
     ----------
     pca : np.ndarray [shape=(T, K)], at ``fps``
     weights : np.ndarray [shape=(T, J)], at ``fps``
-    shapes : np.ndarray [shape=(T, 68, 2)] or None, reconstructed aligned shapes
+
+    Landmark shapes are not kept (an hour of them is 120 MB); ``Pipeline.shapes(pca)`` gives them.
     """
 
     method: str
     fps: float
     pca: np.ndarray
     weights: np.ndarray
-    shapes: np.ndarray | None
 
 
 class Pipeline:
@@ -129,8 +133,17 @@ class Pipeline:
             return np.clip(self.model.visual_model.inverse_transform(pca), 0.0, 1.0)
         if self.solver is None:
             raise ParameterError("a head is needed to turn a landmarks model's output into weights")
-        shapes = self.model.visual_model.inverse_transform(pca)
-        return self.solver.solve(shapes - self.neutral_shape, solver)
+        # In chunks, so an hour of frames never holds more than a chunk of shapes; the paper
+        # solver's warm start carries across chunk boundaries.
+        solver_obj = self.solver
+        stream = solver_obj.stream(solver) if solver.solver == "paper" else None
+        out = np.empty((len(pca), solver_obj.n_blendshapes))
+        for start in range(0, len(pca), WEIGHT_CHUNK):
+            shapes = self.model.visual_model.inverse_transform(pca[start : start + WEIGHT_CHUNK])
+            out[start : start + WEIGHT_CHUNK] = solver_obj.solve(
+                shapes - self.neutral_shape, solver, start=stream
+            )
+        return out
 
     def rest_gate(self, config: RestGateConfig) -> RestGate:
         fc = self.model.feature_config
@@ -155,12 +168,12 @@ class Pipeline:
             if (self.solver or self.model.kind == "features")
             else np.zeros((len(pca), 0))
         )
-        return Conversion(config.method, config.fps, pca, weights, self.shapes(pca))
+        return Conversion(config.method, config.fps, pca, weights)
 
     def convert_audio(self, audio: Audio, config: ConvertConfig) -> Conversion:
         return self.convert_mfcc(self.mfcc(audio), audio.seconds, config)
 
-    def track(self, conversion: Conversion, audio: Audio, config: ConvertConfig) -> WeightTrack:
+    def track(self, conversion: Conversion, audio: Audio | AudioInfo, config: ConvertConfig) -> WeightTrack:
         """Package a conversion as a WeightTrack with provenance."""
         return WeightTrack(
             fps=config.fps,
@@ -185,10 +198,26 @@ class Pipeline:
         )
 
     def convert_file(self, path: str | Path, config: ConvertConfig | None = None) -> WeightTrack:
-        """Read an audio file and convert it: the whole of ``lipsync convert``'s work."""
+        """Read an audio file and convert it: the whole of ``lipsync convert``'s work.
+
+        Files longer than ``LONG_AUDIO_SECONDS`` are read in blocks through the streaming MFCC
+        extractor (the same frames as the batch path), so memory grows with the MFCCs
+        (13 values per 10 ms) rather than with the samples.
+        """
         config = config or ConvertConfig()
+        info = audio_info(path)
+        if info is not None and info.seconds > LONG_AUDIO_SECONDS:
+            mfcc = self.mfcc_from_blocks(path)
+            return self.track(self.convert_mfcc(mfcc, info.seconds, config), info, config)
         audio = load_audio(path, self.model.feature_config.sample_rate)
         return self.track(self.convert_audio(audio, config), audio, config)
+
+    def mfcc_from_blocks(self, path: str | Path) -> np.ndarray:
+        """MFCCs [shape=(T, 13)] of a file read block by block."""
+        features = StreamingMFCC(self.model.feature_config)
+        _, blocks = iter_audio_blocks(path, self.model.feature_config.sample_rate)
+        parts = [features.push(block) for block in blocks]
+        return np.vstack(parts) if parts else np.zeros((0, self.model.feature_config.n_mfcc))
 
     def model_info(self) -> dict[str, Any]:
         meta = self.model.meta
