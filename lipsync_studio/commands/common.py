@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from typing import Any
 
 from lipsync_studio.errors import ParameterError
@@ -45,6 +46,17 @@ def tqdm_progress(desc: str, unit: str = "it") -> tuple[Callable[..., None], Cal
             bar["bar"].close()
 
     return update, close
+
+
+@contextmanager
+def progress_bar(desc: str, unit: str = "it") -> Iterator[Callable[..., None]]:
+    """``tqdm_progress`` as a context: the bar is closed even when the work fails, so an error
+    message starts its own line."""
+    update, close = tqdm_progress(desc, unit)
+    try:
+        yield update
+    finally:
+        close()
 
 
 def positive_float(text: str) -> float:

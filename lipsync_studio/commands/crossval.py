@@ -7,7 +7,7 @@ import json
 import sys
 from dataclasses import replace
 
-from lipsync_studio.commands.common import int_list, tqdm_progress
+from lipsync_studio.commands.common import int_list, progress_bar
 from lipsync_studio.config import TrainConfig
 
 
@@ -52,13 +52,11 @@ def run(args: argparse.Namespace) -> int:
         from pathlib import Path
 
         names = [w.stem for w, _ in list_utterances(Path(args.corpus))][: args.limit]
-    update, close = tqdm_progress("reading corpus", "utt")
-    corpus = read_corpus(args.corpus, names=names, progress=update)
-    close()
+    with progress_bar("reading corpus", "utt") as update:
+        corpus = read_corpus(args.corpus, names=names, progress=update)
     print(corpus.report.summary(), file=sys.stderr)
-    update, close = tqdm_progress("EM fits", "fit")
-    result = run_crossval(corpus, args.output, cfg, progress=update)
-    close()
+    with progress_bar("EM fits", "fit") as update:
+        result = run_crossval(corpus, args.output, cfg, progress=update)
     print(json.dumps({k: v for k, v in result.items() if k not in ("fit_seconds",)}, indent=1))
     print(f"wrote {args.output}/crossval.json, crossval.csv, crossval.png", file=sys.stderr)
     return 0

@@ -7,7 +7,7 @@ import json
 import sys
 from pathlib import Path
 
-from lipsync_studio.commands.common import check_methods, name_list, tqdm_progress
+from lipsync_studio.commands.common import check_methods, name_list, progress_bar
 from lipsync_studio.config import METHODS
 
 
@@ -41,9 +41,8 @@ def run(args: argparse.Namespace) -> int:
         names = [n for n in names if n in held]
     if args.limit:
         names = names[: args.limit]
-    update, close = tqdm_progress("reading corpus", "utt")
-    corpus = read_corpus(args.corpus, names=names, feature_config=model.feature_config, progress=update)
-    close()
+    with progress_bar("reading corpus", "utt") as update:
+        corpus = read_corpus(args.corpus, names=names, feature_config=model.feature_config, progress=update)
     if corpus.kind != model.kind:
         raise CorpusError(
             f"{args.corpus} is a {corpus.kind} corpus but the model was trained on a {model.kind} corpus"

@@ -29,9 +29,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
             "7.4), GLB, Live Link Face CSV and JSON. --head retargets onto another head."
         ),
     )
-    p.add_argument(
-        "track", type=Path, metavar="TRACK.json", help="weight track from `lipsync convert`"
-    )
+    p.add_argument("track", type=Path, metavar="TRACK.json", help="weight track from `lipsync convert`")
     p.add_argument(
         "--head",
         default=None,
@@ -40,9 +38,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--fbx", type=Path, default=None, metavar="F", help="write binary FBX here")
     p.add_argument("--gltf", type=Path, default=None, metavar="G", help="write GLB here")
-    p.add_argument(
-        "--csv", type=Path, default=None, metavar="C", help="write Live Link Face CSV here"
-    )
+    p.add_argument("--csv", type=Path, default=None, metavar="C", help="write Live Link Face CSV here")
     p.add_argument("--json", type=Path, default=None, metavar="J", help="write the JSON track here")
     p.add_argument(
         "--name-map",

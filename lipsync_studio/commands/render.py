@@ -33,8 +33,7 @@ def _frames(text: str) -> tuple[int, ...]:
     try:
         values = tuple(int(v) for v in text.split(",") if v.strip())
     except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"expected frame indices like 0,80,150, got {text!r}") from None
+        raise argparse.ArgumentTypeError(f"expected frame indices like 0,80,150, got {text!r}") from None
     if not values or min(values) < 0:
         raise argparse.ArgumentTypeError("expected one or more frame indices >= 0")
     return values
@@ -51,28 +50,59 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         ),
     )
     p.add_argument("audio", type=Path, metavar="AUDIO", help="speech audio file (wav, flac, ...)")
-    p.add_argument("-o", "--output", type=Path, required=True, metavar="OUT",
-                   help="output .mp4, or a folder with --frames")
-    p.add_argument("--method", default="proposed", choices=METHODS,
-                   help="conversion method (default: proposed)")
-    p.add_argument("--compare", action="store_true",
-                   help="conventional | proposed (| truth when the corpus landmark npz "
-                        "is beside AUDIO)")
-    p.add_argument("--size", type=_size, default=(1280, 720), metavar="WxH",
-                   help="picture size (default 1280x720)")
+    p.add_argument(
+        "-o",
+        "--output",
+        type=Path,
+        required=True,
+        metavar="OUT",
+        help="output .mp4, or a folder with --frames",
+    )
+    p.add_argument(
+        "--method", default="proposed", choices=METHODS, help="conversion method (default: proposed)"
+    )
+    p.add_argument(
+        "--compare",
+        action="store_true",
+        help="conventional | proposed (| truth when the corpus landmark npz is beside AUDIO)",
+    )
+    p.add_argument(
+        "--size", type=_size, default=(1280, 720), metavar="WxH", help="picture size (default 1280x720)"
+    )
     p.add_argument("--fps", type=float, default=30.0, help="video frame rate (default 30)")
-    p.add_argument("--frames", type=_frames, default=None, metavar="I,J,...",
-                   help="write PNG stills of these frame indices (at --fps) into OUT "
-                        "instead of a video")
-    p.add_argument("--view", default="front", choices=("front", "three_quarter", "profile"),
-                   help="camera preset (default front)")
-    p.add_argument("--head", default=None, metavar="H",
-                   help="head: 'default', 'ict', a .npz, a .glb/.gltf or an OBJ folder")
-    p.add_argument("--model", type=Path, default=None, metavar="M",
-                   help="model file from `lipsync train` (default: the bundled one)")
-    p.add_argument("--track", type=Path, default=None, metavar="TRACK.json",
-                   help="render this weight track (from `lipsync convert`) instead of "
-                        "converting AUDIO")
+    p.add_argument(
+        "--frames",
+        type=_frames,
+        default=None,
+        metavar="I,J,...",
+        help="write PNG stills of these frame indices (at --fps) into OUT instead of a video",
+    )
+    p.add_argument(
+        "--view",
+        default="front",
+        choices=("front", "three_quarter", "profile"),
+        help="camera preset (default front)",
+    )
+    p.add_argument(
+        "--head",
+        default=None,
+        metavar="H",
+        help="head: 'default', 'ict', a .npz, a .glb/.gltf or an OBJ folder",
+    )
+    p.add_argument(
+        "--model",
+        type=Path,
+        default=None,
+        metavar="M",
+        help="model file from `lipsync train` (default: the bundled one)",
+    )
+    p.add_argument(
+        "--track",
+        type=Path,
+        default=None,
+        metavar="TRACK.json",
+        help="render this weight track (from `lipsync convert`) instead of converting AUDIO",
+    )
     p.add_argument("--samples", type=int, default=4, help="MSAA samples (default 4)")
     p.set_defaults(run=run)
 
@@ -104,12 +134,10 @@ def _tracks_from_file(args: argparse.Namespace) -> tuple[Head, list[WeightTrack]
     from lipsync_studio.io.export.json_track import read_track
 
     if args.compare:
-        raise ParameterError("--compare converts AUDIO with each method; it cannot be used "
-                             "with --track")
+        raise ParameterError("--compare converts AUDIO with each method; it cannot be used with --track")
     track = read_track(args.track)
     if abs(track.fps - args.fps) > 1e-6:
-        log.info("rendering %s at its own %.6g fps, not --fps %.6g", args.track, track.fps,
-                 args.fps)
+        log.info("rendering %s at its own %.6g fps, not --fps %.6g", args.track, track.fps, args.fps)
     return load_head(args.head), [track], [""]
 
 
@@ -123,18 +151,33 @@ def run(args: argparse.Namespace) -> int:
         raise ParameterError(f"--fps must be positive, got {args.fps}")
     width, height = args.size
     config = RenderConfig(width=width, height=height, samples=args.samples)
-    head, tracks, labels = (_tracks_from_file(args) if args.track is not None
-                            else _tracks_from_pipeline(args))
+    head, tracks, labels = _tracks_from_file(args) if args.track is not None else _tracks_from_pipeline(args)
     shown_labels = labels if len(tracks) > 1 else None
     update, close = tqdm_progress("render", unit="frame")
     try:
         if args.frames is not None:
-            paths = write_stills(head, tracks, args.output, args.frames, labels=shown_labels,
-                                 config=config, view=args.view, progress=update)
+            paths = write_stills(
+                head,
+                tracks,
+                args.output,
+                args.frames,
+                labels=shown_labels,
+                config=config,
+                view=args.view,
+                progress=update,
+            )
             log.info("wrote %d stills into %s", len(paths), args.output)
         else:
-            write_video(head, tracks, args.output, audio=args.audio, labels=shown_labels,
-                        config=config, view=args.view, progress=update)
+            write_video(
+                head,
+                tracks,
+                args.output,
+                audio=args.audio,
+                labels=shown_labels,
+                config=config,
+                view=args.view,
+                progress=update,
+            )
             log.info("wrote %s", args.output)
     finally:
         close()

@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from lipsync_studio.commands.common import int_list, name_list, tqdm_progress
+from lipsync_studio.commands.common import int_list, name_list, progress_bar
 from lipsync_studio.config import METHODS, SHIPPED_HISTORIES, TrainConfig
 
 
@@ -84,21 +84,19 @@ def run(args: argparse.Namespace) -> int:
         k = int(round(1.0 / args.hold_out))
         held_out = sorted(fold_names(names, k, cfg.seed)[0])
         names = [n for n in names if n not in set(held_out)]
-    update, close = tqdm_progress("reading corpus", "utt")
-    corpus = read_corpus(args.corpus, names=names, progress=update)
-    close()
+    with progress_bar("reading corpus", "utt") as update:
+        corpus = read_corpus(args.corpus, names=names, progress=update)
     print(corpus.report.summary(), file=sys.stderr)
-    update, close = tqdm_progress("EM fits", "fit")
-    model = train_model(
-        corpus.utterances,
-        corpus.kind,
-        train_config=cfg,
-        feature_names=corpus.feature_names,
-        n_jobs=args.jobs,
-        progress=lambda stage, done, total: update(done, total, stage),
-        corpus_name=Path(args.corpus).resolve().name,
-    )
-    close()
+    with progress_bar("EM fits", "fit") as update:
+        model = train_model(
+            corpus.utterances,
+            corpus.kind,
+            train_config=cfg,
+            feature_names=corpus.feature_names,
+            n_jobs=args.jobs,
+            progress=lambda stage, done, total: update(done, total, stage),
+            corpus_name=Path(args.corpus).resolve().name,
+        )
     model.meta["held_out"] = held_out
     model.meta["report"] = corpus.report.summary()
     path = save_model(model, args.output)

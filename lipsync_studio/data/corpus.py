@@ -105,7 +105,22 @@ def _low_energy(mfcc: np.ndarray) -> np.ndarray:
     return c0 < lo + 0.1 * (hi - lo)
 
 
+_ZIP_MAGICS = (b"PK\x03\x04", b"PK\x05\x06")
+
+
 def _read_visual(npz_path: Path) -> tuple[str, np.ndarray, float, tuple[str, ...]]:
+    # numpy falls back to unpickling anything that is neither npz nor npy; check the bytes first
+    # so a damaged file is reported as damaged rather than as "pickled data".
+    try:
+        with npz_path.open("rb") as fh:
+            magic = fh.read(4)
+    except OSError as exc:
+        raise CorpusError(f"{npz_path}: cannot read it ({exc.strerror or exc})") from exc
+    if magic not in _ZIP_MAGICS:
+        raise CorpusError(
+            f"{npz_path}: not an npz archive ({'empty' if not magic else 'damaged or another format'}); "
+            "write it with numpy.savez"
+        )
     try:
         with np.load(npz_path, allow_pickle=False) as data:
             keys = set(data.files)
@@ -131,6 +146,13 @@ def _read_visual(npz_path: Path) -> tuple[str, np.ndarray, float, tuple[str, ...
                 raise CorpusError(f"{npz_path}: needs a 'landmarks' (T, 68, 2) or 'features' (T, D) array")
     except CorpusError:
         raise
+    except ValueError as exc:
+        if "pickle" in str(exc).lower():
+            raise CorpusError(
+                f"{npz_path}: holds pickled Python objects, which are never loaded; "
+                "store plain numeric arrays"
+            ) from exc
+        raise CorpusError(f"{npz_path}: not a readable npz file ({exc})") from exc
     except Exception as exc:
         raise CorpusError(f"{npz_path}: not a readable npz file ({exc})") from exc
     if not (np.isfinite(fps) and fps > 0):

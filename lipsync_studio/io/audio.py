@@ -78,6 +78,20 @@ def resample(y: np.ndarray, source_rate: int, target_rate: int) -> np.ndarray:
     return np.asarray(soxr.resample(y, source_rate, target_rate, quality="VHQ"), dtype=np.float32)
 
 
+_MAGIC = (b"RIFF", b"RIFX", b"RF64", b"BW64", b"riff", b"fLaC", b"OggS", b"FORM", b"caff", b"ID3")
+
+
+def looks_like_audio(head: bytes, suffix: str = "") -> bool:
+    """Whether a file's first bytes start a container we can read (WAV/W64/RF64, FLAC, OGG,
+    AIFF, CAF, MP3 with an ID3 tag, or, for a file named .mp3, a bare MPEG frame sync).
+    Checked before decoding, because a decoder handed arbitrary bytes may print its
+    complaints on the terminal."""
+    if head.startswith(_MAGIC):
+        return True
+    is_mpeg_sync = len(head) >= 2 and head[0] == 0xFF and (head[1] & 0xE0) == 0xE0
+    return is_mpeg_sync and suffix.lower() in (".mp3", ".mp2", ".mpga")
+
+
 def load_audio(path: str | Path, sample_rate: int = 16000) -> Audio:
     """Read an audio file as mono float32 at ``sample_rate``.
 
@@ -91,6 +105,12 @@ def load_audio(path: str | Path, sample_rate: int = 16000) -> Audio:
         raise AudioFileError(f"{path}: no such audio file")
     if path.stat().st_size == 0:
         raise AudioFileError(f"{path}: the file is empty (0 bytes)")
+    with open(path, "rb") as fh:
+        if not looks_like_audio(fh.read(4), path.suffix):
+            raise AudioFileError(
+                f"{path}: not a readable audio file (its first bytes are not WAV, FLAC, OGG, AIFF "
+                "or MP3); use WAV, FLAC, OGG or MP3"
+            )
     readers = [_read_librosa] if path.suffix.lower() == ".mp3" else [_read_soundfile, _read_librosa]
     data: np.ndarray | None = None
     rate = 0
@@ -134,6 +154,9 @@ def audio_info(path: str | Path) -> AudioInfo | None:
     import soundfile as sf
 
     try:
+        with open(path, "rb") as fh:
+            if not looks_like_audio(fh.read(4), Path(path).suffix):
+                return None
         info = sf.info(str(path))
     except Exception:  # not a soundfile format (MP3, or not audio at all): the caller decides
         return None

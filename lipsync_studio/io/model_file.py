@@ -17,6 +17,9 @@ import numpy as np
 from lipsync_studio.core.model import AudioVisualModel
 from lipsync_studio.errors import ModelFileError
 
+_ZIP_MAGICS = (b"PK\x03\x04", b"PK\x05\x06")
+"""A local file header, or the end record of an empty archive: how every npz begins."""
+
 
 def save_model(model: AudioVisualModel, path: str | Path) -> Path:
     """Write atomically (a temporary file in the same folder, then a rename)."""
@@ -38,10 +41,29 @@ def save_model(model: AudioVisualModel, path: str | Path) -> Path:
 
 
 def load_model(path: str | Path) -> AudioVisualModel:
-    """Read a model file written by ``save_model``."""
+    """Read a model file written by ``save_model``.
+
+    Raises
+    ------
+    ModelFileError
+        For a missing file, anything but an npz archive (checked by its first bytes, so a
+        text file or a bare ``.npy`` is never handed to numpy's pickle fallback), a corrupt or
+        truncated archive, pickled objects, or arrays that do not make a model.
+    """
     path = Path(path)
     if not path.is_file():
         raise ModelFileError(f"{path}: no such model file")
+    try:
+        with path.open("rb") as fh:
+            magic = fh.read(4)
+    except OSError as exc:
+        raise ModelFileError(f"{path}: cannot read the model file ({exc.strerror or exc})") from exc
+    if not magic:
+        raise ModelFileError(f"{path}: the model file is empty (0 bytes); re-copy or retrain it")
+    if magic not in _ZIP_MAGICS:
+        raise ModelFileError(
+            f"{path}: not a model file (not an npz archive); use a model written by `lipsync train`"
+        )
     try:
         with np.load(path, allow_pickle=False) as data:
             arrays = {k: data[k] for k in data.files}
@@ -51,8 +73,10 @@ def load_model(path: str | Path) -> AudioVisualModel:
                 f"{path}: the file carries pickled Python objects, which are never loaded; "
                 "use a model written by `lipsync train`"
             ) from exc
-        raise ModelFileError(f"{path}: not a model file ({exc})") from exc
-    except (zipfile.BadZipFile, OSError, EOFError, KeyError) as exc:
+        raise ModelFileError(
+            f"{path}: the file is corrupt or truncated ({exc}); re-copy or retrain it"
+        ) from exc
+    except (zipfile.BadZipFile, OSError, EOFError, KeyError, NotImplementedError) as exc:
         raise ModelFileError(
             f"{path}: the file is corrupt or truncated ({exc}); re-copy or retrain it"
         ) from exc

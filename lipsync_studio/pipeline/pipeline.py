@@ -104,7 +104,14 @@ class Pipeline:
 
         path = Path(model) if model else default_model_path()
         av = load_model(path)
-        the_head = head if isinstance(head, Head) else (load_head(head) if av.kind == "landmarks" else None)
+        # A features model's weights are its own channels, so it needs a head only when one is
+        # asked for (to export onto it); a landmarks model always has one (the bundled default).
+        if isinstance(head, Head):
+            the_head: Head | None = head
+        elif av.kind == "landmarks" or head is not None:
+            the_head = load_head(head)
+        else:
+            the_head = None
         return cls(av, the_head, model_path=str(path))
 
     @property

@@ -15,6 +15,7 @@ from pathlib import Path
 from lipsync_studio.core.track import WeightTrack
 from lipsync_studio.data.head import Head
 from lipsync_studio.errors import ExportError
+from lipsync_studio.io.export.atomic import all_or_nothing
 from lipsync_studio.io.export.csv_arkit import read_csv, write_csv
 from lipsync_studio.io.export.fbx import write_fbx
 from lipsync_studio.io.export.geometry import merged_deltas
@@ -120,7 +121,8 @@ def write_exports(
     ------
     ExportError
         for an invalid track, a missing head for FBX/glTF, a bad name map, or a failed write
-        (each file is written atomically; one that fails leaves nothing behind).
+        (the files are written as one unit: if one fails, none is written and every
+        destination keeps what it held).
     ParameterError
         for an fps that is not an export rate.
     """
@@ -128,12 +130,15 @@ def write_exports(
         raise ExportError("FBX and glTF export carry a head mesh: give a head (--head)")
     out_track, out_head = prepare_exports(track, head, name_map=name_map, fps=fps)
     written: list[Path] = []
-    if json is not None:
-        written.append(write_track(out_track, json))
-    if fbx is not None and out_head is not None:
-        written.append(write_fbx(out_track, out_head, fbx))
-    if gltf is not None and out_head is not None:
-        written.append(write_glb(out_track, out_head, gltf))
-    if csv is not None:
-        written.append(write_csv(out_track, csv))
+    # One run's exports belong together: a full disk on the third must not leave the first two
+    # looking like a finished run, nor replace an earlier run's complete set with half of one.
+    with all_or_nothing():
+        if json is not None:
+            written.append(write_track(out_track, json))
+        if fbx is not None and out_head is not None:
+            written.append(write_fbx(out_track, out_head, fbx))
+        if gltf is not None and out_head is not None:
+            written.append(write_glb(out_track, out_head, gltf))
+        if csv is not None:
+            written.append(write_csv(out_track, csv))
     return written

@@ -2,6 +2,8 @@
 
 A reader never sees a half-written export, and a failed export (read-only folder, full disk,
 a bug in an encoder) leaves whatever was at the destination before, plus no temporary file.
+Inside :func:`all_or_nothing` a set of exports is one unit: every file is written to its
+temporary first, and only when all of them are complete are they renamed into place.
 """
 
 from __future__ import annotations
@@ -10,7 +12,9 @@ import errno
 import logging
 import os
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from contextvars import ContextVar
 from pathlib import Path
 from typing import BinaryIO
 
@@ -19,6 +23,9 @@ from lipsync_studio.errors import ExportError
 logger = logging.getLogger(__name__)
 
 _DEFAULT_MODE = 0o644
+
+_staged: ContextVar[list[tuple[Path, Path]] | None] = ContextVar("_staged", default=None)
+"""(temporary, destination) pairs waiting for the rename, while an all_or_nothing is open."""
 
 
 def _write_all(fh: BinaryIO, data: bytes | bytearray | memoryview) -> None:
@@ -74,6 +81,10 @@ def atomic_write(path: str | Path, produce: Callable[[BinaryIO], None]) -> Path:
             os.fsync(fh.fileno())
         mode = dest.stat().st_mode & 0o777 if dest.exists() else _DEFAULT_MODE
         os.chmod(tmp, mode)
+        staged = _staged.get()
+        if staged is not None:
+            staged.append((tmp, dest))
+            return dest
         os.replace(tmp, dest)
     except BaseException as e:
         try:
@@ -89,6 +100,37 @@ def atomic_write(path: str | Path, produce: Callable[[BinaryIO], None]) -> Path:
         raise
     logger.info("wrote %s (%d bytes)", dest, dest.stat().st_size)
     return dest
+
+
+@contextmanager
+def all_or_nothing() -> Iterator[None]:
+    """Make every :func:`atomic_write` inside the block land together, or none of them.
+
+    The files are complete on disk (as temporaries beside their destinations) before the first
+    rename; if any write fails, every temporary is removed and every destination keeps what it
+    held before. A block inside another joins the outer one.
+    """
+    if _staged.get() is not None:
+        yield
+        return
+    staged: list[tuple[Path, Path]] = []
+    token = _staged.set(staged)
+    try:
+        yield
+    except BaseException:
+        for tmp, _ in staged:
+            tmp.unlink(missing_ok=True)
+        raise
+    finally:
+        _staged.reset(token)
+    for i, (tmp, dest) in enumerate(staged):
+        try:
+            os.replace(tmp, dest)
+        except OSError as e:
+            for later, _ in staged[i:]:
+                later.unlink(missing_ok=True)
+            raise ExportError(f"cannot write {dest}: {_reason(e)}") from e
+        logger.info("wrote %s (%d bytes)", dest, dest.stat().st_size)
 
 
 def atomic_write_bytes(path: str | Path, data: bytes | bytearray | memoryview) -> Path:

@@ -229,6 +229,11 @@ def retarget(track: WeightTrack, target_names: Sequence[str]) -> WeightTrack:
     if targets == track.names:
         return track
     out, missing = retarget_weights(track.names, track.weights, targets)
+    if targets and len(missing) == len(targets):
+        raise ExportError(
+            f"none of the track's channels ({', '.join(track.names[:5])}) match the head's "
+            f"blendshapes ({', '.join(targets[:5])}, ...); give --name-map MAP.json to map them"
+        )
     if missing:
         logger.info(
             "retarget: %d of %d channels have no source in the track and stay at 0: %s",
