@@ -14,16 +14,18 @@ from __future__ import annotations
 
 import json
 import logging
+from collections.abc import Iterator
 from functools import lru_cache
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 import numpy as np
 
 from lipsync_studio.core.track import TRACK_FORMAT, TRACK_VERSION, WeightTrack
 from lipsync_studio.errors import ExportError
-from lipsync_studio.io.export.atomic import atomic_write_text
+from lipsync_studio.io.export import atomic
+from lipsync_studio.io.export.atomic import atomic_write
 
 logger = logging.getLogger(__name__)
 
@@ -103,25 +105,42 @@ def track_header(track: WeightTrack) -> dict[str, Any]:
     }
 
 
-def _rows(a: np.ndarray, decimals: int | None) -> str:
+_ROW_CHUNK = 2048
+
+
+def _row_lines(a: np.ndarray, decimals: int | None) -> Iterator[str]:
+    """JSON rows of ``a``, one per frame, made a chunk of frames at a time (bounded memory)."""
     a = np.asarray(a, dtype=np.float64)
-    if decimals is not None:
-        a = np.round(a, decimals) + 0.0
-    return "[\n" + ",\n".join(json.dumps(row) for row in a.tolist()) + "\n]"
+    for start in range(0, a.shape[0], _ROW_CHUNK):
+        block = a[start : start + _ROW_CHUNK]
+        if decimals is not None:
+            block = np.round(block, decimals) + 0.0
+        yield from (json.dumps(row) for row in block.tolist())
+
+
+def _track_pieces(track: WeightTrack) -> Iterator[str]:
+    """The document as text pieces: the header indented, then one line per frame."""
+    validate_track(track)
+    head = json.dumps(track_header(track), indent=1, ensure_ascii=False, default=_json_default)
+    yield head[:-2] if head.endswith("\n}") else head[:-1]
+    arrays: list[tuple[str, np.ndarray | None, int | None]] = [
+        ("weights", track.weights, 6),
+        ("pca", track.pca, None),
+    ]
+    for key, array, decimals in arrays:
+        if array is None:
+            yield f',\n "{key}": null'
+            continue
+        yield f',\n "{key}": [\n'
+        for i, line in enumerate(_row_lines(array, decimals)):
+            yield line if i == 0 else ",\n" + line
+        yield "\n]"
+    yield "\n}\n"
 
 
 def dumps_track(track: WeightTrack) -> str:
     """The track as JSON text: the header indented, then one line per frame."""
-    validate_track(track)
-    head = json.dumps(track_header(track), indent=1, ensure_ascii=False, default=_json_default)
-    parts = [head[:-2] if head.endswith("\n}") else head[:-1]]
-    parts.append(',\n "weights": ' + _rows(track.weights, 6))
-    if track.pca is None:
-        parts.append(',\n "pca": null')
-    else:
-        parts.append(',\n "pca": ' + _rows(track.pca, None))
-    parts.append("\n}\n")
-    return "".join(parts)
+    return "".join(_track_pieces(track))
 
 
 def _json_default(value: object) -> object:
@@ -135,8 +154,21 @@ def _json_default(value: object) -> object:
 
 
 def write_track(track: WeightTrack, path: str | Path) -> Path:
-    """Write ``track`` as a ``lipsync-studio.weights`` document, atomically."""
-    return atomic_write_text(path, dumps_track(track))
+    """Write ``track`` as a ``lipsync-studio.weights`` document, atomically.
+
+    The text is streamed to the file piece by piece, so an hour-long track never exists as one
+    string in memory.
+    """
+    write_all = atomic._write_all  # looked up at call time, so tests can simulate a full disk
+    pieces = _track_pieces(track)
+    first = next(pieces)  # validates the track before any file is made
+
+    def produce(fh: BinaryIO) -> None:
+        write_all(fh, first.encode("utf-8"))
+        for piece in pieces:
+            write_all(fh, piece.encode("utf-8"))
+
+    return atomic_write(path, produce)
 
 
 def validate_document(doc: object, source: str = "track") -> None:
