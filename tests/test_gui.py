@@ -111,7 +111,7 @@ def test_playback_advances_the_playhead_with_the_audio_clock(qtbot, window, utte
     # The head shows the frame at the playhead.
     i = window.state.frame_index()
     np.testing.assert_array_equal(
-        window.head_view._weights[0], window.state.results.weights[window.state.method][i]
+        window.head_view.weights[0], window.state.results.weights[window.state.method][i]
     )
 
 
@@ -174,11 +174,50 @@ def test_training_a_new_L_can_be_cancelled(qtbot, window, tmp_path: Path) -> Non
     assert window.state.history != 37
 
 
+def test_a_new_L_finds_the_corpus_by_name_in_LIPSYNC_DATA_or_says_what_to_do(
+    qtbot, model_file: Path, grid_utts: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:  # type: ignore[no-untyped-def]
+    from PySide6.QtCore import QSettings
+
+    from lipsync_studio.errors import CorpusError
+    from lipsync_studio.io.model_file import load_model, save_model
+    from lipsync_studio.pipeline.retrain import corpus_root
+    from lipsync_studio.ui.main_window import MainWindow
+
+    # As the bundled model records it: the corpus folder's name only.
+    model = load_model(model_file)
+    model.meta["corpus"] = grid_utts.name
+    named = save_model(model, tmp_path / "named.npz")
+    assert corpus_root(model) == grid_utts
+    # Another speaker's folder of the same name is not taken for this model's corpus.
+    impostor = tmp_path / "impostor"
+    (impostor / "other_speaker" / grid_utts.name).mkdir(parents=True)
+    (impostor / "other_speaker" / grid_utts.name / "zzzz0a.npz").write_bytes(b"")
+    monkeypatch.setenv("LIPSYNC_DATA", str(impostor))
+    with pytest.raises(CorpusError, match="holds this model's utterances"):
+        corpus_root(model)
+    # Without the corpus, choosing a new L says what to do and changes nothing.
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    monkeypatch.setenv("LIPSYNC_DATA", str(empty))
+    settings = QSettings(str(tmp_path / "s.ini"), QSettings.Format.IniFormat)
+    w = MainWindow(model=str(named), settings=settings, retrain_options={"cache_dir": tmp_path / "cache"})
+    w.show()
+    before = w.state.history
+    w.choose_history("4")
+    qtbot.waitUntil(lambda: w.retrain is None, timeout=30000)
+    assert any("LIPSYNC_DATA" in e and "not found" in e for e in w.errors), w.errors
+    assert w.state.history == before and 4 not in w.pipeline.model.histories
+    assert not list((tmp_path / "cache").glob("*_L4.npz"))
+    w.close()
+    w.deleteLater()
+
+
 def test_compare_shows_truth_and_metrics(qtbot, window, utterance: Path) -> None:  # type: ignore[no-untyped-def]
     open_and_wait(qtbot, window, utterance)
     window.controls.compare.setChecked(True)
-    qtbot.waitUntil(lambda: len(window.head_view._weights) == 3, timeout=5000)
-    assert window.head_view._labels == ["Conventional", "Proposed", "Ground truth"]
+    qtbot.waitUntil(lambda: len(window.head_view.weights) == 3, timeout=5000)
+    assert window.head_view.labels == ["Conventional", "Proposed", "Ground truth"]
     r = window.state.results
     expected = rmse(r.pca["proposed"], r.pca["truth"])
     assert r.metrics["proposed"]["rmse"] == pytest.approx(expected)

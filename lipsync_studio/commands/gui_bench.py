@@ -33,8 +33,10 @@ def gui_bench(model: str | None = None, seconds: float = 60.0) -> dict[str, Any]
 
     Returns
     -------
-    dict with ``gui_max_stall_ms`` (the figure the issue bounds by 50 ms), ``convert_stall_ms``,
-    ``retrain_stall_ms``, ``convert_seconds``, ``retrain_seconds`` and notes.
+    dict with ``gui_max_stall_ms`` (the figure the issue bounds by 50 ms: the worst of
+    ``convert_stall_ms`` and ``retrain_stall_ms``), ``startup_stall_ms`` (window shown and the
+    worker's warm-up, not bounded by the issue), ``convert_seconds``, ``retrain_seconds``,
+    ``load_average`` (1-minute load at start and end) and notes.
     """
     env = dict(os.environ)
     xvfb = None

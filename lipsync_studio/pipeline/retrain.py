@@ -9,6 +9,11 @@ the new principal GMM plugs into ``MarkovConverter`` beside the shipped ones.
 EM runs one iteration at a time (scikit-learn's warm start), so training reports progress per
 iteration and can be cancelled between iterations. The result is cached in the user data
 directory under a fingerprint of the model, so the next switch to the same L is instant.
+
+``ensure_history_in_child`` runs the training in a child process (multiprocessing, spawn), at a
+lower CPU priority, reporting progress over a pipe; the cache file is the hand-off. A GUI needs
+this: scikit-learn's EM holds the GIL for long stretches (a thread training beside the event
+loop blocked it for up to 1.2 s), and a child can be cancelled at any moment by terminating it.
 """
 
 from __future__ import annotations
@@ -16,10 +21,13 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
+import multiprocessing
+import os
 import time
 import warnings
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -32,6 +40,11 @@ logger = logging.getLogger(__name__)
 
 CACHE_FORMAT = "lipsync-studio.principal-gmm"
 CACHE_VERSION = 1
+
+CHILD_NICE = 10
+"""How much lower the training child's CPU priority is (POSIX nice), so the app stays smooth."""
+POLL_SECONDS = 0.1
+"""How often the parent checks ``should_stop`` while the child trains."""
 
 RetrainProgress = Callable[[str, int, int], None]
 """progress(stage, done, total): stage is "reading corpus", "auxiliary estimates" or "EM"."""
@@ -73,7 +86,10 @@ def cache_path(model: AudioVisualModel, history: int, cache_dir: Path | None = N
 def corpus_root(model: AudioVisualModel) -> Path:
     """The folder of the model's training corpus, found from ``model.meta["corpus"]``.
 
-    Looked for as ``$LIPSYNC_DATA/<corpus>``, ``$LIPSYNC_DATA/*/<corpus>`` or an absolute path.
+    Looked for as an absolute path, ``$LIPSYNC_DATA/<corpus>`` or ``$LIPSYNC_DATA/*/<corpus>``
+    (the bundled model records ``"utts"``, found as ``$LIPSYNC_DATA/grid_s1/utts``); the first
+    folder holding the ``.npz`` tracks of every utterance the model lists (``train_utterances``,
+    else ``held_out``) wins, so another speaker's ``utts`` is never taken for it.
 
     Raises
     ------
@@ -90,9 +106,22 @@ def corpus_root(model: AudioVisualModel) -> Path:
             "pick a shipped L, or retrain the model with `lipsync train CORPUS ... --histories L`"
         )
     candidates = [Path(name), data / name, *sorted(data.glob(f"*/{name}"))]
+    # A bare folder name such as "utts" can match several corpora (one per speaker); only a
+    # folder holding the utterances the model lists (trained on or held out) is its corpus.
+    listed = [str(n) for n in (model.meta.get("train_utterances") or model.meta.get("held_out") or [])]
+    rejected = []
     for path in candidates:
-        if path.is_absolute() and path.is_dir() and any(path.glob("*.npz")):
+        if not (path.is_absolute() and path.is_dir() and any(path.glob("*.npz"))):
+            continue
+        if all((path / f"{n}.npz").is_file() for n in listed):
             return path
+        rejected.append(str(path))
+    if rejected:
+        raise CorpusError(
+            f"no folder named {name!r} under {data} holds this model's utterances (looked in "
+            f"{', '.join(rejected)}); set LIPSYNC_DATA to the data folder it was trained from, or "
+            "pick a shipped L"
+        )
     raise CorpusError(
         f"the model's training corpus {name!r} was not found under {data}; set LIPSYNC_DATA to the "
         "folder holding it, or pick a shipped L"
@@ -332,3 +361,135 @@ def cached_histories(model: AudioVisualModel, cache_dir: Path | None = None) -> 
         if tail.isdigit():
             out.append(int(tail))
     return tuple(sorted(out))
+
+
+# -- training in a child process ---------------------------------------------------------------
+_ERRORS: dict[str, type[LipsyncError]] = {
+    cls.__name__: cls for cls in (CorpusError, ModelFileError, ParameterError, RetrainCancelled)
+}
+
+
+def ensure_history_in_child(
+    model_path: str | Path,
+    model: AudioVisualModel,
+    history: int,
+    *,
+    cache_dir: Path | None = None,
+    root: Path | None = None,
+    names: list[str] | None = None,
+    progress: RetrainProgress | None = None,
+    should_stop: Callable[[], bool] | None = None,
+) -> tuple[JointGMM, bool]:
+    """``ensure_history``, with any training done by a child process on ``model_path``.
+
+    ``model`` must be the model read from ``model_path`` (the child reads the file; the cache
+    file it writes is keyed by the model's fingerprint and is loaded into ``model`` here).
+    Cancelling (``should_stop`` turning True, polled every ``POLL_SECONDS``) terminates the
+    child at once and raises ``RetrainCancelled``; errors in the child are raised here as the
+    same ``LipsyncError`` subclass with its message.
+
+    Returns
+    -------
+    (gmm, trained) : trained is True when EM ran now
+    """
+    if model.markov is None:
+        raise ParameterError("this model has no proposed method, so it has no L to train")
+    if history in model.markov.principal_gmms or cache_path(model, history, cache_dir).is_file():
+        return ensure_history(model, history, cache_dir=cache_dir)
+    if history < 1:
+        raise ParameterError(f"L must be at least 1, got {history}")
+    if not Path(model_path).is_file():
+        raise ModelFileError(f"{model_path}: the model file is gone, so L={history} cannot be trained")
+    # Say at once when there is nothing to train on, rather than after starting a process.
+    root = root if root is not None else corpus_root(model)
+    folder = cache_path(model, history, cache_dir).parent
+    spec = {
+        "model": str(model_path),
+        "history": int(history),
+        "cache_dir": str(folder),
+        "root": str(root) if root is not None else None,
+        "names": list(names) if names is not None else None,
+    }
+    # Spawn, not fork: a forked copy of a GUI process (Qt, GL, threads) is unsafe, and spawn
+    # also works in the frozen app (its entry point calls multiprocessing.freeze_support()).
+    context = multiprocessing.get_context("spawn")
+    receiver, sender = context.Pipe(duplex=False)
+    child = context.Process(
+        target=_train_in_child, args=(spec, sender), name=f"lipsync-retrain-L{history}"
+    )
+    child.start()
+    sender.close()
+    outcome: dict[str, Any] = {}
+    try:
+        while True:
+            if should_stop is not None and should_stop():
+                raise RetrainCancelled(f"training L={history} was cancelled")
+            if not receiver.poll(POLL_SECONDS):
+                if not child.is_alive() and not receiver.poll(0):
+                    break
+                continue
+            try:
+                message = receiver.recv()
+            except EOFError:
+                break
+            if "stage" in message:
+                if progress:
+                    progress(str(message["stage"]), int(message["done"]), int(message["total"]))
+            else:
+                outcome = message
+                break
+    finally:
+        if outcome:
+            child.join(10)  # it has reported; let it exit by itself
+        if child.is_alive():
+            child.terminate()
+        child.join(10)
+        if child.is_alive():
+            child.kill()
+            child.join()
+        receiver.close()
+    if "error" in outcome:
+        cls = _ERRORS.get(str(outcome.get("kind")), LipsyncError)
+        raise cls(str(outcome["error"]))
+    if not outcome.get("done"):
+        raise LipsyncError(
+            f"training L={history} stopped unexpectedly (exit status {child.exitcode}); "
+            "see the log file and the app's standard error"
+        )
+    if not cache_path(model, history, cache_dir).is_file():
+        raise ModelFileError(
+            f"{model_path}: the file no longer matches the model in memory (it changed on disk?); "
+            "open it again, then train L again"
+        )
+    gmm, _ = ensure_history(model, history, cache_dir=cache_dir)
+    return gmm, bool(outcome.get("trained"))
+
+
+def _train_in_child(spec: dict[str, Any], sender: Any) -> None:
+    """The training process: train and cache as ``spec`` says, reporting through ``sender``."""
+    logging.basicConfig(level=logging.WARNING)
+    if hasattr(os, "nice"):
+        try:
+            os.nice(CHILD_NICE)
+        except OSError:
+            logger.info("could not lower the training process's priority")
+    from lipsync_studio.io.model_file import load_model
+
+    try:
+        model = load_model(spec["model"])
+        _, trained = ensure_history(
+            model,
+            int(spec["history"]),
+            cache_dir=Path(spec["cache_dir"]),
+            root=Path(spec["root"]) if spec.get("root") else None,
+            names=spec.get("names"),
+            progress=lambda stage, done, total: sender.send({"stage": stage, "done": done, "total": total}),
+        )
+    except LipsyncError as exc:
+        sender.send({"error": str(exc), "kind": type(exc).__name__})
+        return
+    except Exception as exc:  # noqa: BLE001 - reported to the parent, which raises it
+        logger.exception("training failed")
+        sender.send({"error": f"training failed: {exc!r}", "kind": "LipsyncError"})
+        return
+    sender.send({"done": True, "trained": trained})

@@ -88,7 +88,7 @@ def main(argv: list[str] | None = None) -> int:
 
         def save() -> None:
             window.resultsDrawn.disconnect(save_soon)
-            image = window.grab()
+            image = window.grab_window()
             target.parent.mkdir(parents=True, exist_ok=True)
             if not image.save(str(target)):
                 window.show_error(f"{target}: could not write the screenshot")

@@ -1,8 +1,17 @@
-"""The head view: a QOpenGLWidget hosting the moderngl ``HeadRenderer``.
+"""The head view: a ``QOpenGLWindow`` hosting the moderngl ``HeadRenderer``, embedded in the
+main window through ``QWidget.createWindowContainer``.
 
-The moderngl context wraps the widget's own GL context (made in ``initializeGL``); every
-``paintGL`` draws into ``ctx.detect_framebuffer(self.defaultFramebufferObject())`` because Qt
-may recreate that framebuffer on resize. Mouse: left drag orbits, right or middle drag pans,
+Why not a ``QOpenGLWidget``: a window holding one composes *every* repaint of *any* widget
+through OpenGL (the backing store becomes a texture). On a software rasteriser (llvmpipe,
+which is what CI, Xvfb and GPU-less machines have) that costs ~30 ms median and up to 60 ms per
+repaint of a 1400x900 window, measured with a label changing text: 0.8 ms without a GL widget,
+0.2 ms with the GL window in a container. That alone broke the 50 ms event-loop budget (issue 5)
+on every playhead tick. A native GL child window swaps on its own and leaves the rest of the
+window raster-painted.
+
+The moderngl context wraps the GL window's own context (made in ``initializeGL``); every
+``paintGL`` draws into ``ctx.detect_framebuffer(defaultFramebufferObject())`` because Qt may
+recreate that framebuffer on resize. Mouse: left drag orbits, right or middle drag pans,
 the wheel zooms, a double click resets the camera.
 """
 
@@ -12,10 +21,11 @@ import logging
 
 import moderngl
 import numpy as np
+import shiboken6
 from PySide6.QtCore import QPointF, Qt, Signal
-from PySide6.QtGui import QMouseEvent, QSurfaceFormat, QWheelEvent
-from PySide6.QtOpenGLWidgets import QOpenGLWidget
-from PySide6.QtWidgets import QWidget
+from PySide6.QtGui import QImage, QMouseEvent, QSurfaceFormat, QWheelEvent
+from PySide6.QtOpenGL import QOpenGLWindow
+from PySide6.QtWidgets import QVBoxLayout, QWidget
 
 from lipsync_studio.config import RenderConfig
 from lipsync_studio.data.head import Head
@@ -33,6 +43,8 @@ LABELS: dict[str, str] = {
     "live": "Live",
 }
 
+WARM_UP_SIZE = 64
+"""Pixels a side of the off-screen target each renderer draws once into when it is built."""
 RENDER_SAMPLES = 0
 """MSAA samples of the widget's surface: llvmpipe draws 0 samples far faster than 4 (see report)."""
 
@@ -48,8 +60,8 @@ def default_surface_format() -> QSurfaceFormat:
     return fmt
 
 
-class HeadView(QOpenGLWidget):
-    """Draws one head per shown method, side by side, each with its label.
+class HeadSurface(QOpenGLWindow):
+    """The GL window: draws one head per shown method, side by side, each with its label.
 
     Signals
     -------
@@ -60,9 +72,8 @@ class HeadView(QOpenGLWidget):
     frameDrawn = Signal()
     glFailed = Signal(str)
 
-    def __init__(self, parent: QWidget | None = None) -> None:
-        super().__init__(parent)
-        self.setMinimumSize(320, 240)
+    def __init__(self) -> None:
+        super().__init__()
         self.ctx: moderngl.Context | None = None
         self.head: Head | None = None
         self._renderers: dict[int, HeadRenderer] = {}
@@ -85,11 +96,49 @@ class HeadView(QOpenGLWidget):
             self.doneCurrent()
         self.update()
 
-    def set_frame(self, weights: list[np.ndarray], methods: list[str]) -> None:
-        """Weights [shape=(J,)] of each head to draw, and the method each shows."""
-        self._weights = [np.asarray(w) for w in weights[:MAX_HEADS]]
-        self._labels = [LABELS.get(m, m) for m in methods[: len(self._weights)]]
+    def prepare(self, weights: list[np.ndarray]) -> None:
+        """Blend and upload the meshes for these weights now, so that the paint that shows them
+        (``set_frame``) has only drawing left: the two halves then fit in separate event-loop
+        turns (blending 3 heads is ~10-30 ms of numpy, drawing them as much again on llvmpipe)."""
+        weights = weights[:MAX_HEADS]
+        if self.ctx is None or self.context() is None or not weights:
+            return
+        self.makeCurrent()
+        try:
+            renderer = self._renderer(len(weights))
+            if renderer is not None:
+                for slot, w in enumerate(weights):
+                    renderer.set_weights(slot, w)
+        except LipsyncError as exc:
+            self.glFailed.emit(str(exc))
+        finally:
+            self.doneCurrent()
+
+    @property
+    def weights(self) -> list[np.ndarray]:
+        """Weights [shape=(J,)] of each head drawn (or about to be)."""
+        return list(self._weights)
+
+    @property
+    def labels(self) -> list[str]:
+        """The label over each head drawn (or about to be)."""
+        return list(self._labels)
+
+    def set_frame(self, weights: list[np.ndarray], methods: list[str]) -> bool:
+        """Weights [shape=(J,)] of each head to draw, and the method each shows.
+
+        Repaints only when something changed: a paused playhead or a re-solve that left this
+        frame alone costs nothing. Returns whether a repaint was asked for.
+        """
+        new = [np.asarray(w) for w in weights[:MAX_HEADS]]
+        labels = [LABELS.get(m, m) for m in methods[: len(new)]]
+        if labels == self._labels and len(new) == len(self._weights) and all(
+            np.array_equal(a, b) for a, b in zip(new, self._weights, strict=True)
+        ):
+            return False
+        self._weights, self._labels = new, labels
         self.update()
+        return True
 
     @property
     def camera(self) -> OrbitCamera | None:
@@ -110,10 +159,28 @@ class HeadView(QOpenGLWidget):
         self._prebuild()
 
     def _prebuild(self) -> None:
-        """Build the one-, two- and three-head renderers now (the context is current), so that
-        neither the first frame of a conversion nor the Compare toggle stalls the event loop."""
-        for n in (1, 2, 3):
-            self._renderer(n)
+        """Build the one-, two- and three-head renderers now (the context is current), and draw
+        each once off screen, so that neither the first frame of a conversion nor the Compare
+        toggle stalls the event loop: llvmpipe compiles a shader variant at its first draw
+        (~200 ms on this machine, measured), not when the program is linked."""
+        if self.ctx is None or self.head is None:
+            return
+        size = (WARM_UP_SIZE, WARM_UP_SIZE)
+        colour = self.ctx.renderbuffer(size, 4)
+        depth = self.ctx.depth_renderbuffer(size)
+        target = self.ctx.framebuffer(color_attachments=[colour], depth_attachment=depth)
+        neutral = np.zeros(self.head.n_blendshapes, dtype=np.float32)
+        try:
+            for n in (1, 2, 3):
+                renderer = self._renderer(n)
+                if renderer is not None:
+                    renderer.draw(target, [neutral] * n, labels=[LABELS["proposed"]] * n)
+            self.ctx.finish()
+        except LipsyncError as exc:
+            self.glFailed.emit(str(exc))
+        finally:
+            for obj in (target, colour, depth):
+                obj.release()
 
     def _renderer(self, n: int) -> HeadRenderer | None:
         if self.ctx is None or self.head is None:
@@ -139,7 +206,7 @@ class HeadView(QOpenGLWidget):
             return
         fbo = self.ctx.detect_framebuffer(self.defaultFramebufferObject())
         ratio = self.devicePixelRatio()
-        viewport = (0, 0, int(self.width() * ratio), int(self.height() * ratio))
+        viewport = (0, 0, round(self.width() * ratio), round(self.height() * ratio))
         if not self._weights or self.head is None:
             fbo.use()
             self.ctx.viewport = viewport
@@ -201,3 +268,79 @@ class HeadView(QOpenGLWidget):
         if self._camera is not None:
             self._camera.zoom_by(float(1.0015 ** event.angleDelta().y()))
             self.update()
+
+
+class HeadView(QWidget):
+    """The head view as a widget: a container around a ``HeadSurface`` (see the module notes).
+
+    Signals
+    -------
+    frameDrawn() : a frame with weights was drawn (the app's --screenshot waits for it)
+    glFailed(str) : the GL context or the renderer could not be made
+    """
+
+    frameDrawn = Signal()
+    glFailed = Signal(str)
+
+    def __init__(self, parent: QWidget | None = None) -> None:
+        super().__init__(parent)
+        self.setMinimumSize(320, 240)
+        self.surface = HeadSurface()
+        self.surface.frameDrawn.connect(self.frameDrawn)
+        self.surface.glFailed.connect(self.glFailed)
+        self.container = QWidget.createWindowContainer(self.surface, self)
+        self.container.setFocusPolicy(Qt.FocusPolicy.NoFocus)
+        layout = QVBoxLayout(self)
+        layout.setContentsMargins(0, 0, 0, 0)
+        layout.addWidget(self.container)
+
+    @property
+    def head(self) -> Head | None:
+        return self.surface.head if shiboken6.isValid(self.surface) else None
+
+    @property
+    def camera(self) -> OrbitCamera | None:
+        return self.surface.camera if shiboken6.isValid(self.surface) else None
+
+    @property
+    def weights(self) -> list[np.ndarray]:
+        """Weights [shape=(J,)] of each head drawn (or about to be)."""
+        return self.surface.weights if shiboken6.isValid(self.surface) else []
+
+    @property
+    def labels(self) -> list[str]:
+        """The label over each head drawn (or about to be)."""
+        return self.surface.labels if shiboken6.isValid(self.surface) else []
+
+    @property
+    def frames_drawn(self) -> int:
+        return self.surface.frames_drawn if shiboken6.isValid(self.surface) else 0
+
+    def set_head(self, head: Head) -> None:
+        if shiboken6.isValid(self.surface):
+            self.surface.set_head(head)
+
+    def set_frame(self, weights: list[np.ndarray], methods: list[str]) -> bool:
+        """Weights [shape=(J,)] of each head and the method each shows; True if it will repaint."""
+        return shiboken6.isValid(self.surface) and self.surface.set_frame(weights, methods)
+
+    def prepare(self, weights: list[np.ndarray]) -> None:
+        """Blend the meshes for the next ``set_frame`` now (see ``HeadSurface.prepare``)."""
+        if shiboken6.isValid(self.surface):
+            self.surface.prepare(weights)
+
+    def grab_frame(self) -> QImage:
+        """The head view's pixels as drawn now (``QWidget.grab`` cannot see a GL window)."""
+        return self.surface.grabFramebuffer() if shiboken6.isValid(self.surface) else QImage()
+
+    def release_gl(self) -> None:
+        """Free every GL object while the GL window's context still exists, then the GL window.
+
+        The window goes now, not whenever Python finalises it: the container owns it in C++ and
+        the wrapper in Python, and at interpreter exit that order is not defined (a crash on
+        exit, measured, when the main window was not deleted before ``QApplication``).
+        """
+        if not shiboken6.isValid(self.surface):
+            return
+        self.surface.release_gl()
+        shiboken6.delete(self.container)

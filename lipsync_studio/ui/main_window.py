@@ -11,8 +11,17 @@ import logging
 from pathlib import Path
 
 import numpy as np
-from PySide6.QtCore import QSettings, Qt, QTimer, Signal
-from PySide6.QtGui import QAction, QCloseEvent, QDragEnterEvent, QDropEvent, QKeySequence
+from PySide6.QtCore import QPoint, QSettings, Qt, QTimer, Signal
+from PySide6.QtGui import (
+    QAction,
+    QCloseEvent,
+    QDragEnterEvent,
+    QDropEvent,
+    QImage,
+    QKeySequence,
+    QPainter,
+    QShowEvent,
+)
 from PySide6.QtWidgets import (
     QCheckBox,
     QComboBox,
@@ -42,15 +51,26 @@ from lipsync_studio.pipeline.retrain import cached_histories, ensure_history
 from lipsync_studio.ui.controls import ControlsPanel
 from lipsync_studio.ui.head_view import HeadView
 from lipsync_studio.ui.logging_setup import StatusLogBridge
+from lipsync_studio.ui.pacing import RedrawPacer
 from lipsync_studio.ui.plots import PlotPanel
 from lipsync_studio.ui.settings import Settings
 from lipsync_studio.ui.state import AppState, ClipResult
-from lipsync_studio.ui.workers import ConvertRequest, LiveWorker, PipelineWorker, RetrainWorker, SolveRequest
+from lipsync_studio.ui.workers import (
+    ConvertRequest,
+    LiveWorker,
+    PipelineWorker,
+    RetrainWorker,
+    SolveRequest,
+    freeze_startup_objects,
+    share_gil_with_the_gui,
+)
 
 logger = logging.getLogger(__name__)
 
 CLOCK_MS = 16
 """Playhead refresh: about 60 Hz, each tick reading the audio clock."""
+HEAD_SHARE, PLOTS_SHARE = 45, 55
+"""How the window's height is split at first between the heads and the plots."""
 AUDIO_FILTER = "Audio (*.wav *.flac *.ogg *.mp3 *.m4a *.aiff);;All files (*)"
 EXPORT_FORMATS: tuple[str, ...] = ("json", "fbx", "gltf", "csv")
 EXPORT_SUFFIX = {"json": ".json", "fbx": ".fbx", "gltf": ".glb", "csv": ".csv"}
@@ -101,15 +121,19 @@ class MainWindow(QMainWindow):
         self._solve_generation = 0
         self._drawn_generation = -1
         self._live_compute_ms = 0.0
+        self._time_text = ""
 
+        self.pacer = RedrawPacer(self)
         self.head_view = HeadView()
-        self.plots = PlotPanel(self.state)
+        self.plots = PlotPanel(self.state, pacer=self.pacer)
         self.controls = ControlsPanel(self.state, self.show_error)
         splitter = QSplitter(Qt.Orientation.Vertical)
         splitter.addWidget(self.head_view)
         splitter.addWidget(self.plots)
         splitter.setStretchFactor(0, 5)
         splitter.setStretchFactor(1, 4)
+        self.splitter = splitter
+        self._split_done = False
         self.setCentralWidget(splitter)
         dock = QDockWidget("Controls", self)
         dock.setObjectName("controls-dock")
@@ -124,11 +148,13 @@ class MainWindow(QMainWindow):
         self.statusBar().addPermanentWidget(self.status_label)
         self._build_menus()
 
+        share_gil_with_the_gui()
         self.worker = PipelineWorker(self)
         self.worker.converted.connect(self._converted)
         self.worker.solved.connect(self._solved)
         self.worker.failed.connect(self.show_error)
         self.worker.busy.connect(lambda b: self.status_label.setText("working…" if b else ""))
+        self.worker.warmedUp.connect(freeze_startup_objects)
         self.worker.start()
         self.log_bridge = StatusLogBridge(self)
         self.log_bridge.record.connect(lambda text: self.statusBar().showMessage(text, 8000))
@@ -141,8 +167,10 @@ class MainWindow(QMainWindow):
         s = self.state
         s.conversionChanged.connect(self.request_convert)
         s.solverChanged.connect(self.request_solve)
-        s.compareChanged.connect(lambda _: self._show_frame())
-        s.resultsChanged.connect(self._show_frame)
+        # New results or layouts redraw the head on its own pacer tick, after the plots; the
+        # playhead (audio clock) redraws it at once.
+        s.compareChanged.connect(lambda _: self.pacer.schedule("head", self._show_results))
+        s.resultsChanged.connect(lambda: self.pacer.schedule("head", self._show_results))
         s.positionChanged.connect(lambda _: self._show_frame())
         s.liveFrame.connect(lambda w: self.head_view.set_frame([w], ["live"]))
         self.head_view.frameDrawn.connect(self._frame_drawn)
@@ -231,6 +259,7 @@ class MainWindow(QMainWindow):
             except LipsyncError as exc:
                 self.show_error(str(exc))
         self.pipeline = pipeline
+        self.worker.warm_up(pipeline)
         m = pipeline.model
         self.state.set_model_info(pipeline.names, m.methods, m.histories, m.history)
         if pipeline.head is not None:
@@ -323,24 +352,40 @@ class MainWindow(QMainWindow):
         if self.player is None or self.player.samples is not audio.samples:
             self.stop_playback()
             self.player = None
-        self.plots.set_waveform(audio.samples, audio.sample_rate)
+        message = f"converted {Path(audio.path).name}: {audio.seconds:.2f} s, {result.n_frames} frames"
+
+        def controls() -> None:
+            self.controls.sync()
+            self.statusBar().showMessage(message, 5000)
+
+        # Each redraw on its own pacer tick: controls, waveform, PCA plot, weight plot, head.
+        self.pacer.schedule("controls", controls)
+        times, values = result.waveform
+        self.pacer.schedule("plot-waveform", lambda: self.plots.set_waveform(times, values, audio.seconds))
         self.state.set_results(result)
-        self.controls.sync()
-        self.statusBar().showMessage(
-            f"converted {Path(audio.path).name}: {audio.seconds:.2f} s, {result.n_frames} frames", 5000
-        )
 
     def _solved(self, generation: int, basis: int, weights: dict[str, np.ndarray]) -> None:
         if generation != self._solve_generation or basis != self._result_generation:
             return
         self.state.set_weights(weights)
 
-    def _show_frame(self) -> None:
+    def _show_frame(self) -> bool:
+        """Show the frame at the playhead; True when the head view will repaint for it."""
         if self.recorder is not None:
-            return
+            return False
         weights = self.state.frame_weights()
-        if weights:
-            self.head_view.set_frame(weights, self.state.shown_methods())
+        return bool(weights) and self.head_view.set_frame(weights, self.state.shown_methods())
+
+    def _show_results(self) -> None:
+        """Blend the head's meshes for new results now and draw them at the next pacer tick."""
+        if self.recorder is None:
+            self.head_view.prepare(self.state.frame_weights())
+        self.pacer.schedule("head-draw", self._draw_results)
+
+    def _draw_results(self) -> None:
+        if not self._show_frame():
+            # The head already shows this frame: the new results are on screen as they are.
+            self._frame_drawn()
 
     def _frame_drawn(self) -> None:
         if self.state.results is not None and self._drawn_generation != self._result_generation:
@@ -492,7 +537,10 @@ class MainWindow(QMainWindow):
             self.stop_playback()
             self.state.set_position(player.duration)
         duration = self.audio.seconds if self.audio is not None else 0.0
-        self.controls.time_label.setText(f"{self.state.position:.2f} / {duration:.2f} s")
+        text = f"{self.state.position:.2f} / {duration:.2f} s"
+        if text != self._time_text:
+            self._time_text = text
+            self.controls.time_label.setText(text)
         if self.recorder is not None:
             self._update_record_readout()
 
@@ -591,7 +639,7 @@ class MainWindow(QMainWindow):
             raise LipsyncError("nothing to export yet: open and convert an audio file first")
         method = method or self.state.method
         config: ConvertConfig = dataclasses.replace(self.state.convert_config, method=method)
-        conversion = Conversion(method, results.fps, results.pca[method], results.weights[method], None)
+        conversion = Conversion(method, results.fps, results.pca[method], results.weights[method])
         return self.pipeline.track(conversion, audio, config)
 
     def export(
@@ -624,7 +672,30 @@ class MainWindow(QMainWindow):
             return
         self.statusBar().showMessage("wrote " + ", ".join(str(p) for p in written), 10000)
 
+    # -- screenshot ----------------------------------------------------------------------------
+    def grab_window(self) -> QImage:
+        """The whole window as it looks, the GL head view included (``grab`` leaves it blank)."""
+        image = self.grab().toImage()
+        head = self.head_view.grab_frame()
+        if not head.isNull():
+            ratio = image.devicePixelRatio()
+            head.setDevicePixelRatio(ratio)
+            painter = QPainter(image)
+            painter.drawImage(self.head_view.mapTo(self, QPoint(0, 0)), head)
+            painter.end()
+        return image
+
     # -- shutdown ------------------------------------------------------------------------------
+    def showEvent(self, event: QShowEvent) -> None:
+        super().showEvent(event)
+        if not self._split_done:
+            # Stretch factors only share space beyond the size hints, and the GL container hints
+            # small: left alone, the heads got a fifth of the height, chins cut off.
+            self._split_done = True
+            total = max(self.splitter.height(), 2)
+            head = int(total * HEAD_SHARE / (HEAD_SHARE + PLOTS_SHARE))
+            self.splitter.setSizes([head, total - head])
+
     def closeEvent(self, event: QCloseEvent) -> None:
         self.shutdown()
         super().closeEvent(event)

@@ -2,6 +2,12 @@
 
 Every curve and the playheads are made once; new results only call ``setData`` and change
 visibility. A click on any plot, or dragging a playhead, asks to seek.
+
+Painting is what costs here (Qt's raster engine, ~2 ms per 6000-point curve), so:
+each curve is cached as a pixmap (a moving playhead then blits instead of re-stroking every
+curve, 75 ms -> 3 ms a tick with three methods), curves are peak-decimated to about two points
+per pixel column, pens are one pixel wide (wider pens go through Qt's stroker, 1.5x slower),
+and the two plots are refreshed on separate ticks of the window's ``RedrawPacer``.
 """
 
 from __future__ import annotations
@@ -9,8 +15,10 @@ from __future__ import annotations
 import numpy as np
 import pyqtgraph as pg
 from PySide6.QtCore import Qt, Signal
-from PySide6.QtWidgets import QWidget
+from PySide6.QtGui import QPixmapCache
+from PySide6.QtWidgets import QGraphicsItem, QWidget
 
+from lipsync_studio.ui.pacing import RedrawPacer
 from lipsync_studio.ui.state import AppState
 
 METHOD_COLOURS: dict[str, tuple[int, int, int]] = {
@@ -29,19 +37,9 @@ STYLES = (
 MAX_PCA = 10
 MAX_WEIGHT_CURVES = 8
 """Weight names plotted at once; more would be unreadable."""
-
-
-def waveform_envelope(samples: np.ndarray, rate: int, bins: int = 4000) -> tuple[np.ndarray, np.ndarray]:
-    """Min/max envelope of a clip for drawing: (times [shape=(2B,)], values [shape=(2B,)])."""
-    n = len(samples)
-    if n == 0:
-        return np.zeros(0), np.zeros(0)
-    bins = max(1, min(bins, n))
-    edges = np.linspace(0, n, bins + 1).astype(int)
-    lo = np.minimum.reduceat(samples, edges[:-1])
-    hi = np.maximum.reduceat(samples, edges[:-1])
-    t = edges[:-1] / rate
-    return np.repeat(t, 2), np.column_stack([lo, hi]).reshape(-1)
+PIXMAP_CACHE_KB = 96 * 1024
+"""Room for every visible curve's cached pixmap at 4K width; Qt's default (10 MB) would evict
+them and silently bring back the full repaint on every playhead move."""
 
 
 STYLE_NAMES = ("solid", "dashed", "dotted", "dash-dot", "dash-dot-dot")
@@ -64,9 +62,13 @@ class PlotPanel(pg.GraphicsLayoutWidget):
 
     seekRequested = Signal(float)
 
-    def __init__(self, state: AppState, parent: QWidget | None = None) -> None:
+    def __init__(
+        self, state: AppState, parent: QWidget | None = None, *, pacer: RedrawPacer | None = None
+    ) -> None:
         super().__init__(parent)
         self.state = state
+        self.pacer = pacer if pacer is not None else RedrawPacer(self)
+        QPixmapCache.setCacheLimit(max(QPixmapCache.cacheLimit(), PIXMAP_CACHE_KB))
         self.setBackground((24, 26, 30))
         self.wave = self.addPlot(row=0, col=0)
         self.pca = self.addPlot(row=1, col=0)
@@ -90,19 +92,18 @@ class PlotPanel(pg.GraphicsLayoutWidget):
         self.weights.setYRange(0.0, 1.0)
         self.wave.setYRange(-1.0, 1.0)
         self._wave_curve = self.wave.plot(pen=pg.mkPen((120, 200, 140), width=1))
+        self._wave_curve.curve.setCacheMode(QGraphicsItem.CacheMode.DeviceCoordinateCache)
+        self._legend_methods: dict[str, list[str]] = {"pca": [], "weights": []}
         self._pca_legend = self.pca.addLegend(
             offset=(-8, 4), labelTextColor=(220, 220, 220), brush=(24, 26, 30, 200)
         )
         self._weight_legend = self.weights.addLegend(
             offset=(-8, 4), labelTextColor=(220, 220, 220), brush=(24, 26, 30, 200)
         )
+        # Made when first needed: every curve, hidden or not, does work on each change of the
+        # shared time axis (72 made up front cost ~10 ms a pan).
         self._pca_curves: dict[tuple[str, int], pg.PlotDataItem] = {}
         self._weight_curves: dict[tuple[str, int], pg.PlotDataItem] = {}
-        for method, colour in METHOD_COLOURS.items():
-            for k in range(MAX_PCA):
-                self._pca_curves[method, k] = self._curve(self.pca, colour, k)
-            for k in range(MAX_WEIGHT_CURVES):
-                self._weight_curves[method, k] = self._curve(self.weights, colour, k)
         self.playheads = []
         for plot in (self.wave, self.pca, self.weights):
             line = pg.InfiniteLine(
@@ -116,26 +117,33 @@ class PlotPanel(pg.GraphicsLayoutWidget):
             plot.addItem(line)
             self.playheads.append(line)
         self.scene().sigMouseClicked.connect(self._clicked)
-        state.resultsChanged.connect(self.update_results)
-        state.selectionChanged.connect(self.update_results)
-        state.compareChanged.connect(lambda _: self.update_results())
+        state.resultsChanged.connect(self.refresh)
+        state.selectionChanged.connect(self.refresh)
+        state.compareChanged.connect(lambda _: self.refresh())
         state.positionChanged.connect(self.set_playhead)
 
     @staticmethod
-    def _curve(plot: pg.PlotItem, colour: tuple[int, int, int], k: int) -> pg.PlotDataItem:
-        curve = plot.plot(pen=pg.mkPen(colour, width=2 if k == 0 else 1.6, style=STYLES[k % len(STYLES)]))
-        curve.setClipToView(True)
-        curve.setDownsampling(auto=True, method="peak")
-        curve.setVisible(False)
+    def _curve(
+        pool: dict[tuple[str, int], pg.PlotDataItem], plot: pg.PlotItem, method: str, slot: int
+    ) -> pg.PlotDataItem:
+        """The curve of ``method`` in line-style ``slot`` of ``plot``, made on first use."""
+        curve = pool.get((method, slot))
+        if curve is None:
+            colour = METHOD_COLOURS.get(method, (200, 200, 200))
+            pen = pg.mkPen(colour, width=1, style=STYLES[slot % len(STYLES)])
+            curve = plot.plot(pen=pen, autoDownsampleFactor=1.0)
+            curve.setClipToView(True)
+            curve.setDownsampling(auto=True, method="peak")
+            curve.curve.setCacheMode(QGraphicsItem.CacheMode.DeviceCoordinateCache)
+            pool[method, slot] = curve
         return curve
 
     # -- data ----------------------------------------------------------------------------------
-    def set_waveform(self, samples: np.ndarray, rate: int) -> None:
-        t, v = waveform_envelope(samples, rate)
-        self._wave_curve.setData(t, v)
-        peak = float(np.max(np.abs(v))) if len(v) else 1.0
+    def set_waveform(self, times: np.ndarray, values: np.ndarray, duration: float) -> None:
+        """Show a clip's min/max envelope (``waveform_envelope``) of ``duration`` seconds."""
+        self._wave_curve.setData(times, values)
+        peak = float(np.max(np.abs(values))) if len(values) else 1.0
         self.wave.setYRange(-max(peak, 1e-3), max(peak, 1e-3), padding=0.05)
-        duration = len(samples) / rate if rate else 0.0
         self.wave.setXRange(0.0, max(duration, 0.1), padding=0.0)
         for line in self.playheads:
             line.setBounds((0.0, max(duration, 0.0)))
@@ -148,54 +156,88 @@ class PlotPanel(pg.GraphicsLayoutWidget):
             methods.append("truth")
         return [m for m in methods if results is not None and m in results.pca]
 
-    def update_results(self) -> None:
-        """Set every visible curve's data from the state; hide the rest.
+    def refresh(self) -> None:
+        """Redraw both plots from the state, each on its own tick of the pacer."""
+        self.pacer.schedule("plot-pca", self.update_pca)
+        self.pacer.schedule("plot-weights", self.update_weights)
 
-        Colour tells the method (one legend entry each); line style tells the coefficient or
-        blendshape, named in the plot's title.
+    def update_results(self) -> None:
+        """Redraw both plots from the state now."""
+        self.update_pca()
+        self.update_weights()
+
+    def _legend(self, which: str, legend: pg.LegendItem, entries: list[tuple[pg.PlotDataItem, str]]) -> None:
+        # Rebuilding a legend makes new graphics items; only do it when the methods change.
+        methods = [m for _, m in entries]
+        if methods == self._legend_methods[which] and len(legend.items) == len(entries):
+            return
+        legend.clear()
+        for curve, method in entries:
+            legend.addItem(curve, method)
+        self._legend_methods[which] = methods
+
+    @staticmethod
+    def _title(plot: pg.PlotItem, text: str) -> None:
+        # A new title relayouts the whole stack of plots: only when the text changes.
+        if plot.titleLabel.text != text:
+            plot.setTitle(text, color=(210, 210, 210), size="10pt")
+
+    def update_pca(self) -> None:
+        """Set the PCA plot's visible curves from the state; hide the rest.
+
+        Colour tells the method (one legend entry each); line style tells the coefficient,
+        named in the plot's title.
         """
+        results = self.state.results
+        shown = self.plotted_methods()
+        chosen_pca = [k for k in self.state.selected_pca if k < MAX_PCA]
+        entries: list[tuple[pg.PlotDataItem, str]] = []
+        used: set[tuple[str, int]] = set()
+        for method in shown if results is not None else []:
+            pca = results.pca[method]  # type: ignore[union-attr]
+            t = np.arange(len(pca)) / results.fps  # type: ignore[union-attr]
+            for slot, k in enumerate(kk for kk in chosen_pca if kk < pca.shape[1]):
+                curve = self._curve(self._pca_curves, self.pca, method, slot)
+                curve.setData(t, pca[:, k])
+                curve.setVisible(True)
+                used.add((method, slot))
+                if slot == 0:
+                    entries.append((curve, method))
+        for key, curve in self._pca_curves.items():
+            if key not in used:
+                curve.setVisible(False)
+        self._legend("pca", self._pca_legend, entries)
+        self._title(self.pca, "PCA coefficients: " + _style_key([f"c{k + 1}" for k in chosen_pca]))
+        self.pca.enableAutoRange(axis="y")
+
+    def update_weights(self) -> None:
+        """Set the weight plot's visible curves from the state; hide the rest."""
         results = self.state.results
         shown = self.plotted_methods()
         names = self.state.names
         chosen_weights = [names.index(n) for n in self.state.selected_weights if n in names][
             :MAX_WEIGHT_CURVES
         ]
-        chosen_pca = [k for k in self.state.selected_pca if k < MAX_PCA]
-        for legend in (self._pca_legend, self._weight_legend):
-            legend.clear()
+        entries: list[tuple[pg.PlotDataItem, str]] = []
+        used: set[tuple[str, int]] = set()
         top = 0.0
-        for (method, k), curve in self._pca_curves.items():
-            slot = chosen_pca.index(k) if k in chosen_pca else -1
-            if results is not None and method in shown and slot >= 0 and k < results.pca[method].shape[1]:
-                y = results.pca[method][:, k]
-                curve.setData(np.arange(len(y)) / results.fps, y)
-                curve.setPen(pg.mkPen(METHOD_COLOURS[method], width=2, style=STYLES[slot % len(STYLES)]))
+        for method in shown if results is not None else []:
+            weights = results.weights[method]  # type: ignore[union-attr]
+            t = np.arange(len(weights)) / results.fps  # type: ignore[union-attr]
+            for slot, j in enumerate(chosen_weights):
+                curve = self._curve(self._weight_curves, self.weights, method, slot)
+                y = weights[:, j]
+                curve.setData(t, y)
                 curve.setVisible(True)
-                if slot == 0:
-                    self._pca_legend.addItem(curve, method)
-            else:
-                curve.setVisible(False)
-        for (method, slot), curve in self._weight_curves.items():
-            if results is not None and method in shown and slot < len(chosen_weights):
-                y = results.weights[method][:, chosen_weights[slot]]
-                curve.setData(np.arange(len(y)) / results.fps, y)
-                curve.setVisible(True)
+                used.add((method, slot))
                 top = max(top, float(np.max(y)) if len(y) else 0.0)
                 if slot == 0:
-                    self._weight_legend.addItem(curve, method)
-            else:
+                    entries.append((curve, method))
+        for key, curve in self._weight_curves.items():
+            if key not in used:
                 curve.setVisible(False)
-        self.pca.setTitle(
-            "PCA coefficients: " + _style_key([f"c{k + 1}" for k in chosen_pca]),
-            color=(210, 210, 210),
-            size="10pt",
-        )
-        self.weights.setTitle(
-            "Blendshape weights: " + _style_key([names[j] for j in chosen_weights]),
-            color=(210, 210, 210),
-            size="10pt",
-        )
-        self.pca.enableAutoRange(axis="y")
+        self._legend("weights", self._weight_legend, entries)
+        self._title(self.weights, "Blendshape weights: " + _style_key([names[j] for j in chosen_weights]))
         self.weights.setYRange(0.0, min(max(1.1 * top, 0.1), 1.0), padding=0.0)
 
     # -- playhead and seeking ------------------------------------------------------------------

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import tempfile
 import time
@@ -60,7 +61,12 @@ def _wait(app: Any, done: Any, seconds: float) -> bool:
 
 
 def measure(model: str | None = None, seconds: float = 60.0) -> dict[str, Any]:
-    """Open the window, convert a ``seconds``-long clip, then train a new L; report the stalls."""
+    """Open the window, convert a ``seconds``-long clip, then train a new L; report the stalls.
+
+    ``gui_max_stall_ms`` is the worst of the conversion and the training phases; the start-up
+    phase (window shown, warm-up conversion) is ``startup_stall_ms``, and ``load_average`` the
+    machine's 1-minute load at the start and end, to judge figures from a shared machine.
+    """
     import soundfile as sf
     from PySide6.QtCore import QSettings
     from PySide6.QtGui import QSurfaceFormat
@@ -75,6 +81,7 @@ def measure(model: str | None = None, seconds: float = 60.0) -> dict[str, Any]:
     QSurfaceFormat.setDefaultFormat(default_surface_format())
     app = QApplication.instance() or QApplication(sys.argv[:1])
     out: dict[str, Any] = {"probe_interval_ms": PROBE_MS, "clip_seconds": seconds}
+    load_start = _load_average()
     with tempfile.TemporaryDirectory() as tmp:
         demo = load_audio(demo_audio_path())
         reps = int(np.ceil(seconds * demo.sample_rate / len(demo.samples)))
@@ -86,9 +93,16 @@ def measure(model: str | None = None, seconds: float = 60.0) -> dict[str, Any]:
             model=model, settings=settings, retrain_options={"cache_dir": Path(tmp) / "cache"}
         )
         window.resize(1400, 900)
-        window.show()
-        _wait(app, lambda: False, 1.0)
         probe = StallProbe()
+        probe.start()
+        start = time.perf_counter()
+        window.show()
+        # Start-up (first paint, the worker's warm-up conversion) is reported on its own: the
+        # issue's bound is for the window while a file converts or L retrains.
+        _wait(app, lambda: window.worker.warm_ups_done > 0, 120)
+        _wait(app, lambda: False, 1.0)
+        out["startup_seconds"] = round(time.perf_counter() - start, 2)
+        out["startup_stall_ms"] = round(probe.stop(), 1)
         drawn: list[bool] = []
         window.resultsDrawn.connect(lambda: drawn.append(True))
         probe.start()
@@ -123,7 +137,15 @@ def measure(model: str | None = None, seconds: float = 60.0) -> dict[str, Any]:
         window.deleteLater()
         app.processEvents()
     out["gui_max_stall_ms"] = max(out["convert_stall_ms"], out["retrain_stall_ms"])
+    out["load_average"] = [load_start, _load_average()]
     return out
+
+
+def _load_average() -> float | None:
+    try:
+        return round(os.getloadavg()[0], 2)
+    except (AttributeError, OSError):
+        return None
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -44,12 +44,15 @@ class ClipResult:
     pca : dict method -> np.ndarray [shape=(T, K)] ("truth" when a landmark track exists)
     weights : dict method -> np.ndarray [shape=(T, J)]
     metrics : dict method -> {"rmse": float, "smoothness_ratio": float} against truth
+    waveform : (times [shape=(2B,)], values [shape=(2B,)]), the clip's min/max envelope for the
+        waveform plot, made on the worker (``workers.waveform_envelope``)
     """
 
     fps: float
     pca: dict[str, np.ndarray] = field(default_factory=dict)
     weights: dict[str, np.ndarray] = field(default_factory=dict)
     metrics: dict[str, dict[str, float]] = field(default_factory=dict)
+    waveform: tuple[np.ndarray, np.ndarray] = field(default_factory=lambda: (np.zeros(0), np.zeros(0)))
 
     @property
     def n_frames(self) -> int:

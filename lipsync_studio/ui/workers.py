@@ -8,7 +8,9 @@ slider dragged across its range re-solves only as often as the solver keeps up.
 
 from __future__ import annotations
 
+import gc
 import logging
+import sys
 import threading
 import time
 from dataclasses import dataclass
@@ -22,10 +24,48 @@ from lipsync_studio.errors import LipsyncError
 from lipsync_studio.io.audio import Audio, load_audio
 from lipsync_studio.io.audio_device import Recorder
 from lipsync_studio.pipeline.pipeline import Pipeline, StreamingSession
-from lipsync_studio.pipeline.retrain import RetrainCancelled, ensure_history
+from lipsync_studio.pipeline.retrain import RetrainCancelled, ensure_history_in_child
 from lipsync_studio.ui.state import COMPARE_METHODS, ClipResult
 
 logger = logging.getLogger(__name__)
+
+GIL_SWITCH_SECONDS = 0.0005
+"""How long a busy worker may keep the GIL when the GUI thread wants it (Python's default: 5 ms).
+
+The solver is many small numpy calls in a Python loop, so the conversion worker holds the GIL
+almost all the time. Every PySide call the GUI thread makes releases the GIL and must win it
+back; with the default interval a slot making six Qt calls waited ~30 ms while a clip
+converted. At 0.5 ms the wait is bounded by ~0.5 ms a call, for a few percent of worker speed.
+"""
+
+
+def share_gil_with_the_gui() -> None:
+    """Shorten the GIL switch interval for this process (see ``GIL_SWITCH_SECONDS``)."""
+    if sys.getswitchinterval() > GIL_SWITCH_SECONDS:
+        sys.setswitchinterval(GIL_SWITCH_SECONDS)
+
+
+WAVEFORM_BINS = 2000
+"""Min/max pairs drawn for a clip's waveform: one per pixel column of a 2000-pixel-wide plot."""
+
+
+def waveform_envelope(
+    samples: np.ndarray, rate: int, bins: int = WAVEFORM_BINS
+) -> tuple[np.ndarray, np.ndarray]:
+    """Min/max envelope of a clip for drawing: (times [shape=(2B,)], values [shape=(2B,)]).
+
+    Made on the worker: a minute of 16 kHz audio is a million samples, too many to reduce on
+    the GUI thread within its frame budget.
+    """
+    n = len(samples)
+    if n == 0:
+        return np.zeros(0), np.zeros(0)
+    bins = max(1, min(bins, n))
+    edges = np.linspace(0, n, bins + 1).astype(int)
+    lo = np.minimum.reduceat(samples, edges[:-1])
+    hi = np.maximum.reduceat(samples, edges[:-1])
+    t = edges[:-1] / rate
+    return np.repeat(t, 2), np.column_stack([lo, hi]).reshape(-1)
 
 
 def clip_metrics(pca: dict[str, np.ndarray]) -> dict[str, dict[str, float]]:
@@ -60,6 +100,7 @@ def convert_clip(pipeline: Pipeline, audio: Audio, config: ConvertConfig) -> Cli
         result.pca["truth"] = truth
         result.weights["truth"] = pipeline.weights(truth, config.solver)
     result.metrics = clip_metrics(result.pca)
+    result.waveform = waveform_envelope(audio.samples, audio.sample_rate)
     return result
 
 
@@ -98,6 +139,21 @@ class SolveRequest:
     solver: SolverConfig
 
 
+WARM_UP_SECONDS = 0.5
+"""Length of the silent clip converted once per pipeline before any real request."""
+
+
+def freeze_startup_objects() -> None:
+    """Move every object alive now out of the garbage collector's reach (``gc.freeze``).
+
+    After start-up the process holds ~175,000 objects (Qt wrappers, scipy, scikit-learn, numba,
+    the model); a full collection walks them all, 155 ms measured, on whichever thread happens
+    to allocate, which is often the GUI thread. Frozen, they are never scanned again; objects
+    made later are collected as usual. Call once the model is loaded and warmed up.
+    """
+    gc.freeze()
+
+
 class PipelineWorker(QThread):
     """Converts clips and re-solves weights, newest request first, on its own thread.
 
@@ -107,9 +163,11 @@ class PipelineWorker(QThread):
     solved(int, int, object) : generation, basis generation, dict method -> weights
     failed(str) : an error message a person can act on
     busy(bool)
+    warmedUp() : the warm-up conversion (see ``warm_up``) is done
     """
 
     converted = Signal(int, object, object)
+    warmedUp = Signal()
     solved = Signal(int, int, object)
     failed = Signal(str)
     busy = Signal(bool)
@@ -120,7 +178,20 @@ class PipelineWorker(QThread):
         self._lock = threading.Condition()
         self._convert: ConvertRequest | None = None
         self._solve: SolveRequest | None = None
+        self._warm_up: Pipeline | None = None
         self._stopping = False
+        self.warm_ups_done = 0
+
+    def warm_up(self, pipeline: Pipeline) -> None:
+        """Convert a short silent clip with ``pipeline`` when idle, emitting nothing.
+
+        The first conversion in a process imports librosa's numba code and compiles it, work
+        that holds the GIL for 50-120 ms at a time (measured); done at start-up, it does not
+        stall the window when the user opens a file.
+        """
+        with self._lock:
+            self._warm_up = pipeline
+            self._lock.notify()
 
     def request_convert(self, request: ConvertRequest) -> None:
         with self._lock:
@@ -144,15 +215,29 @@ class PipelineWorker(QThread):
     def run(self) -> None:
         while True:
             with self._lock:
-                while not self._stopping and self._convert is None and self._solve is None:
+                while (
+                    not self._stopping
+                    and self._convert is None
+                    and self._solve is None
+                    and self._warm_up is None
+                ):
                     self._lock.wait()
                 if self._stopping:
                     return
-                job: ConvertRequest | SolveRequest | None = self._convert or self._solve
+                job: ConvertRequest | SolveRequest | Pipeline | None = (
+                    self._convert or self._solve or self._warm_up
+                )
                 if isinstance(job, ConvertRequest):
                     self._convert = None
-                else:
+                elif isinstance(job, SolveRequest):
                     self._solve = None
+                else:
+                    self._warm_up = None
+            if isinstance(job, Pipeline):
+                self._run_warm_up(job)
+                self.warm_ups_done += 1
+                self.warmedUp.emit()
+                continue
             self.busy.emit(True)
             try:
                 if isinstance(job, ConvertRequest):
@@ -176,6 +261,20 @@ class PipelineWorker(QThread):
                 self.failed.emit(f"conversion failed: {exc!r} (see the log file)")
             finally:
                 self.busy.emit(False)
+
+    @staticmethod
+    def _run_warm_up(pipeline: Pipeline) -> None:
+        rate = pipeline.model.feature_config.sample_rate
+        silence = Audio(np.zeros(int(WARM_UP_SECONDS * rate), np.float32), rate, rate, 1, "")
+        start = time.perf_counter()
+        try:
+            methods = pipeline.model.methods
+            method = "proposed" if "proposed" in methods or not methods else methods[0]
+            convert_clip(pipeline, silence, ConvertConfig(method=method, history=pipeline.model.history))
+        except LipsyncError as exc:
+            # A real conversion will report the same problem to the user.
+            logger.info("warm-up conversion failed: %s", exc)
+        logger.info("warm-up conversion took %.2f s", time.perf_counter() - start)
 
 
 class LiveWorker(QThread):
@@ -222,6 +321,9 @@ class LiveWorker(QThread):
 class RetrainWorker(QThread):
     """Train (or load from the cache) the principal GMM for one L.
 
+    The training itself runs in a child process (``ensure_history_in_child``); this thread only
+    waits on its pipe, so it neither holds the GIL nor competes with the event loop.
+
     Signals
     -------
     progress(str, int, int) : stage, done, total
@@ -250,7 +352,8 @@ class RetrainWorker(QThread):
 
     def run(self) -> None:
         try:
-            _, trained = ensure_history(
+            _, trained = ensure_history_in_child(
+                self.pipeline.model_path,
                 self.pipeline.model,
                 self.history,
                 progress=lambda stage, done, total: self.progress.emit(stage, done, total),
