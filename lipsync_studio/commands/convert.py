@@ -5,15 +5,28 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from lipsync_studio.config import EXPORT_FPS, METHODS, ConvertConfig, SolverConfig
+
+if TYPE_CHECKING:
+    from lipsync_studio.core.track import WeightTrack
+    from lipsync_studio.pipeline import Pipeline
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     d, s = ConvertConfig(), SolverConfig()
     p = subparsers.add_parser("convert", help="convert speech to blendshape weight tracks")
-    p.add_argument("audio", help="audio file (WAV, FLAC, OGG, MP3)")
-    p.add_argument("-o", "--output", required=True, help="weight track to write (.json)")
+    p.add_argument("audio", nargs="+", help="audio files (WAV, FLAC, OGG, MP3) or folders of them")
+    p.add_argument(
+        "-o",
+        "--output",
+        required=True,
+        help="weight track to write (.json); with several inputs, a folder for one set of files each",
+    )
+    p.add_argument(
+        "--jobs", type=int, default=0, help="parallel conversions for many files (0: one per core)"
+    )
     p.add_argument("--method", choices=METHODS, default=d.method)
     p.add_argument("--model", default=None, help="model file (default: the bundled model)")
     p.add_argument("--head", default=None, help="head: default, ict, or a head file/folder")
@@ -66,23 +79,120 @@ def run(args: argparse.Namespace) -> int:
             f"the model has no principal GMM for L={config.history} "
             f"(it has {list(pipeline.model.histories)}); train one with `lipsync train ... --histories ...`"
         )
-    track = pipeline.convert_file(args.audio, config)
+    inputs = expand_inputs(args.audio)
+    if len(inputs) == 1 and not Path(args.output).is_dir():
+        track, written = convert_one(pipeline, inputs[0], config, args, _single_outputs(args))
+        for path in written:
+            print(f"wrote {Path(path).resolve()}")
+        print(
+            f"{track.n_frames} frames at {track.fps:g} fps ({track.seconds:.2f} s), "
+            f"method {config.method}, {len(track.names)} channels",
+            file=sys.stderr,
+        )
+        return 0
+    return convert_many(pipeline, inputs, config, args)
+
+
+AUDIO_SUFFIXES = (".wav", ".flac", ".ogg", ".mp3")
+
+
+def expand_inputs(items: list[str]) -> list[Path]:
+    """Files as given, and the audio files inside any folder (sorted), without duplicates."""
+    from lipsync_studio.errors import ParameterError
+
+    out: list[Path] = []
+    for item in items:
+        path = Path(item)
+        if path.is_dir():
+            found = sorted(p for p in path.iterdir() if p.suffix.lower() in AUDIO_SUFFIXES)
+            if not found:
+                raise ParameterError(f"{path}: the folder holds no WAV, FLAC, OGG or MP3 files")
+            out.extend(found)
+        else:
+            out.append(path)
+    return list(dict.fromkeys(out))
+
+
+def _single_outputs(args: argparse.Namespace) -> dict[str, str | None]:
+    return {"json": args.output, "fbx": args.fbx, "gltf": args.gltf, "csv": args.csv}
+
+
+def _batch_outputs(args: argparse.Namespace, audio: Path) -> dict[str, str | None]:
+    """One set of outputs per input in the -o folder, named after the input."""
+    folder = Path(args.output)
+    stem = audio.stem
+    return {
+        "json": str(folder / f"{stem}.json"),
+        "fbx": str(folder / f"{stem}.fbx") if args.fbx else None,
+        "gltf": str(folder / f"{stem}.glb") if args.gltf else None,
+        "csv": str(folder / f"{stem}.csv") if args.csv else None,
+    }
+
+
+def convert_one(
+    pipeline: Pipeline,
+    audio: Path,
+    config: ConvertConfig,
+    args: argparse.Namespace,
+    outputs: dict[str, str | None],
+) -> tuple[WeightTrack, list[Path]]:
+    """Convert one file and write its exports; returns (track, written paths)."""
     from lipsync_studio.io.export import write_exports
 
+    track = pipeline.convert_file(audio, config)
     written = write_exports(
         track,
         pipeline.head,
-        json=args.output,
-        fbx=args.fbx,
-        gltf=args.gltf,
-        csv=args.csv,
+        json=outputs["json"],
+        fbx=outputs["fbx"],
+        gltf=outputs["gltf"],
+        csv=outputs["csv"],
         name_map=args.name_map,
     )
-    for path in written:
-        print(f"wrote {Path(path).resolve()}")
-    print(
-        f"{track.n_frames} frames at {track.fps:g} fps ({track.seconds:.2f} s), method {config.method}, "
-        f"{len(track.names)} channels",
-        file=sys.stderr,
-    )
+    return track, written
+
+
+def _batch_job(
+    pipeline: Pipeline, audio: Path, config: ConvertConfig, args: argparse.Namespace
+) -> tuple[str, str | None]:
+    from lipsync_studio.errors import LipsyncError
+
+    try:
+        convert_one(pipeline, audio, config, args, _batch_outputs(args, audio))
+    except LipsyncError as exc:
+        return str(audio), str(exc)
+    return str(audio), None
+
+
+def convert_many(
+    pipeline: Pipeline, inputs: list[Path], config: ConvertConfig, args: argparse.Namespace
+) -> int:
+    """Convert many files in parallel with one progress bar; a bad file is reported and skipped.
+
+    Returns 0 when all converted, 1 when some failed, 2 when none did.
+    """
+    import os
+
+    from joblib import Parallel, delayed
+
+    from lipsync_studio.commands.common import progress_bar
+
+    folder = Path(args.output)
+    folder.mkdir(parents=True, exist_ok=True)
+    jobs = args.jobs or os.cpu_count() or 1
+    failures: list[tuple[str, str]] = []
+    with progress_bar("converting", "file") as update:
+        results = Parallel(n_jobs=jobs, return_as="generator_unordered")(
+            delayed(_batch_job)(pipeline, audio, config, args) for audio in inputs
+        )
+        for done, (name, error) in enumerate(results, start=1):
+            if error is not None:
+                failures.append((name, error))
+            update(done, len(inputs))
+    for _, error in failures:
+        print(f"lipsync convert: skipped: {error}", file=sys.stderr)
+    ok = len(inputs) - len(failures)
+    print(f"converted {ok} of {len(inputs)} files into {folder.resolve()}", file=sys.stderr)
+    if failures:
+        return 2 if ok == 0 else 1
     return 0

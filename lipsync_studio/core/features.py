@@ -7,7 +7,7 @@ and streaming paths share one per-frame kernel and give the same coefficients.
 
 from __future__ import annotations
 
-from functools import cached_property
+from functools import cached_property, lru_cache
 
 import numpy as np
 import scipy.fft
@@ -18,6 +18,24 @@ from lipsync_studio.errors import ParameterError
 # Power floor added to every mel band: about -90 dB below a full-scale sine, so digital
 # silence maps to the same place as a very quiet room instead of log(0).
 _POWER_FLOOR = 1e-7
+
+
+@lru_cache(maxsize=8)
+def _mel_basis(config: FeatureConfig) -> np.ndarray:
+    """The filterbank for one feature config, built once per process (librosa is slow at it)."""
+    import librosa
+
+    basis = librosa.filters.mel(
+        sr=config.sample_rate,
+        n_fft=config.n_fft,
+        n_mels=config.n_mels,
+        fmin=config.fmin,
+        fmax=config.fmax,
+        htk=True,
+    )
+    basis = np.ascontiguousarray(basis.T.astype(np.float64))
+    basis.flags.writeable = False
+    return basis
 
 
 class MFCCExtractor:
@@ -36,16 +54,10 @@ class MFCCExtractor:
         """Hamming window [shape=(win_length,)]."""
         return np.hamming(self.config.win_length)
 
-    @cached_property
+    @property
     def mel_basis(self) -> np.ndarray:
         """Mel filterbank [shape=(n_fft // 2 + 1, n_mels)] (transposed for right-multiplication)."""
-        import librosa
-
-        c = self.config
-        basis = librosa.filters.mel(
-            sr=c.sample_rate, n_fft=c.n_fft, n_mels=c.n_mels, fmin=c.fmin, fmax=c.fmax, htk=True
-        )
-        return np.ascontiguousarray(basis.T.astype(np.float64))
+        return _mel_basis(self.config)
 
     def n_frames(self, n_samples: int) -> int:
         """Number of complete causal frames in ``n_samples`` samples."""
