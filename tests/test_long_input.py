@@ -29,10 +29,12 @@ def test_sixty_minutes_convert_under_500_mb(tmp_path: Path) -> None:
             fh.write(part)
             written += len(part)
     out = tmp_path / "hour.json"
-    # A child process of its own, so its peak resident size is measured alone.
+    # A child process of its own. Its peak is read from VmHWM, which starts afresh at exec;
+    # getrusage's ru_maxrss would carry over the forking pytest process's size.
     code = (
-        "import resource, sys; from lipsync_studio.cli import main; rc = main(sys.argv[1:]); "
-        "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss); sys.exit(rc)"
+        "import sys; from lipsync_studio.cli import main; rc = main(sys.argv[1:]); "
+        "print(next(l.split()[1] for l in open('/proc/self/status') if l.startswith('VmHWM'))); "
+        "sys.exit(rc)"
     )
     proc = subprocess.run(
         [sys.executable, "-c", code, "convert", str(wav), "-o", str(out), "--fps", "30", "--solver", "qp"],

@@ -342,8 +342,9 @@ def test_compare_strip_rows_are_frames_and_columns_are_tracks(ict: Head, tmp_pat
     strip = compare_strip(ict, [still, moving], ["still", "moving"], [0, 4], tmp_path / "s.png",
                           tile=(100, 100))
     assert strip.shape == (200, 200, 3)
-    # the still track's column is the same in both rows; the moving one's is not
-    assert not _changed(strip[:100, :100], strip[100:, :100]).any()
+    # the still track's column is the same in both rows (above each row's time stamp, which
+    # differs by design); the moving one's is not
+    assert not _changed(strip[:74, :100], strip[100:174, :100]).any()
     assert _changed(strip[:100, 100:], strip[100:, 100:]).mean() > 0.005
 
 

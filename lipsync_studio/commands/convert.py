@@ -80,7 +80,7 @@ def run(args: argparse.Namespace) -> int:
             f"(it has {list(pipeline.model.histories)}); train one with `lipsync train ... --histories ...`"
         )
     inputs = expand_inputs(args.audio)
-    if len(inputs) == 1 and not Path(args.output).is_dir():
+    if len(args.audio) == 1 and not Path(args.audio[0]).is_dir():
         track, written = convert_one(pipeline, inputs[0], config, args, _single_outputs(args))
         for path in written:
             print(f"wrote {Path(path).resolve()}")
