@@ -246,7 +246,7 @@ def run_crossval(
         baseline.append(float(np.sqrt(np.mean(np.sum((t - bases[k].y_norm.mean) ** 2, axis=1)))))
     fit_seconds = {f"fold{k}_{n}": round(g.fit_seconds_, 2) for (k, n), g in fits.items()}
     result = {
-        "corpus": str(corpus.root),
+        "corpus": _corpus_label(corpus.root),
         "utterances": len(names),
         "folds": cfg.folds,
         "history": history,
@@ -267,6 +267,16 @@ def run_crossval(
         writer.writerows(rows)
     plot_crossval(result, out / "crossval.png")
     return result
+
+
+def _corpus_label(root: Path) -> str:
+    """The corpus path, relative to $LIPSYNC_DATA when it lies there (results travel between machines)."""
+    from lipsync_studio.resources import shared_data_dir
+
+    try:
+        return "$LIPSYNC_DATA/" + str(Path(root).resolve().relative_to(shared_data_dir().resolve()))
+    except ValueError:
+        return str(root)
 
 
 def plot_crossval(result: dict[str, Any], path: Path) -> None:

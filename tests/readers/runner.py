@@ -1,6 +1,6 @@
 """Finding and running the real readers installed by packaging/install_readers.sh.
 
-They live in $LIPSYNC_READERS (default /work/readers): bpy-venv/ (Blender 5.0.1 as a module),
+They live in $LIPSYNC_READERS (default /opt/lipsync-readers, where packaging/setup.sh installs them): bpy-venv/ (Blender 5.0.1 as a module),
 node/ (npm gltf-validator); pyassimp is in the project's venv. A missing reader fails the test
 with the command that installs it.
 """
@@ -24,7 +24,7 @@ INSTALL_HINT = (
 
 
 def readers_dir() -> Path:
-    return Path(os.environ.get("LIPSYNC_READERS", "/work/readers")).expanduser()
+    return Path(os.environ.get("LIPSYNC_READERS", "/opt/lipsync-readers")).expanduser()
 
 
 def _missing(what: str) -> None:
