@@ -1,7 +1,8 @@
 """Finding and running the real readers installed by packaging/install_readers.sh.
 
-They live in $LIPSYNC_READERS (default /opt/lipsync-readers, where packaging/setup.sh installs them): bpy-venv/ (Blender 5.0.1 as a module),
-node/ (npm gltf-validator); pyassimp is in the project's venv. A missing reader fails the test
+They live in $LIPSYNC_READERS (default /opt/lipsync-readers, where packaging/setup.sh installs
+them): bpy-venv/ (Blender 5.0.1 as a module), node/ (npm gltf-validator); pyassimp is in the
+project's venv. A missing reader fails the test
 with the command that installs it.
 """
 
