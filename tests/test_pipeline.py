@@ -123,3 +123,14 @@ def test_cli_convert_default_model_and_head(tmp_path: Path) -> None:
     w = np.array(doc["weights"])
     assert w.shape == (len(doc["pca"]), len(doc["names"])) and 0 <= w.min() and w.max() <= 1
     assert {"jawOpen", "mouthSmile_L", "eyeBlink_R"} <= set(doc["names"])
+
+
+def test_rest_gate_batch_equals_its_frame_recursion(rng) -> None:  # type: ignore[no-untyped-def]
+    from lipsync_studio.core.rest_gate import RestGate, RestGateConfig
+
+    gate = RestGate(RestGateConfig(), n_mels=40, frame_rate=100.0)
+    c0 = np.concatenate([np.full(300, -440.0), rng.normal(-250.0, 60.0, 2000), np.full(300, -440.0)])
+    batch = gate(c0)
+    gate.reset()
+    np.testing.assert_allclose(batch, [gate.step(v) for v in c0], atol=1e-9)
+    assert batch[:250].max() < 1e-3 and batch[400:2200].mean() > 0.5 and batch[-100:].max() < 0.05

@@ -65,6 +65,18 @@ class RestGate:
         return self._gate
 
     def __call__(self, c0: np.ndarray) -> np.ndarray:
-        """Gate values [shape=(T,)] for c0 [shape=(T,)], from a fresh state."""
-        self.reset()
-        return np.array([self.step(v) for v in np.asarray(c0, dtype=np.float64)])
+        """Gate values [shape=(T,)] for c0 [shape=(T,)], from a fresh state, vectorised.
+
+        The floor recursion min(level_t, floor_{t-1} + rise, cap) is a running minimum of
+        level_t - rise t shifted back by rise t, capped; the smoothing is a one-pole filter.
+        """
+        from scipy.signal import lfilter
+
+        cfg = self.config
+        level = frame_level_db(c0, self.n_mels)
+        if level.size == 0:
+            return level
+        drift = self._rise * np.arange(level.size)
+        floor = np.minimum(np.minimum.accumulate(level - drift) + drift, cfg.floor_max_db)
+        target = np.clip((level - floor - cfg.open_db) / (cfg.full_db - cfg.open_db), 0.0, 1.0)
+        return np.asarray(lfilter([self._alpha], [1.0, self._alpha - 1.0], target))
