@@ -20,6 +20,12 @@ APT_TEST=(espeak-ng sox pulseaudio pulseaudio-utils binutils)
 # The glTF validator comes from npm; a machine with its own Node.js keeps it.
 command -v npm >/dev/null 2>&1 || APT_TEST+=(nodejs npm)
 
+command -v "$PY" >/dev/null 2>&1 || { echo "setup: $PY not found; install Python 3.11 (or set PYTHON=/path/to/python3.11)" >&2; exit 2; }
+# Debian and Ubuntu ship the venv module (ensurepip) in a package of its own.
+if ! "$PY" -c "import ensurepip, venv" >/dev/null 2>&1; then
+  APT_RUN+=("$("$PY" -c 'import sys; print("python%d.%d-venv" % sys.version_info[:2])')")
+fi
+
 need=()
 pkgs=("${APT_RUN[@]}")
 [ "$MODE" = test ] && pkgs+=("${APT_TEST[@]}")
@@ -50,15 +56,11 @@ mkdir -p "$NUMBA_CACHE_DIR"
 case "$MODE" in
   run)
     shift || true
-    if "$VENV/bin/python" -c "import lipsync_studio.ui" >/dev/null 2>&1 && [ -x "$VENV/bin/lipsync-studio" ]; then
-      if [ -z "${DISPLAY:-}" ] && [ -z "${WAYLAND_DISPLAY:-}" ]; then
-        echo "setup: no display; starting the app under Xvfb (set DISPLAY to use your screen)"
-        exec xvfb-run -a -s "-screen 0 1600x1000x24" "$VENV/bin/lipsync-studio" "$@"
-      fi
-      exec "$VENV/bin/lipsync-studio" "$@"
+    if [ -z "${DISPLAY:-}" ] && [ -z "${WAYLAND_DISPLAY:-}" ]; then
+      echo "setup: no display; starting the app under Xvfb (set DISPLAY to use your screen)"
+      exec xvfb-run -a -s "-screen 0 1600x1000x24" "$VENV/bin/lipsync-studio" "$@"
     fi
-    out=${XDG_DATA_HOME:-$HOME/.local/share}/lipsync-studio/demo.json
-    exec "$VENV/bin/lipsync" convert "$("$VENV/bin/python" -c 'from lipsync_studio.resources import demo_audio_path; print(demo_audio_path())')" -o "$out"
+    exec "$VENV/bin/lipsync-studio" "$@"
     ;;
   test)
     export LIPSYNC_READERS=${LIPSYNC_READERS:-/opt/lipsync-readers}
