@@ -71,6 +71,13 @@ def pulseaudio_null_sink(folder: Path) -> Iterator[str]:
     Yields the PULSE_SERVER value. PortAudio's ALSA ``pulse`` device then plays into the null sink
     and records from its monitor, so a test can hear what it plays.
     """
+    with pulseaudio_server(folder) as (address, _process):
+        yield address
+
+
+@contextmanager
+def pulseaudio_server(folder: Path) -> Iterator[tuple[str, subprocess.Popen[bytes]]]:
+    """``pulseaudio_null_sink``, also yielding the server's process, for a test that kills it."""
     program = _need("pulseaudio", "pulseaudio")
     folder.mkdir(parents=True, exist_ok=True)
     socket = folder / "native"
@@ -113,7 +120,7 @@ def pulseaudio_null_sink(folder: Path) -> Iterator[str]:
             pytest.fail(
                 f"PulseAudio exited at once: {log.read_text(errors='replace')[-2000:]}", pytrace=False
             )
-        yield f"unix:{socket}"
+        yield f"unix:{socket}", proc
     finally:
         _terminate(proc)
 

@@ -259,6 +259,11 @@ class Player:
         return self._stream is not None and self._stream.active and not self._finished.is_set()
 
     @property
+    def device_lost(self) -> bool:
+        """The stream was started and has stopped by itself: the device went away or failed."""
+        return _stream_died(self._stream)
+
+    @property
     def finished(self) -> bool:
         """The clip has played to its end (never, when looping)."""
         return self._finished.is_set() and self.position_seconds() >= self.duration - 1e-3
@@ -354,6 +359,12 @@ class Recorder:
     @property
     def recording(self) -> bool:
         return self._stream is not None
+
+    @property
+    def device_lost(self) -> bool:
+        """The stream has stopped by itself (device unplugged, sound server gone); call ``stop()``
+        to close the file, which holds everything recorded until then."""
+        return _stream_died(self._stream)
 
     def _callback(self, indata: np.ndarray, frames: int, time_info: Any, status: Any) -> None:
         if status.input_overflow:
@@ -468,6 +479,28 @@ def _update_header_on_every_write(sound_file: Any) -> None:
         sf._snd.sf_command(sound_file._file, _SFC_SET_UPDATE_HEADER_AUTO, sf._ffi.NULL, _SF_TRUE)
     except Exception as exc:  # noqa: BLE001 - only crash safety is lost; the file is still written
         logger.warning("libsndfile cannot update the WAV header on each write: %s", exc)
+
+
+def _stream_died(stream: Any) -> bool:
+    if stream is None:
+        return False
+    try:
+        return not bool(stream.active)
+    except Exception:  # noqa: BLE001 - a stream that cannot even say is gone
+        return True
+
+
+def rescan_devices() -> None:
+    """Make PortAudio look for devices again (it lists them once, when it starts).
+
+    Only call it with no stream open: PortAudio closes every stream when it restarts.
+    """
+    sd = _sounddevice()
+    try:
+        sd._terminate()
+        sd._initialize()
+    except sd.PortAudioError as exc:
+        raise AudioDeviceError(f"could not look for sound devices again: {exc}") from exc
 
 
 def recording_path(folder: Path) -> Path:

@@ -13,6 +13,9 @@ The moderngl context wraps the GL window's own context (made in ``initializeGL``
 ``paintGL`` draws into ``ctx.detect_framebuffer(defaultFramebufferObject())`` because Qt may
 recreate that framebuffer on resize. Mouse: left drag orbits, right or middle drag pans,
 the wheel zooms, a double click resets the camera.
+
+Drag and drop: a native child window takes the drops over its area itself (the main window's
+``dropEvent`` never sees them), so the GL window accepts local files and emits ``filesDropped``.
 """
 
 from __future__ import annotations
@@ -22,8 +25,8 @@ import logging
 import moderngl
 import numpy as np
 import shiboken6
-from PySide6.QtCore import QPointF, Qt, Signal
-from PySide6.QtGui import QImage, QMouseEvent, QSurfaceFormat, QWheelEvent
+from PySide6.QtCore import QEvent, QPointF, Qt, Signal
+from PySide6.QtGui import QDropEvent, QImage, QMouseEvent, QSurfaceFormat, QWheelEvent
 from PySide6.QtOpenGL import QOpenGLWindow
 from PySide6.QtWidgets import QVBoxLayout, QWidget
 
@@ -67,10 +70,12 @@ class HeadSurface(QOpenGLWindow):
     -------
     frameDrawn() : a frame with weights was drawn (the app's --screenshot waits for it)
     glFailed(str) : the GL context or the renderer could not be made
+    filesDropped(list) : local file paths dropped on the head area
     """
 
     frameDrawn = Signal()
     glFailed = Signal(str)
+    filesDropped = Signal(list)
 
     def __init__(self) -> None:
         super().__init__()
@@ -239,6 +244,21 @@ class HeadSurface(QOpenGLWindow):
         if self.ctx is not None:
             self.ctx = None
 
+    # -- files dropped on the head area -------------------------------------------------------
+    def event(self, event: QEvent) -> bool:
+        kind = event.type()
+        if kind in (QEvent.Type.DragEnter, QEvent.Type.DragMove) and isinstance(event, QDropEvent):
+            if event.mimeData().hasUrls():
+                event.acceptProposedAction()
+                return True
+        if kind == QEvent.Type.Drop and isinstance(event, QDropEvent):
+            paths = [u.toLocalFile() for u in event.mimeData().urls() if u.isLocalFile()]
+            if paths:
+                event.acceptProposedAction()
+                self.filesDropped.emit(paths)
+                return True
+        return super().event(event)
+
     # -- camera under the mouse ----------------------------------------------------------------
     def mousePressEvent(self, event: QMouseEvent) -> None:
         self._drag = (event.button(), event.position())
@@ -277,10 +297,12 @@ class HeadView(QWidget):
     -------
     frameDrawn() : a frame with weights was drawn (the app's --screenshot waits for it)
     glFailed(str) : the GL context or the renderer could not be made
+    filesDropped(list) : local file paths dropped on the head area
     """
 
     frameDrawn = Signal()
     glFailed = Signal(str)
+    filesDropped = Signal(list)
 
     def __init__(self, parent: QWidget | None = None) -> None:
         super().__init__(parent)
@@ -288,6 +310,7 @@ class HeadView(QWidget):
         self.surface = HeadSurface()
         self.surface.frameDrawn.connect(self.frameDrawn)
         self.surface.glFailed.connect(self.glFailed)
+        self.surface.filesDropped.connect(self.filesDropped)
         self.container = QWidget.createWindowContainer(self.surface, self)
         self.container.setFocusPolicy(Qt.FocusPolicy.NoFocus)
         layout = QVBoxLayout(self)

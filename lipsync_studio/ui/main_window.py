@@ -45,7 +45,14 @@ from lipsync_studio.config import EXPORT_FPS, ConvertConfig
 from lipsync_studio.core.track import WeightTrack
 from lipsync_studio.errors import AudioDeviceError, LipsyncError
 from lipsync_studio.io.audio import Audio
-from lipsync_studio.io.audio_device import Player, Recorder, list_devices, recording_path
+from lipsync_studio.io.audio_device import (
+    Player,
+    Recorder,
+    RecordingStats,
+    list_devices,
+    recording_path,
+    rescan_devices,
+)
 from lipsync_studio.pipeline.pipeline import Conversion, Pipeline
 from lipsync_studio.pipeline.retrain import cached_histories, ensure_history
 from lipsync_studio.ui.controls import ControlsPanel
@@ -74,6 +81,8 @@ HEAD_SHARE, PLOTS_SHARE = 45, 55
 AUDIO_FILTER = "Audio (*.wav *.flac *.ogg *.mp3 *.m4a *.aiff);;All files (*)"
 EXPORT_FORMATS: tuple[str, ...] = ("json", "fbx", "gltf", "csv")
 EXPORT_SUFFIX = {"json": ".json", "fbx": ".fbx", "gltf": ".glb", "csv": ".csv"}
+NO_OUTPUT = "no output sound device: playback is off (files still convert, render and export)"
+NO_INPUT = "no input sound device: recording is off (connect a microphone, then Playback > Refresh devices)"
 
 
 class MainWindow(QMainWindow):
@@ -116,6 +125,7 @@ class MainWindow(QMainWindow):
         self.live_worker: LiveWorker | None = None
         self.retrain: RetrainWorker | None = None
         self.errors: list[str] = []
+        self.last_recording: RecordingStats | None = None
         self._generation = 0
         self._result_generation = -1
         self._solve_generation = 0
@@ -175,6 +185,7 @@ class MainWindow(QMainWindow):
         s.liveFrame.connect(lambda w: self.head_view.set_frame([w], ["live"]))
         self.head_view.frameDrawn.connect(self._frame_drawn)
         self.head_view.glFailed.connect(self.show_error)
+        self.head_view.filesDropped.connect(self.open_dropped)
         self.plots.seekRequested.connect(self.seek)
         c = self.controls
         c.open_button.clicked.connect(self.choose_audio)
@@ -228,7 +239,7 @@ class MainWindow(QMainWindow):
         toggle.triggered.connect(lambda: self.controls.play_button.toggle())
         play_menu.addAction(toggle)
         refresh = QAction("Refresh devices", self)
-        refresh.triggered.connect(self.refresh_devices)
+        refresh.triggered.connect(lambda: self.refresh_devices(rescan=True))
         play_menu.addAction(refresh)
 
     def _recent_menu_update(self) -> None:
@@ -289,12 +300,15 @@ class MainWindow(QMainWindow):
         if path:
             self.open_audio(path)
 
-    def open_audio(self, path: str | Path) -> None:
-        """Load and convert a clip on the worker; the head and plots follow when it is done."""
+    def open_audio(self, path: str | Path) -> bool:
+        """Load and convert a clip on the worker; the head and plots follow when it is done.
+
+        Returns False (with a message) when ``path`` is not a file.
+        """
         path = str(path)
         if not Path(path).is_file():
             self.show_error(f"{path}: no such audio file")
-            return
+            return False
         self.stop_playback()
         self.player = None
         self.state.set_audio(path)
@@ -302,16 +316,26 @@ class MainWindow(QMainWindow):
         self.settings.add_recent(path)
         self._recent_menu_update()
         self.request_convert()
+        return True
 
     def dragEnterEvent(self, event: QDragEnterEvent) -> None:
         if event.mimeData().hasUrls():
             event.acceptProposedAction()
 
     def dropEvent(self, event: QDropEvent) -> None:
-        for url in event.mimeData().urls():
-            if url.isLocalFile():
-                self.open_audio(url.toLocalFile())
-                return
+        paths = [u.toLocalFile() for u in event.mimeData().urls() if u.isLocalFile()]
+        if paths:
+            event.acceptProposedAction()
+            self.open_dropped(paths)
+
+    def open_dropped(self, paths: list[str]) -> None:
+        """Open the first dropped file (on the window or the head area); say so if more came."""
+        if self.open_audio(paths[0]) and len(paths) > 1:
+            self.statusBar().showMessage(
+                f"opened {Path(paths[0]).name}; {len(paths) - 1} more dropped file(s) ignored "
+                "(use `lipsync convert` for many files)",
+                10000,
+            )
 
     # -- conversion ----------------------------------------------------------------------------
     def request_convert(self) -> None:
@@ -450,8 +474,18 @@ class MainWindow(QMainWindow):
             worker.deleteLater()
 
     # -- playback ------------------------------------------------------------------------------
-    def refresh_devices(self) -> None:
+    def refresh_devices(self, rescan: bool = False) -> None:
+        """Fill the device pickers; with ``rescan``, ask PortAudio to look again first (only
+        while nothing plays or records, since that restarts PortAudio)."""
         try:
+            if rescan:
+                if self.recorder is not None or (self.player is not None and self.player.playing):
+                    self.show_error("stop playback and recording before refreshing the devices")
+                    return
+                if self.player is not None:
+                    self.player.close()
+                    self.player = None
+                rescan_devices()
             outputs = [d.name for d in list_devices("output")]
             inputs = [d.name for d in list_devices("input")]
         except AudioDeviceError as exc:
@@ -462,11 +496,15 @@ class MainWindow(QMainWindow):
         self.state.output_device = self.controls.output_device.currentText()
         self.state.input_device = self.controls.input_device.currentText()
         self.controls.play_button.setEnabled(bool(outputs))
-        if not inputs:
-            self.controls.record_button.setEnabled(False)
-            self.controls.record_button.setToolTip("no input device: recording is off")
-        else:
-            self.controls.record_button.setEnabled(True)
+        self.controls.play_button.setToolTip("" if outputs else NO_OUTPUT)
+        self.controls.record_button.setEnabled(bool(inputs))
+        self.controls.record_button.setToolTip("" if inputs else NO_INPUT)
+        if self.recorder is None:
+            self.controls.latency.setText("" if inputs else NO_INPUT)
+        missing = [text for text, found in ((NO_OUTPUT, outputs), (NO_INPUT, inputs)) if not found]
+        if missing:
+            self.statusBar().showMessage("; ".join(missing), 15000)
+            logger.warning("%s", "; ".join(missing))
 
     def _output_device(self, name: str) -> None:
         self.state.output_device = name
@@ -531,7 +569,14 @@ class MainWindow(QMainWindow):
 
     def _tick(self) -> None:
         player = self.player
-        if player is not None and player.playing:
+        if player is not None and player.device_lost:
+            self.stop_playback()
+            self.player = None
+            self.show_error(
+                f"playback stopped: the output device {player.device.name!r} went away; "
+                "pick another output or use Playback > Refresh devices"
+            )
+        elif player is not None and player.playing:
             self.state.set_position(player.position_seconds())
         elif player is not None and self.controls.play_button.isChecked() and player.finished:
             self.stop_playback()
@@ -542,7 +587,10 @@ class MainWindow(QMainWindow):
             self._time_text = text
             self.controls.time_label.setText(text)
         if self.recorder is not None:
-            self._update_record_readout()
+            if self.recorder.device_lost:
+                self._input_lost()
+            else:
+                self._update_record_readout()
 
     # -- recording -----------------------------------------------------------------------------
     def _record_toggled(self, on: bool) -> None:
@@ -577,6 +625,18 @@ class MainWindow(QMainWindow):
         self._set_record_button(True)
         self.statusBar().showMessage(f"recording to {target}…")
         return True
+
+    def _input_lost(self) -> None:
+        """The input device went away mid-recording: keep the WAV so far, say so, and open it."""
+        rec = self.recorder
+        name = rec.device.name if rec is not None else "?"
+        path = self.stop_recording()
+        seconds = self.last_recording.seconds if path is not None and self.last_recording else 0.0
+        where = f"the {seconds:.1f} s recorded so far are kept in {path}" if path else "nothing was kept"
+        self.show_error(
+            f"recording stopped: the input device {name!r} went away; {where}. "
+            "Use Playback > Refresh devices to find it again"
+        )
 
     def _live_frame(self, weights: np.ndarray, compute_ms: float) -> None:
         self._live_compute_ms = compute_ms
