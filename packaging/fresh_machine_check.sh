@@ -9,6 +9,10 @@
 # (default: ../shared beside this checkout). Needs root, debootstrap and network access to the
 # Debian mirror and PyPI. Logs go to ROOT/fresh-test.log and ROOT/fresh-run.log, and the app's
 # screenshot from the run command to ROOT/fresh-run.png.
+#
+# Behind a TLS-intercepting proxy, set FRESH_CA_BUNDLE to the host's CA bundle: it is copied into
+# the chroot and named by SSL_CERT_FILE, PIP_CERT and NODE_EXTRA_CA_CERTS, and nothing else of
+# the host's is (no pip configuration, index or wheel folder).
 set -euo pipefail
 
 ROOT=${1:?usage: fresh_machine_check.sh ROOT [SHARED]}
@@ -22,6 +26,12 @@ if [ ! -x "$ROOT/usr/bin/python3.11" ]; then
   debootstrap --variant=minbase --include=python3 bookworm "$ROOT" "$MIRROR" >"$ROOT.debootstrap.log"
 fi
 cp /etc/resolv.conf "$ROOT/etc/resolv.conf"
+ca_env=""
+if [ -n "${FRESH_CA_BUNDLE:-}" ]; then
+  mkdir -p "$ROOT/etc/ssl/fresh"
+  cp "$FRESH_CA_BUNDLE" "$ROOT/etc/ssl/fresh/ca.crt"
+  ca_env="SSL_CERT_FILE=/etc/ssl/fresh/ca.crt PIP_CERT=/etc/ssl/fresh/ca.crt NODE_EXTRA_CA_CERTS=/etc/ssl/fresh/ca.crt"
+fi
 
 mounted=()
 bind() {  # bind SRC DST [ro]
@@ -45,7 +55,7 @@ bind "$SHARED" "$ROOT/srv/lipsync/shared" ro
 
 in_root() {
   chroot "$ROOT" /usr/bin/env -i HOME=/root PATH=/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin \
-    LANG=C.UTF-8 PIP_NO_CACHE_DIR=1 CI=true /bin/bash -c "cd $CHECKOUT && $1"
+    LANG=C.UTF-8 PIP_NO_CACHE_DIR=1 CI=true $ca_env /bin/bash -c "cd $CHECKOUT && $1"
 }
 
 echo "fresh: Python in the chroot: $(in_root 'python3.11 --version')"

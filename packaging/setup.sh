@@ -11,16 +11,25 @@ HERE=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 VENV=${LIPSYNC_VENV:-$HERE/.venv}
 PY=${PYTHON:-python3.11}
 export DEBIAN_FRONTEND=noninteractive
+command -v "$PY" >/dev/null 2>&1 || { echo "setup: $PY not found; install Python 3.11 (or set PYTHON=/path/to/python3.11)" >&2; exit 2; }
 
 APT_RUN=(libportaudio2 libsndfile1 libegl1 libgl1 libglx-mesa0 libgles2 libxkbcommon-x11-0
          libxcb-icccm4 libxcb-keysyms1 libxcb-image0 libxcb-render-util0 libxcb-shape0
          libxcb-xinerama0 libxcb-randr0 libxcb-cursor0 libxcb-xkb1 libdbus-1-3 libfontconfig1
          xvfb xauth)
 APT_TEST=(espeak-ng sox pulseaudio pulseaudio-utils binutils)
+# The packaged-app test builds with PyInstaller, which needs Python's shared library: Debian's
+# python3.11 keeps it in a package of its own (libpython3.11).
+HAS_LIBPYTHON='import ctypes.util, os, sys, sysconfig
+lib = os.path.join(sysconfig.get_config_var("LIBDIR") or "", sysconfig.get_config_var("LDLIBRARY") or "")
+found = lib.endswith(".so") and os.path.exists(lib)
+sys.exit(0 if found or ctypes.util.find_library("python%d.%d" % sys.version_info[:2]) else 1)'
+if ! "$PY" -c "$HAS_LIBPYTHON" 2>/dev/null; then
+  APT_TEST+=("$("$PY" -c 'import sys; print("libpython%d.%d" % sys.version_info[:2])')")
+fi
 # The glTF validator comes from npm; a machine with its own Node.js keeps it.
 command -v npm >/dev/null 2>&1 || APT_TEST+=(nodejs npm)
 
-command -v "$PY" >/dev/null 2>&1 || { echo "setup: $PY not found; install Python 3.11 (or set PYTHON=/path/to/python3.11)" >&2; exit 2; }
 # Debian and Ubuntu ship the venv module (ensurepip) in a package of its own.
 if ! "$PY" -c "import ensurepip, venv" >/dev/null 2>&1; then
   APT_RUN+=("$("$PY" -c 'import sys; print("python%d.%d-venv" % sys.version_info[:2])')")
