@@ -17,6 +17,9 @@ from pathlib import Path
 
 import pytest
 
+from lipsync_studio.commands.virtual_display import start_xvfb
+from lipsync_studio.errors import LipsyncError
+
 NULL_SINK = "lipsync_null"
 
 
@@ -41,25 +44,14 @@ def _wait(predicate, seconds: float, what: str, log: Path) -> None:  # type: ign
 
 @contextmanager
 def xvfb(folder: Path, size: str = "1600x1000x24") -> Iterator[str]:
-    """Start ``Xvfb`` on a free display number; yields the DISPLAY value."""
-    program = _need("Xvfb", "xvfb")
-    number = next(
-        n
-        for n in range(91, 200)
-        if not Path(f"/tmp/.X{n}-lock").exists() and not Path(f"/tmp/.X11-unix/X{n}").exists()
-    )
-    log = folder / "xvfb.log"
-    with open(log, "wb") as out:
-        proc = subprocess.Popen(
-            [program, f":{number}", "-screen", "0", size, "-nolisten", "tcp"],
-            stdout=out,
-            stderr=subprocess.STDOUT,
-        )
+    """Start ``Xvfb`` on a display number it picks itself; yields the DISPLAY value."""
+    _need("Xvfb", "xvfb")
     try:
-        _wait(lambda: Path(f"/tmp/.X11-unix/X{number}").exists() or proc.poll() is not None, 15, "Xvfb", log)
-        if proc.poll() is not None:
-            pytest.fail(f"Xvfb exited at once: {log.read_text(errors='replace')[-2000:]}", pytrace=False)
-        yield f":{number}"
+        proc, display = start_xvfb(size, folder / "xvfb.log")
+    except LipsyncError as exc:
+        pytest.fail(str(exc), pytrace=False)
+    try:
+        yield display
     finally:
         _terminate(proc)
 

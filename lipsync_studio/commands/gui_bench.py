@@ -8,28 +8,27 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import subprocess
 import sys
-import time
 from pathlib import Path
 from typing import Any
 
+from lipsync_studio.commands.virtual_display import start_xvfb
 from lipsync_studio.errors import LipsyncError
 
 TIMEOUT_SECONDS = 900
 
 
-def _free_display() -> int:
-    return next(
-        n
-        for n in range(91, 200)
-        if not Path(f"/tmp/.X{n}-lock").exists() and not Path(f"/tmp/.X11-unix/X{n}").exists()
-    )
+COMPARE_UTTERANCE = "grid_s1/utts/bbaf5a.wav"
+"""A held-out utterance of the bundled model, under $LIPSYNC_DATA, for Compare-mode playback."""
 
 
-def gui_bench(model: str | None = None, seconds: float = 60.0) -> dict[str, Any]:
-    """Worst event-loop stall of the window while a ``seconds`` clip converts and a new L trains.
+def gui_bench(
+    model: str | None = None, seconds: float = 60.0, utterance: str | Path | None = None
+) -> dict[str, Any]:
+    """Worst event-loop stall of the window while a ``seconds`` clip converts and a new L trains,
+    and while the playhead moves with one head and in Compare mode (``utterance``, default
+    ``COMPARE_UTTERANCE`` when the shared data is there, gives three heads).
 
     Returns
     -------
@@ -41,23 +40,18 @@ def gui_bench(model: str | None = None, seconds: float = 60.0) -> dict[str, Any]
     env = dict(os.environ)
     xvfb = None
     if sys.platform.startswith("linux") and not (env.get("DISPLAY") or env.get("WAYLAND_DISPLAY")):
-        program = shutil.which("Xvfb")
-        if program is None:
-            raise LipsyncError("no display for the GUI benchmark; set DISPLAY or install xvfb")
-        number = _free_display()
-        xvfb = subprocess.Popen(
-            [program, f":{number}", "-screen", "0", "1600x1000x24", "-nolisten", "tcp"],
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
-        )
-        deadline = time.monotonic() + 15
-        while not Path(f"/tmp/.X11-unix/X{number}").exists() and time.monotonic() < deadline:
-            time.sleep(0.05)
-        env["DISPLAY"] = f":{number}"
+        xvfb, env["DISPLAY"] = start_xvfb()
     env.setdefault("QT_QPA_PLATFORM", "xcb")
     command = [sys.executable, "-m", "lipsync_studio.ui.stall_probe", "--seconds", str(seconds)]
     if model:
         command += ["--model", str(model)]
+    if utterance is None:
+        from lipsync_studio.resources import shared_data_dir
+
+        candidate = shared_data_dir() / COMPARE_UTTERANCE
+        utterance = candidate if candidate.is_file() else None
+    if utterance is not None:
+        command += ["--utterance", str(utterance)]
     try:
         done = subprocess.run(command, env=env, capture_output=True, text=True, timeout=TIMEOUT_SECONDS)
     finally:

@@ -19,6 +19,8 @@ from typing import Any
 import numpy as np
 
 PROBE_MS = 5
+PLAY_SECONDS = 4.0
+"""How long playback is measured for, with one head and in Compare mode."""
 RETRAIN_CAP_SECONDS = 60.0
 """Retraining is watched for at most this long, then cancelled (the stall is what is measured)."""
 
@@ -60,12 +62,45 @@ def _wait(app: Any, done: Any, seconds: float) -> bool:
     return bool(done())
 
 
-def measure(model: str | None = None, seconds: float = 60.0) -> dict[str, Any]:
+def _play(app: Any, window: Any, seconds: float) -> dict[str, float]:
+    """Move the playhead as playback would for ``seconds`` (a wall clock standing in for the audio
+    clock, which needs a sound device) and time what each step costs the event loop."""
+    from lipsync_studio.ui.main_window import CLOCK_MS
+
+    probe = StallProbe()
+    drawn0 = window.head_view.frames_drawn
+    probe.start()
+    start = time.perf_counter()
+    t0 = window.state.position
+    duration = window.audio.seconds if window.audio is not None else seconds
+    next_step = start
+    while time.perf_counter() - start < seconds:
+        now = time.perf_counter()
+        if now >= next_step:
+            window.state.set_position((t0 + now - start) % max(duration, 1e-3))
+            next_step = now + CLOCK_MS / 1000.0
+        app.processEvents()
+        time.sleep(0.001)
+    elapsed = time.perf_counter() - start
+    return {
+        "stall_ms": round(probe.stop(), 1),
+        "head_fps": round((window.head_view.frames_drawn - drawn0) / elapsed, 1),
+        "heads": len(window.head_view.weights),
+    }
+
+
+def measure(
+    model: str | None = None, seconds: float = 60.0, utterance: str | None = None
+) -> dict[str, Any]:
     """Open the window, convert a ``seconds``-long clip, then train a new L; report the stalls.
 
     ``gui_max_stall_ms`` is the worst of the conversion and the training phases; the start-up
     phase (window shown, warm-up conversion) is ``startup_stall_ms``, and ``load_average`` the
     machine's 1-minute load at the start and end, to judge figures from a shared machine.
+
+    Playback is measured too, with one head (``playback``) and in Compare mode (``compare``) on
+    ``utterance`` (a corpus clip with its landmark track, so three heads; without one, the long
+    clip with two heads): the worst stall and the head view's frame rate while the playhead moves.
     """
     import soundfile as sf
     from PySide6.QtCore import QSettings
@@ -112,6 +147,15 @@ def measure(model: str | None = None, seconds: float = 60.0) -> dict[str, Any]:
         out["convert_seconds"] = round(time.perf_counter() - start, 2)
         out["convert_stall_ms"] = round(probe.stop(), 1)
         out["convert_ok"] = ok
+        out["playback"] = _play(app, window, PLAY_SECONDS)
+        if utterance:
+            drawn.clear()
+            window.open_audio(utterance)
+            _wait(app, lambda: bool(drawn), 120)
+        window.state.set_compare(True)
+        _wait(app, lambda: False, 0.5)
+        out["compare"] = _play(app, window, PLAY_SECONDS)
+        window.state.set_compare(False)
         histories = window.pipeline.model.histories if window.pipeline else ()
         new = next(h for h in range(2, 100) if h not in histories and h not in SHIPPED_HISTORIES)
         done: list[int] = []
@@ -152,8 +196,9 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m lipsync_studio.ui.stall_probe")
     p.add_argument("--model")
     p.add_argument("--seconds", type=float, default=60.0)
+    p.add_argument("--utterance", help="a corpus clip with its landmark track, for Compare mode")
     args = p.parse_args(argv)
-    print(json.dumps(measure(args.model, args.seconds)))
+    print(json.dumps(measure(args.model, args.seconds, args.utterance)))
     return 0
 
 
