@@ -32,9 +32,9 @@ def gui_bench(
 
     Returns
     -------
-    dict with ``gui_max_stall_ms`` (the figure the issue bounds by 50 ms: the worst of
+    dict with ``gui_max_stall_ms`` (the figure the app keeps under 50 ms: the worst of
     ``convert_stall_ms`` and ``retrain_stall_ms``), ``startup_stall_ms`` (window shown and the
-    worker's warm-up, not bounded by the issue), ``convert_seconds``, ``retrain_seconds``,
+    worker's warm-up, outside that budget), ``convert_seconds``, ``retrain_seconds``,
     ``load_average`` (1-minute load at start and end) and notes.
     """
     env = dict(os.environ)

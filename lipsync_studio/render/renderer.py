@@ -8,6 +8,7 @@ the GUI, which hands it ``ctx.detect_framebuffer(widget.defaultFramebufferObject
 from __future__ import annotations
 
 import logging
+import weakref
 from collections.abc import Sequence
 from dataclasses import dataclass
 from importlib import resources
@@ -101,6 +102,8 @@ class HeadRenderer:
     config : RenderConfig, background colours and field of view (size and samples: the target's)
     heads : int, how many copies side by side (1..4)
     blend : str, ``"cpu"`` or ``"gpu"`` (see ``BLEND_MODES``)
+    mesh : BlendshapeMesh of ``head`` to share with another renderer (built here when None; it
+        holds no per-renderer state, and building it is most of a renderer's set-up time)
 
     Attributes
     ----------
@@ -110,7 +113,7 @@ class HeadRenderer:
     """
 
     def __init__(self, ctx: moderngl.Context, head: Head, *, config: RenderConfig | None = None,
-                 heads: int = 1, blend: str = "cpu") -> None:
+                 heads: int = 1, blend: str = "cpu", mesh: BlendshapeMesh | None = None) -> None:
         if not 1 <= heads <= MAX_HEADS:
             raise ParameterError(f"heads must be 1..{MAX_HEADS}, got {heads}")
         if blend not in BLEND_MODES:
@@ -123,7 +126,9 @@ class HeadRenderer:
         self.config = config or RenderConfig()
         self.n_heads = heads
         self.blend_mode = blend
-        self.mesh = BlendshapeMesh(head)
+        if mesh is not None and mesh.head is not head:
+            raise ParameterError("the shared mesh was built for another head")
+        self.mesh = mesh if mesh is not None else BlendshapeMesh(head)
         lower, upper = face_box(head)
         self.camera = OrbitCamera.framing(lower, upper, fov_degrees=self.config.fov_degrees)
         self._last_weights: list[np.ndarray | None] = [None] * heads
@@ -132,14 +137,7 @@ class HeadRenderer:
         # (CPU path). The GPU path has no blended positions on the CPU; it widens the hull by
         # how far the active shapes can move a vertex (largest delta of each, times |b_j|).
         # Only vertices of drawn triangles count (heads carry hidden shells and loose vertices).
-        drawn = np.zeros(head.n_vertices, dtype=bool)
-        drawn[self.mesh.indices.ravel()] = True
-        deltas = np.asarray(head.deltas, dtype=np.float32)
-        movable = np.abs(deltas).max(axis=(0, 2)) > 0.0 if head.n_blendshapes else ~drawn
-        self._movable = np.flatnonzero(movable & drawn)
-        self._reach = (np.linalg.norm(deltas[:, drawn], axis=2).max(axis=1)
-                       if head.n_blendshapes else np.zeros(0, np.float32))
-        self._outline = _hull_points(head.neutral[drawn])
+        self._movable, self._reach, self._outline = _motion_bounds(self.mesh)
         self._moved: list[np.ndarray | None] = [None] * heads
         self.drawn_region: tuple[int, int, int, int] = (0, 0, 0, 0)
         self._background_cache: tuple[tuple[object, ...], moderngl.Framebuffer] | None = None
@@ -423,6 +421,39 @@ def _write(program: moderngl.Program, name: str, value: np.ndarray) -> None:
     uniform = program[name]
     assert isinstance(uniform, moderngl.Uniform), name
     uniform.write(np.ascontiguousarray(value).tobytes())
+
+
+def prepare_mesh(head: Head) -> BlendshapeMesh:
+    """The CPU-side mesh of ``head`` with its screen bounds computed: all of a renderer's set-up
+    that needs no GL, for a thread to do ahead (pass the result as ``HeadRenderer(mesh=...)``)."""
+    mesh = BlendshapeMesh(head)
+    _motion_bounds(mesh)
+    return mesh
+
+
+_BOUNDS: weakref.WeakKeyDictionary[BlendshapeMesh, tuple[np.ndarray, np.ndarray, np.ndarray]] = (
+    weakref.WeakKeyDictionary())
+
+
+def _motion_bounds(mesh: BlendshapeMesh) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """What bounds a head on screen, computed once per mesh (renderers sharing it share this).
+
+    Returns (movable, reach, outline): indices (M,) of drawn vertices some shape moves; the
+    largest displacement (J,) each shape gives a drawn vertex; the neutral's hull points (H, 3).
+    """
+    cached = _BOUNDS.get(mesh)
+    if cached is not None:
+        return cached
+    head = mesh.head
+    drawn = np.zeros(head.n_vertices, dtype=bool)
+    drawn[mesh.indices.ravel()] = True
+    deltas = np.asarray(head.deltas, dtype=np.float32)
+    movable = np.abs(deltas).max(axis=(0, 2)) > 0.0 if head.n_blendshapes else ~drawn
+    reach = (np.linalg.norm(deltas[:, drawn], axis=2).max(axis=1)
+             if head.n_blendshapes else np.zeros(0, np.float32))
+    bounds = (np.flatnonzero(movable & drawn), reach, _hull_points(head.neutral[drawn]))
+    _BOUNDS[mesh] = bounds
+    return bounds
 
 
 def _hull_points(vertices: np.ndarray) -> np.ndarray:

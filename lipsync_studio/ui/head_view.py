@@ -3,11 +3,12 @@ main window through ``QWidget.createWindowContainer``.
 
 Why not a ``QOpenGLWidget``: a window holding one composes *every* repaint of *any* widget
 through OpenGL (the backing store becomes a texture). On a software rasteriser (llvmpipe,
-which is what CI, Xvfb and GPU-less machines have) that costs ~30 ms median and up to 60 ms per
-repaint of a 1400x900 window, measured with a label changing text: 0.8 ms without a GL widget,
-0.2 ms with the GL window in a container. That alone broke the 50 ms event-loop budget (issue 5)
-on every playhead tick. A native GL child window swaps on its own and leaves the rest of the
-window raster-painted.
+which is what CI, Xvfb and GPU-less machines have) that made each playhead tick cost ~30 ms
+median and up to 60 ms in a 1400x900 window, against 0.2 ms with the GL window in a container:
+alone it broke the 50 ms event-loop budget. ``lipsync bench --gui`` measures it on every run as
+``playhead_update_cost``: a playhead and label update in a window whose GL view only clears,
+18 ms median with a widget against 3 ms with a window (at load 2.5). A native GL child window
+swaps on its own and leaves the rest of the window raster-painted.
 
 The moderngl context wraps the GL window's own context (made in ``initializeGL``); every
 ``paintGL`` draws into ``ctx.detect_framebuffer(defaultFramebufferObject())`` because Qt may
@@ -21,11 +22,12 @@ Drag and drop: a native child window takes the drops over its area itself (the m
 from __future__ import annotations
 
 import logging
+from concurrent.futures import Future, ThreadPoolExecutor
 
 import moderngl
 import numpy as np
 import shiboken6
-from PySide6.QtCore import QEvent, QPointF, Qt, Signal
+from PySide6.QtCore import QEvent, QPointF, Qt, QTimer, Signal
 from PySide6.QtGui import QDropEvent, QImage, QMouseEvent, QSurfaceFormat, QWheelEvent
 from PySide6.QtOpenGL import QOpenGLWindow
 from PySide6.QtWidgets import QVBoxLayout, QWidget
@@ -34,7 +36,8 @@ from lipsync_studio.config import RenderConfig
 from lipsync_studio.data.head import Head
 from lipsync_studio.errors import LipsyncError
 from lipsync_studio.render.camera import OrbitCamera
-from lipsync_studio.render.renderer import MAX_HEADS, HeadRenderer
+from lipsync_studio.render.mesh_buffers import BlendshapeMesh
+from lipsync_studio.render.renderer import MAX_HEADS, HeadRenderer, prepare_mesh
 
 logger = logging.getLogger(__name__)
 
@@ -46,6 +49,12 @@ LABELS: dict[str, str] = {
     "live": "Live",
 }
 
+_MESH_BUILDER = ThreadPoolExecutor(max_workers=1, thread_name_prefix="lipsync-mesh")
+"""Builds a head's CPU-side mesh (triangles, normals, occlusion) off the main thread."""
+MESH_POLL_MS = 20
+"""How often the GL window checks whether the mesh is built, before building its renderers."""
+MAX_PREBUILT = 3
+"""Renderers for 1..MAX_PREBUILT heads side by side are built ahead of their first use."""
 WARM_UP_SIZE = 64
 """Pixels a side of the off-screen target each renderer draws once into when it is built."""
 RENDER_SAMPLES = 0
@@ -87,18 +96,18 @@ class HeadSurface(QOpenGLWindow):
         self._camera: OrbitCamera | None = None
         self._drag: tuple[Qt.MouseButton, QPointF] | None = None
         self.frames_drawn = 0
+        self._mesh: Future[BlendshapeMesh] | None = None
 
     # -- what to draw (main thread) ------------------------------------------------------------
     def set_head(self, head: Head) -> None:
-        """Show another head; renderers are rebuilt for it at the next paint."""
+        """Show another head; its CPU-side mesh is built on a thread now, renderers after."""
         self.head = head
         self._camera = None
         self._drop_renderers()
         self._weights, self._labels = [], []
+        self._mesh = _MESH_BUILDER.submit(prepare_mesh, head)
         if self.ctx is not None and self.context() is not None:
-            self.makeCurrent()
             self._prebuild()
-            self.doneCurrent()
         self.update()
 
     def prepare(self, weights: list[np.ndarray]) -> None:
@@ -164,10 +173,32 @@ class HeadSurface(QOpenGLWindow):
         self._prebuild()
 
     def _prebuild(self) -> None:
-        """Build the one-, two- and three-head renderers now (the context is current), and draw
-        each once off screen, so that neither the first frame of a conversion nor the Compare
-        toggle stalls the event loop: llvmpipe compiles a shader variant at its first draw
-        (~200 ms on this machine, measured), not when the program is linked."""
+        """Build the one-, two- and three-head renderers in later event-loop turns, one per turn,
+        once the mesh is built, drawing each once off screen: then neither the first frame of a
+        conversion nor the Compare toggle stalls, and start-up is not one long freeze. llvmpipe
+        compiles a shader variant at its first draw, not when the program is linked. The mesh
+        (most of a renderer's set-up) is built on a thread and shared by all three."""
+        head = self.head
+        QTimer.singleShot(0, lambda: self._warm_later(1, head))
+
+    def _warm_later(self, n: int, head: Head | None) -> None:
+        if head is not self.head or self.ctx is None or self.context() is None:
+            return
+        if self._mesh is not None and not self._mesh.done():
+            QTimer.singleShot(MESH_POLL_MS, lambda: self._warm_later(n, head))
+            return
+        if n < MAX_PREBUILT:
+            QTimer.singleShot(0, lambda: self._warm_later(n + 1, head))
+        if n in self._renderers:
+            return
+        self.makeCurrent()
+        try:
+            self._warm(n)
+        finally:
+            self.doneCurrent()
+
+    def _warm(self, n: int) -> None:
+        """Build the ``n``-head renderer and draw it once into a small target (context current)."""
         if self.ctx is None or self.head is None:
             return
         size = (WARM_UP_SIZE, WARM_UP_SIZE)
@@ -176,10 +207,9 @@ class HeadSurface(QOpenGLWindow):
         target = self.ctx.framebuffer(color_attachments=[colour], depth_attachment=depth)
         neutral = np.zeros(self.head.n_blendshapes, dtype=np.float32)
         try:
-            for n in (1, 2, 3):
-                renderer = self._renderer(n)
-                if renderer is not None:
-                    renderer.draw(target, [neutral] * n, labels=[LABELS["proposed"]] * n)
+            renderer = self._renderer(n)
+            if renderer is not None:
+                renderer.draw(target, [neutral] * n, labels=[LABELS["proposed"]] * n)
             self.ctx.finish()
         except LipsyncError as exc:
             self.glFailed.emit(str(exc))
@@ -193,8 +223,9 @@ class HeadSurface(QOpenGLWindow):
         renderer = self._renderers.get(n)
         if renderer is None:
             try:
+                shared = self._shared_mesh()
                 renderer = HeadRenderer(
-                    self.ctx, self.head, config=RenderConfig(samples=RENDER_SAMPLES), heads=n
+                    self.ctx, self.head, config=RenderConfig(samples=RENDER_SAMPLES), heads=n, mesh=shared
                 )
             except LipsyncError as exc:
                 self.glFailed.emit(str(exc))
@@ -205,6 +236,18 @@ class HeadSurface(QOpenGLWindow):
             renderer.camera = self._camera
             self._renderers[n] = renderer
         return renderer
+
+    def _shared_mesh(self) -> BlendshapeMesh | None:
+        """The current head's mesh from the builder thread (waits if it is not done yet)."""
+        if self._mesh is None:
+            return None
+        try:
+            mesh = self._mesh.result()
+        except LipsyncError as exc:
+            self.glFailed.emit(str(exc))
+            self._mesh = None
+            return None
+        return mesh if mesh.head is self.head else None
 
     def paintGL(self) -> None:
         if self.ctx is None:

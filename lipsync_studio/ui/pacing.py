@@ -2,7 +2,7 @@
 
 New results touch the waveform, the PCA plot, the weight plot and the head view. Done in one
 slot, their first paints land in one backing-store flush: on a software rasteriser that is
-well over the 50 ms the event loop may be blocked (issue 5). The pacer runs each redraw job on
+well over the 50 ms the event loop may be blocked (the app's budget). The pacer runs each redraw job on
 its own timer tick instead, so Qt paints and composes the window between jobs and other events
 (the audio clock, the mouse) get their turn.
 """

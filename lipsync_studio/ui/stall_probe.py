@@ -89,6 +89,70 @@ def _play(app: Any, window: Any, seconds: float) -> dict[str, float]:
     }
 
 
+HOST_UPDATES = 60
+
+
+def host_cost(app: Any) -> dict[str, dict[str, float]]:
+    """What one playhead update costs the event loop in a window whose GL view is a
+    ``QOpenGLWidget``, against a ``QOpenGLWindow`` in a window container (what the app uses).
+
+    Each window is 1400x900 with a GL view that only clears, a pyqtgraph plot with a playhead
+    line, and a label; an update moves the line and changes the label's text, then the event
+    loop runs until the repaint is on screen. With a QOpenGLWidget Qt composes the whole
+    window through OpenGL, which on a software rasteriser is the cost measured here.
+    """
+    import pyqtgraph as pg
+    from PySide6.QtOpenGL import QOpenGLWindow
+    from PySide6.QtOpenGLWidgets import QOpenGLWidget
+    from PySide6.QtWidgets import QLabel, QMainWindow, QVBoxLayout, QWidget
+
+    def clear(gl: Any) -> None:
+        f = gl.context().functions()
+        f.glClearColor(0.2, 0.2, 0.2, 1.0)
+        f.glClear(0x4000)  # GL_COLOR_BUFFER_BIT
+
+    class ClearWidget(QOpenGLWidget):
+        def paintGL(self) -> None:
+            clear(self)
+
+    class ClearWindow(QOpenGLWindow):
+        def paintGL(self) -> None:
+            clear(self)
+
+    out: dict[str, dict[str, float]] = {}
+    for kind in ("qopenglwidget", "qopenglwindow"):
+        window = QMainWindow()
+        central = QWidget()
+        layout = QVBoxLayout(central)
+        gl_window = ClearWindow() if kind == "qopenglwindow" else None
+        view = ClearWidget() if gl_window is None else QWidget.createWindowContainer(gl_window)
+        layout.addWidget(view, 3)
+        plot = pg.PlotWidget()
+        plot.plot(np.sin(np.linspace(0.0, 60.0, 2000)))
+        line = plot.addLine(x=0)
+        layout.addWidget(plot, 2)
+        label = QLabel("")
+        layout.addWidget(label)
+        window.setCentralWidget(central)
+        window.resize(1400, 900)
+        window.show()
+        _wait(app, lambda: False, 1.0)
+        costs = []
+        for k in range(HOST_UPDATES):
+            start = time.perf_counter()
+            label.setText(f"{k / 10:.2f} s")
+            line.setValue(k * 30)
+            app.processEvents()
+            app.processEvents()
+            costs.append(1000.0 * (time.perf_counter() - start))
+            time.sleep(0.02)
+        out[kind] = {"median_ms": round(float(np.median(costs)), 2), "max_ms": round(max(costs), 2)}
+        window.close()
+        window.deleteLater()
+        app.processEvents()
+    return out
+
+
 def measure(
     model: str | None = None, seconds: float = 60.0, utterance: str | None = None
 ) -> dict[str, Any]:
@@ -98,6 +162,7 @@ def measure(
     phase (window shown, warm-up conversion) is ``startup_stall_ms``, and ``load_average`` the
     machine's 1-minute load at the start and end, to judge figures from a shared machine.
 
+    ``playhead_update_cost`` is ``host_cost``: why the head view is a GL window, not a widget.
     Playback is measured too, with one head (``playback``) and in Compare mode (``compare``) on
     ``utterance`` (a corpus clip with its landmark track, so three heads; without one, the long
     clip with two heads): the worst stall and the head view's frame rate while the playhead moves.
@@ -117,6 +182,7 @@ def measure(
     app = QApplication.instance() or QApplication(sys.argv[:1])
     out: dict[str, Any] = {"probe_interval_ms": PROBE_MS, "clip_seconds": seconds}
     load_start = _load_average()
+    out["playhead_update_cost"] = host_cost(app)
     with tempfile.TemporaryDirectory() as tmp:
         demo = load_audio(demo_audio_path())
         reps = int(np.ceil(seconds * demo.sample_rate / len(demo.samples)))
@@ -133,7 +199,7 @@ def measure(
         start = time.perf_counter()
         window.show()
         # Start-up (first paint, the worker's warm-up conversion) is reported on its own: the
-        # issue's bound is for the window while a file converts or L retrains.
+        # 50 ms budget is for the window while a file converts or L retrains.
         _wait(app, lambda: window.worker.warm_ups_done > 0, 120)
         _wait(app, lambda: False, 1.0)
         out["startup_seconds"] = round(time.perf_counter() - start, 2)
