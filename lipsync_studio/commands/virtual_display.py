@@ -7,10 +7,10 @@ never race for the same number.
 
 from __future__ import annotations
 
-import os
-import select
 import shutil
 import subprocess
+import tempfile
+import time
 from pathlib import Path
 
 from lipsync_studio.errors import LipsyncError
@@ -29,24 +29,28 @@ def start_xvfb(size: str = "1600x1000x24", log: Path | None = None) -> tuple[sub
     program = shutil.which("Xvfb")
     if program is None:
         raise LipsyncError("Xvfb is not installed (Debian: apt-get install xvfb); it gives the GUI a display")
-    read_end, write_end = os.pipe()
+    # A file, not a pipe: Xvfb may write to the fd again later, and a closed pipe would kill it.
+    number_file = tempfile.TemporaryFile()
     out = open(log, "wb") if log is not None else subprocess.DEVNULL  # noqa: SIM115 - closed below
     try:
         proc = subprocess.Popen(
-            [program, "-displayfd", str(write_end), "-screen", "0", size, "-nolisten", "tcp"],
+            [program, "-displayfd", str(number_file.fileno()), "-screen", "0", size, "-nolisten", "tcp"],
             stdout=out,
             stderr=subprocess.STDOUT,
-            pass_fds=(write_end,),
+            pass_fds=(number_file.fileno(),),
         )
     finally:
-        os.close(write_end)
         if log is not None:
             out.close()  # type: ignore[union-attr]
-    try:
-        ready, _, _ = select.select([read_end], [], [], START_SECONDS)
-        number = os.read(read_end, 64).decode().strip() if ready else ""
-    finally:
-        os.close(read_end)
+    number = ""
+    deadline = time.monotonic() + START_SECONDS
+    with number_file:
+        while time.monotonic() < deadline and proc.poll() is None:
+            number_file.seek(0)
+            number = number_file.read().decode().strip()
+            if number:
+                break
+            time.sleep(0.02)
     if not number.isdigit():
         proc.kill()
         proc.wait(5)
