@@ -95,6 +95,12 @@ class TrainConfig:
             _check(h >= 1, f"every history L must be at least 1, got {h}")
 
 
+SHAPE_SETS: tuple[str, ...] = ("all", "mouth")
+"""Blendshape sets the solver can be limited to (``SolverConfig.shapes``)."""
+MOUTH_PREFIXES: tuple[str, ...] = ("jaw", "mouth")
+"""Names (ARKit style, any case) of the shapes in the ``"mouth"`` set start with these."""
+
+
 @dataclass(frozen=True)
 class SolverConfig:
     """Blendshape weights from a landmark shape (eq. 12-14).
@@ -108,6 +114,9 @@ class SolverConfig:
     r: float = 0.2
     max_iter: int = 30
     solver: str = "paper"
+    shapes: str = "all"
+    """Which blendshapes the solve may use: ``"all"``, or ``"mouth"`` (the jaw and mouth shapes;
+    the rest stay at 0), for speech whose brows and lids should not follow the voice."""
 
     def __post_init__(self) -> None:
         _check(
@@ -117,6 +126,10 @@ class SolverConfig:
         _check(math.isfinite(self.r) and self.r > 0, f"r must be finite and > 0, got {self.r}")
         _check(self.max_iter >= 1, f"max_iter must be at least 1, got {self.max_iter}")
         _check(self.solver in ("paper", "qp"), f"solver must be 'paper' or 'qp', got {self.solver!r}")
+        _check(
+            self.shapes in SHAPE_SETS,
+            f"shapes must be one of {', '.join(SHAPE_SETS)}, got {self.shapes!r}",
+        )
 
 
 @dataclass(frozen=True)

@@ -224,3 +224,21 @@ def test_bad_input_raises_parameter_error(rng: np.random.Generator) -> None:
         BlendshapeSolver(np.zeros((135, 4)))
     with pytest.raises(ParameterError):
         BlendshapeSolver(K, active=np.ones(3, dtype=bool))
+
+
+def test_restricted_solver_is_the_qp_over_the_allowed_columns(
+    ict_setup: tuple[KeyShapes, list[str], np.ndarray],
+) -> None:
+    ks, names, deltas = ict_setup
+    allowed = np.array([n.lower().startswith(("jaw", "mouth")) for n in names])
+    assert 0 < allowed.sum() < len(names)
+    full = BlendshapeSolver(ks.K)
+    mouth = full.restricted(allowed)
+    config = SolverConfig(solver="qp", beta=10.0)
+    got = mouth.solve(deltas[::7], config)
+    assert np.all(got[:, ~allowed] == 0.0)
+    # Independently: the same QP posed over K's allowed columns alone.
+    reference = BlendshapeSolver(ks.K[:, allowed], full.active[allowed]).solve(deltas[::7], config)
+    np.testing.assert_allclose(got[:, allowed], reference, atol=1e-9)
+    with pytest.raises(ParameterError, match="none of the allowed"):
+        full.restricted(np.zeros(len(names), dtype=bool))

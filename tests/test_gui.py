@@ -130,6 +130,20 @@ def test_moving_beta_changes_the_weights(qtbot, window, utterance: Path) -> None
     assert window.state.results.pca["proposed"].shape[0] == before.shape[0]
 
 
+def test_mouth_only_shapes_leave_brows_and_lids_at_rest(qtbot, window, utterance: Path) -> None:  # type: ignore[no-untyped-def]
+    open_and_wait(qtbot, window, utterance)
+    names = list(window.pipeline.names)
+    upper = [i for i, n in enumerate(names) if n.startswith(("eye", "brow"))]
+    mouth = [i for i, n in enumerate(names) if n.startswith(("jaw", "mouth"))]
+    with qtbot.waitSignal(window.state.resultsChanged, timeout=30000):
+        window.controls.shapes.setCurrentText("mouth")
+    assert window.state.solver.shapes == "mouth"
+    for method, weights in window.state.results.weights.items():
+        assert np.all(weights[:, upper] == 0.0), method
+        assert weights[:, mouth].max() > 0.05, method
+    assert window.current_track().params["shapes"] == "mouth"
+
+
 def test_shipped_L_switches_at_once_and_a_new_L_trains_and_caches(
     qtbot, window, utterance: Path, tmp_path: Path
 ) -> None:  # type: ignore[no-untyped-def]

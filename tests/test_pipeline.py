@@ -134,3 +134,34 @@ def test_rest_gate_batch_equals_its_frame_recursion(rng) -> None:  # type: ignor
     gate.reset()
     np.testing.assert_allclose(batch, [gate.step(v) for v in c0], atol=1e-9)
     assert batch[:250].max() < 1e-3 and batch[400:2200].mean() > 0.5 and batch[-100:].max() < 0.05
+
+
+def test_mouth_only_solve_leaves_brows_and_lids_at_rest(tmp_path: Path) -> None:
+    """On speech from outside the corpus the full solve moves brows and lids; --shapes mouth keeps
+    them at 0 and the jaw follows the same speech."""
+    from lipsync_studio.resources import demo_audio_path
+
+    tracks = {}
+    for shapes in ("all", "mouth"):
+        out = tmp_path / f"{shapes}.json"
+        proc = subprocess.run(
+            [sys.executable, "-m", "lipsync_studio.cli", "convert", str(demo_audio_path()), "-o", str(out),
+             "--fps", "30", "--shapes", shapes],
+            capture_output=True, text=True,
+        )  # fmt: skip
+        assert proc.returncode == 0, proc.stderr
+        tracks[shapes] = json.loads(out.read_text())
+    names = tracks["all"]["names"]
+    assert tracks["mouth"]["params"]["shapes"] == "mouth" and tracks["all"]["params"]["shapes"] == "all"
+    full, mouth = (np.array(tracks[k]["weights"]) for k in ("all", "mouth"))
+    upper = [i for i, n in enumerate(names) if n.startswith(("eye", "brow"))]
+    assert upper and full[:, upper].max() > 0.05  # the effect this option exists to remove
+    assert np.all(mouth[:, upper] == 0.0)
+    jaw = names.index("jawOpen")
+    assert np.corrcoef(full[:, jaw], mouth[:, jaw])[0, 1] > 0.9
+    proc = subprocess.run(
+        [sys.executable, "-m", "lipsync_studio.cli", "convert", str(demo_audio_path()), "-o",
+         str(tmp_path / "x.json"), "--shapes", "brows"],
+        capture_output=True, text=True,
+    )  # fmt: skip
+    assert proc.returncode == 2 and not (tmp_path / "x.json").exists()

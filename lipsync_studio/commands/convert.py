@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from lipsync_studio.config import EXPORT_FPS, METHODS, ConvertConfig, SolverConfig
+from lipsync_studio.config import EXPORT_FPS, METHODS, SHAPE_SETS, ConvertConfig, SolverConfig
 
 if TYPE_CHECKING:
     from lipsync_studio.core.track import WeightTrack
@@ -43,6 +43,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         help="paper: sigmoid + L-BFGS; qp: exact box QP",
     )
     p.add_argument(
+        "--shapes",
+        choices=SHAPE_SETS,
+        default=s.shapes,
+        help="blendshapes the solve may use: all, or mouth (jaw and mouth only; brows and lids stay at rest)",
+    )
+    p.add_argument(
         "--fps",
         type=float,
         default=d.fps,
@@ -67,7 +73,9 @@ def run(args: argparse.Namespace) -> int:
         method=args.method,
         history=args.history,
         fps=args.fps,
-        solver=SolverConfig(beta=args.beta, r=args.r, max_iter=args.max_iter, solver=args.solver),
+        solver=SolverConfig(
+            beta=args.beta, r=args.r, max_iter=args.max_iter, solver=args.solver, shapes=args.shapes
+        ),
     )
     pipeline = Pipeline.load(args.model, args.head)
     if (

@@ -362,6 +362,16 @@ class BlendshapeSolver:
     def n_blendshapes(self) -> int:
         return int(self.key_shapes.shape[1])
 
+    def restricted(self, allowed: np.ndarray) -> BlendshapeSolver:
+        """A solver over the same K whose active shapes are also in ``allowed`` [shape=(J,), bool];
+        the others stay at 0 (eq. 12 with those columns of K removed)."""
+        allowed = np.asarray(allowed, dtype=bool)
+        if allowed.shape != self.active.shape:
+            raise ParameterError(f"allowed must be a ({self.n_blendshapes},) mask, got {allowed.shape}")
+        if not np.any(self.active & allowed):
+            raise ParameterError("none of the allowed blendshapes moves a landmark; the solve would be empty")
+        return BlendshapeSolver(self.key_shapes, self.active & allowed)
+
     @property
     def gram(self) -> np.ndarray:
         """``H = K^T K`` (J_active, J_active) over the active key shapes."""

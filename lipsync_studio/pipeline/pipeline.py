@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from lipsync_studio.config import ConvertConfig, SolverConfig
+from lipsync_studio.config import MOUTH_PREFIXES, ConvertConfig, SolverConfig
 from lipsync_studio.core.blendshape_solver import BlendshapeSolver
 from lipsync_studio.core.features import MFCCExtractor, StreamingMFCC
 from lipsync_studio.core.key_shapes import KeyShapes, key_shapes
@@ -94,6 +94,7 @@ class Pipeline:
             lm = head.landmark_vertices
             self.key_shapes = key_shapes(head.landmarks_3d(), head.deltas[:, lm, :], self.neutral_shape)
             self.solver = BlendshapeSolver(self.key_shapes.K, self.key_shapes.active)
+        self._solvers: dict[str, BlendshapeSolver] = {"all": self.solver} if self.solver else {}
 
     @classmethod
     def load(cls, model: str | Path | None = None, head: str | Path | Head | None = None) -> Pipeline:
@@ -123,6 +124,21 @@ class Pipeline:
             return ()
         return self.head.blendshape_names
 
+    def solver_for(self, config: SolverConfig) -> BlendshapeSolver:
+        """The solver over ``config.shapes``: every active shape, or only the jaw and mouth ones."""
+        if self.solver is None:
+            raise ParameterError("a head is needed to turn a landmarks model's output into weights")
+        solver = self._solvers.get(config.shapes)
+        if solver is None:
+            allowed = np.array([n.lower().startswith(MOUTH_PREFIXES) for n in self.names])
+            if not allowed.any():
+                raise ParameterError(
+                    f"head {self.head.name if self.head else '?'} has no jaw or mouth blendshapes "
+                    f"(names starting with {' or '.join(MOUTH_PREFIXES)}); use shapes 'all'"
+                )
+            solver = self._solvers[config.shapes] = self.solver.restricted(allowed)
+        return solver
+
     # -- batch ----------------------------------------------------------------------------------
     def mfcc(self, audio: Audio) -> np.ndarray:
         """MFCCs [shape=(T, 13)] at 100 fps."""
@@ -138,11 +154,9 @@ class Pipeline:
         """Blendshape weights [shape=(T, J)] in [0, 1] for PCA coefficients [shape=(T, K)]."""
         if self.model.kind == "features":
             return np.clip(self.model.visual_model.inverse_transform(pca), 0.0, 1.0)
-        if self.solver is None:
-            raise ParameterError("a head is needed to turn a landmarks model's output into weights")
         # In chunks, so an hour of frames never holds more than a chunk of shapes; the paper
         # solver's warm start carries across chunk boundaries.
-        solver_obj = self.solver
+        solver_obj = self.solver_for(solver)
         stream = solver_obj.stream(solver) if solver.solver == "paper" else None
         out = np.empty((len(pca), solver_obj.n_blendshapes))
         for start in range(0, len(pca), WEIGHT_CHUNK):
@@ -201,6 +215,7 @@ class Pipeline:
                 "history": config.history or self.model.history,
                 "max_iter": config.solver.max_iter,
                 "solver": config.solver.solver,
+                "shapes": config.solver.shapes,
             },
         )
 
@@ -315,7 +330,7 @@ class StreamingSession:
         self.config = config
         self.features = StreamingMFCC(pipeline.model.feature_config)
         self.converter: StreamingConverter = pipeline.model.streaming(config.method, config.history)
-        self._solver = pipeline.solver.stream(config.solver) if pipeline.solver else None
+        self._solver = pipeline.solver_for(config.solver).stream(config.solver) if pipeline.solver else None
         self._gate = pipeline.rest_gate(config.rest_gate) if config.rest_gate.enabled else None
 
     @property

@@ -30,6 +30,7 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
+from lipsync_studio.config import SHAPE_SETS
 from lipsync_studio.errors import ParameterError
 from lipsync_studio.ui.state import AppState
 
@@ -149,6 +150,12 @@ class ControlsPanel(QWidget):
         self.solver = QComboBox()
         self.solver.addItems(["paper", "qp"])
         self.solver.setToolTip("paper: per-frame L-BFGS on the sigmoid form (eq. 13-14); qp: the box QP")
+        self.shapes = QComboBox()
+        self.shapes.addItems(list(SHAPE_SETS))
+        self.shapes.setToolTip(
+            "all: every blendshape of the head; mouth: only the jaw and mouth shapes are solved, "
+            "brows and lids stay at rest"
+        )
         form.addRow("Method", self.method)
         form.addRow("L (history)", self.history)
         form.addRow("", train_row)
@@ -156,6 +163,7 @@ class ControlsPanel(QWidget):
         form.addRow("r", self.r)
         form.addRow("Iterations", self.max_iter)
         form.addRow("Solver", self.solver)
+        form.addRow("Shapes", self.shapes)
         form.addRow(self.compare)
         self.metrics = QLabel("No ground truth for this clip.")
         self.metrics.setTextFormat(Qt.TextFormat.RichText)
@@ -220,6 +228,7 @@ class ControlsPanel(QWidget):
         self.r.valueChanged.connect(lambda v: self._solver(r=v))
         self.max_iter.valueChanged.connect(lambda v: self._solver(max_iter=v))
         self.solver.currentTextChanged.connect(lambda v: self._solver(solver=v))
+        self.shapes.currentTextChanged.connect(lambda v: self._solver(shapes=v))
         self.compare.toggled.connect(state.set_compare)
         self.loop.toggled.connect(lambda on: setattr(state, "loop", on))
         self.pca_list.itemChanged.connect(self._picked)
@@ -263,7 +272,8 @@ class ControlsPanel(QWidget):
     def sync(self) -> None:
         """Show the state's values in every control without emitting changes."""
         s = self.state
-        widgets = (self.method, self.history, self.max_iter, self.solver, self.pca_list, self.weight_list)
+        widgets = (self.method, self.history, self.max_iter, self.solver, self.shapes,
+                   self.pca_list, self.weight_list)  # fmt: skip
         for w in widgets:
             w.blockSignals(True)
         if [self.method.itemText(i) for i in range(self.method.count())] != list(s.methods):
@@ -278,6 +288,7 @@ class ControlsPanel(QWidget):
         self.r.set_value(s.solver.r)
         self.max_iter.setValue(s.solver.max_iter)
         self.solver.setCurrentText(s.solver.solver)
+        self.shapes.setCurrentText(s.solver.shapes)
         self.compare.setChecked(s.compare)
         k = next(iter(s.results.pca.values())).shape[1] if s.results and s.results.pca else 10
         if self.pca_list.count() != k:

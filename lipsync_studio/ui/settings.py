@@ -62,6 +62,7 @@ class Settings:
             ("r", s.r),
             ("max_iter", s.max_iter),
             ("solver", s.solver),
+            ("shapes", s.shapes),
             ("compare", int(state.compare)),
             ("loop", int(state.loop)),
         ):
@@ -80,6 +81,7 @@ class Settings:
                 r=float(q.value("parameters/r")),
                 max_iter=int(q.value("parameters/max_iter")),
                 solver=str(q.value("parameters/solver")),
+                shapes=str(q.value("parameters/shapes", "all") or "all"),
             )
         except (ParameterError, TypeError, ValueError) as exc:
             refused.append(f"saved solver settings ignored: {exc}")

@@ -12,13 +12,12 @@ from dataclasses import dataclass, field
 import numpy as np
 from PySide6.QtCore import QObject, Signal
 
-from lipsync_studio.config import ConvertConfig, SolverConfig
+from lipsync_studio.config import MOUTH_PREFIXES, ConvertConfig, SolverConfig
 from lipsync_studio.errors import ParameterError
 
 COMPARE_METHODS: tuple[str, ...] = ("conventional", "proposed")
 """What the Compare toggle puts side by side (plus truth when there is one)."""
 
-MOUTH_PREFIXES: tuple[str, ...] = ("jaw", "mouth")
 DEFAULT_WEIGHTS: tuple[str, ...] = ("jawOpen", "mouthClose", "mouthFunnel", "mouthPucker")
 DEFAULT_PCA: tuple[int, ...] = (0, 1)
 
