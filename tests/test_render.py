@@ -212,6 +212,37 @@ def test_three_heads_side_by_side(ctx: moderngl.Context, ict: Head) -> None:
         assert (np.abs(third.astype(int) - third[:, :1].astype(int)).max(axis=2) > 10).mean() > 0.3
 
 
+def test_heads_redrawn_one_at_a_time_give_the_picture_drawn_at_once(ctx: moderngl.Context, ict: Head) -> None:
+    """What the app's head view does in Compare mode: one head per paint into a kept canvas."""
+    size = (480, 200)
+    weights = [weights_for(ict, {k: 1.0} if k else {}) for k in ("", "jawOpen", "mouthPucker")]
+    labels = ["Conventional", "Proposed", "Ground truth"]
+    renderer = HeadRenderer(ctx, ict, config=RenderConfig(samples=0), heads=3)
+    targets = [
+        ctx.framebuffer(
+            color_attachments=[ctx.renderbuffer(size, 4)], depth_attachment=ctx.depth_renderbuffer(size)
+        )
+        for _ in range(2)
+    ]
+    try:
+        renderer.draw(targets[0], weights, labels=labels)
+        at_once = np.frombuffer(targets[0].read(components=3), np.uint8).reshape(size[1], size[0], 3)
+        renderer.draw(targets[1], [weights_for(ict, {"eyeBlink_L": 1.0})] * 3, labels=["x"] * 3)  # stale
+        for slot in (2, 0, 1):
+            renderer.set_weights(slot, weights[slot])
+            renderer.draw(targets[1], None, labels=labels, slots=[slot])
+            partial = np.frombuffer(targets[1].read(components=3), np.uint8).reshape(size[1], size[0], 3)
+            third = slice(slot * 160, (slot + 1) * 160)
+            assert np.abs(partial[:, third].astype(int) - at_once[:, third].astype(int)).max() <= 2
+        assert np.abs(partial.astype(int) - at_once.astype(int)).max() <= 2
+        with pytest.raises(ParameterError, match="slot 3"):
+            renderer.draw(targets[1], None, slots=[3])
+    finally:
+        renderer.release()
+        for t in targets:
+            t.release()
+
+
 def test_labels_are_drawn_at_the_top(ctx: moderngl.Context, ict: Head) -> None:
     config = RenderConfig(width=480, height=240, samples=4)
     w = [weights_for(ict, {})] * 2

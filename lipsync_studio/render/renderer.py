@@ -242,7 +242,8 @@ class HeadRenderer:
 
     def draw(self, framebuffer: moderngl.Framebuffer, weights: Sequence[np.ndarray] | None = None,
              *, labels: Sequence[str] | None = None,
-             viewport: tuple[int, int, int, int] | None = None) -> None:
+             viewport: tuple[int, int, int, int] | None = None,
+             slots: Sequence[int] | None = None) -> None:
         """Draw the background and every head into ``framebuffer``.
 
         Parameters
@@ -251,6 +252,8 @@ class HeadRenderer:
         weights : list of np.ndarray [shape=(J,)], one per head; None keeps the last ones
         labels : list of str, one per head (empty strings draw nothing); None for no labels
         viewport : (x, y, width, height) in pixels, bottom-left origin; all of it if None
+        slots : heads to redraw, each in its own part of ``viewport`` with its background and
+            label, leaving the rest of a persistent framebuffer as it was; None draws them all
         """
         ctx = self.ctx
         if weights is not None:
@@ -262,6 +265,9 @@ class HeadRenderer:
         if labels is not None and len(labels) != self.n_heads:
             raise ParameterError(f"renderer draws {self.n_heads} heads, got {len(labels)} labels")
         x, y, width, height = viewport if viewport is not None else (0, 0, *framebuffer.size)
+        if slots is not None:
+            self._draw_slots(framebuffer, (x, y, width, height), slots, labels)
+            return
         framebuffer.use()
         ctx.viewport = (x, y, width, height)
         ctx.scissor = (x, y, width, height)
@@ -286,6 +292,35 @@ class HeadRenderer:
                     self._draw_label(text, _split(x, y, width, height, self.n_heads, slot))
         ctx.scissor = None
 
+    def _draw_slots(self, framebuffer: moderngl.Framebuffer, viewport: tuple[int, int, int, int],
+                    slots: Sequence[int], labels: Sequence[str] | None) -> None:
+        """Redraw only ``slots``: each one's part of the viewport is cleared and drawn whole."""
+        ctx = self.ctx
+        framebuffer.use()
+        regions = []
+        for slot in slots:
+            if not 0 <= slot < self.n_heads:
+                raise ParameterError(f"slot {slot} is not one of this renderer's {self.n_heads} heads")
+            sub = _split(*viewport, self.n_heads, slot)
+            ctx.scissor = sub
+            framebuffer.clear(0.0, 0.0, 0.0, 1.0, depth=1.0, viewport=sub)
+            ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE | moderngl.BLEND)
+            # The gradient and its vignette span the whole viewport, as when all are drawn.
+            ctx.viewport = viewport
+            self._draw_gradient()
+            ctx.viewport = sub
+            ctx.enable(moderngl.DEPTH_TEST)
+            ctx.depth_func = "<"
+            ctx.front_face = "ccw"
+            ctx.cull_face = "back"
+            self._draw_head(slot, sub[2] / max(sub[3], 1))
+            regions.append(self._head_region(slot, sub))
+            ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)
+            if labels is not None and labels[slot]:
+                self._draw_label(labels[slot], sub)
+        self.drawn_region = _union(regions)
+        ctx.scissor = None
+
     def _draw_background(self, framebuffer: moderngl.Framebuffer,
                          viewport: tuple[int, int, int, int]) -> None:
         """The gradient: drawn once into a texture and copied, when the frame allows a copy.
@@ -298,22 +333,24 @@ class HeadRenderer:
         size = (int(framebuffer.size[0]), int(framebuffer.size[1]))
         whole = viewport == (0, 0, *size)
         if not (whole and framebuffer.samples == 0):
-            self._background["u_top"] = cfg.background_top
-            self._background["u_bottom"] = cfg.background_bottom
-            self._background_vao.render(moderngl.TRIANGLES, vertices=3)
+            self._draw_gradient()
             return
         key = (size, cfg.background_top, cfg.background_bottom)
         if self._background_cache is None or self._background_cache[0] != key:
             self._release_background_cache()
             cached = ctx.framebuffer(color_attachments=[ctx.texture(size, 4)])
             cached.use()
-            self._background["u_top"] = cfg.background_top
-            self._background["u_bottom"] = cfg.background_bottom
-            self._background_vao.render(moderngl.TRIANGLES, vertices=3)
+            self._draw_gradient()
             self._background_cache = (key, cached)
         ctx.copy_framebuffer(framebuffer, self._background_cache[1])
         framebuffer.use()
         ctx.viewport = viewport
+
+    def _draw_gradient(self) -> None:
+        """The background shader over the current viewport (and scissor)."""
+        self._background["u_top"] = self.config.background_top
+        self._background["u_bottom"] = self.config.background_bottom
+        self._background_vao.render(moderngl.TRIANGLES, vertices=3)
 
     def _release_background_cache(self) -> None:
         if self._background_cache is not None:

@@ -96,7 +96,22 @@ class HeadSurface(QOpenGLWindow):
         self._camera: OrbitCamera | None = None
         self._drag: tuple[Qt.MouseButton, QPointF] | None = None
         self.frames_drawn = 0
+        """Paints after which every head shows a newer ``set_frame`` than before (frameDrawn)."""
+        self.head_draws = 0
+        """Heads drawn, one count per head (several per paint when all are drawn at once)."""
         self._mesh: Future[BlendshapeMesh] | None = None
+        # Several heads are drawn one per paint into a persistent canvas, which each paint
+        # shows whole: a head's draw is what one event-loop turn costs, not all of them.
+        self._canvas: moderngl.Framebuffer | None = None
+        self._pending: list[int] = []
+        """Heads whose weights changed since they were last drawn, oldest first."""
+        self._generation = 0
+        self._slot_generation: list[int] = []
+        """For each head, the generation of ``set_frame`` whose weights it shows."""
+        self._pending_generation: dict[int, int] = {}
+        self._shown_generation = 0
+        self._all_at_once = True
+        """Draw every waiting head in the next paint (new layout or size: nothing to keep)."""
 
     # -- what to draw (main thread) ------------------------------------------------------------
     def set_head(self, head: Head) -> None:
@@ -146,13 +161,42 @@ class HeadSurface(QOpenGLWindow):
         """
         new = [np.asarray(w) for w in weights[:MAX_HEADS]]
         labels = [LABELS.get(m, m) for m in methods[: len(new)]]
-        if labels == self._labels and len(new) == len(self._weights) and all(
-            np.array_equal(a, b) for a, b in zip(new, self._weights, strict=True)
-        ):
+        layout_same = labels == self._labels and len(new) == len(self._weights)
+        changed = [
+            slot
+            for slot, w in enumerate(new)
+            if not layout_same or not np.array_equal(w, self._weights[slot])
+        ]
+        if not changed:
             return False
         self._weights, self._labels = new, labels
+        self._generation += 1
+        if not layout_same:
+            self._slot_generation = [0] * len(new)
+            self._pending = []
+            self._pending_generation = {}
+            self._all_at_once = True
+        self._mark(changed)
         self.update()
         return True
+
+    def _mark(self, slots: list[int]) -> None:
+        """Heads ``slots`` need drawing for the current generation; the others already show it."""
+        for slot in slots:
+            self._pending_generation[slot] = self._generation
+            if slot not in self._pending:
+                self._pending.append(slot)
+        for slot in range(len(self._slot_generation)):
+            if slot not in self._pending:
+                self._slot_generation[slot] = self._generation
+
+    def _redraw_all(self) -> None:
+        """The camera or the view's size changed: every head is drawn again, in one paint, so
+        that they never show different views."""
+        if self._weights:
+            self._generation += 1
+            self._mark(list(range(len(self._weights))))
+        self._all_at_once = True
 
     @property
     def camera(self) -> OrbitCamera | None:
@@ -264,12 +308,55 @@ class HeadSurface(QOpenGLWindow):
         if renderer is None:
             return
         try:
-            renderer.draw(fbo, self._weights, labels=self._labels, viewport=viewport)
-        except LipsyncError as exc:
+            if len(self._weights) == 1:
+                renderer.draw(fbo, self._weights, labels=self._labels, viewport=viewport)
+                self._slot_generation = [self._generation]
+                self._pending.clear()
+                self.head_draws += 1
+            else:
+                self._draw_next_head(renderer, fbo, viewport)
+        except (LipsyncError, moderngl.Error) as exc:
             self.glFailed.emit(str(exc))
             return
-        self.frames_drawn += 1
-        self.frameDrawn.emit()
+        shown = min(self._slot_generation, default=0)
+        if shown > self._shown_generation:
+            self._shown_generation = shown
+            self.frames_drawn += 1
+            self.frameDrawn.emit()
+
+    def _draw_next_head(
+        self, renderer: HeadRenderer, fbo: moderngl.Framebuffer, viewport: tuple[int, int, int, int]
+    ) -> None:
+        """Draw the oldest changed head into the canvas, then show the canvas; ask for another
+        paint while heads are still waiting."""
+        assert self.ctx is not None
+        size = (viewport[2], viewport[3])
+        if self._canvas is None or tuple(self._canvas.size) != size:
+            self._release_canvas()
+            self._canvas = self.ctx.framebuffer(
+                color_attachments=[self.ctx.renderbuffer(size, 4)],
+                depth_attachment=self.ctx.depth_renderbuffer(size),
+            )
+            self._redraw_all()
+        count = len(self._pending) if self._all_at_once else min(len(self._pending), 1)
+        self._all_at_once = False
+        for _ in range(count):
+            slot = self._pending.pop(0)
+            renderer.set_weights(slot, self._weights[slot])
+            renderer.draw(self._canvas, None, labels=self._labels, slots=[slot])
+            self._slot_generation[slot] = self._pending_generation.pop(slot, self._generation)
+            self.head_draws += 1
+        self.ctx.copy_framebuffer(fbo, self._canvas)
+        if self._pending:
+            self.update()
+
+    def _release_canvas(self) -> None:
+        if self._canvas is not None:
+            for attachment in (*self._canvas.color_attachments, self._canvas.depth_attachment):
+                if attachment is not None:
+                    attachment.release()
+            self._canvas.release()
+            self._canvas = None
 
     def _drop_renderers(self) -> None:
         if not self._renderers:
@@ -284,6 +371,11 @@ class HeadSurface(QOpenGLWindow):
     def release_gl(self) -> None:
         """Free every GL object while the widget's context still exists."""
         self._drop_renderers()
+        if self._canvas is not None and self.ctx is not None and self.context() is not None:
+            self.makeCurrent()
+            self._release_canvas()
+            self.doneCurrent()
+        self._canvas = None
         if self.ctx is not None:
             self.ctx = None
 
@@ -317,6 +409,7 @@ class HeadSurface(QOpenGLWindow):
         else:
             h = max(self.height(), 1)
             self._camera.pan(-d.x() / h, d.y() / h)
+        self._redraw_all()
         self.update()
 
     def mouseReleaseEvent(self, event: QMouseEvent) -> None:
@@ -325,11 +418,13 @@ class HeadSurface(QOpenGLWindow):
     def mouseDoubleClickEvent(self, event: QMouseEvent) -> None:
         if self._camera is not None:
             self._camera.reset()
+            self._redraw_all()
             self.update()
 
     def wheelEvent(self, event: QWheelEvent) -> None:
         if self._camera is not None:
             self._camera.zoom_by(float(1.0015 ** event.angleDelta().y()))
+            self._redraw_all()
             self.update()
 
 

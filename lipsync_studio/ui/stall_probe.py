@@ -68,7 +68,8 @@ def _play(app: Any, window: Any, seconds: float) -> dict[str, float]:
     from lipsync_studio.ui.main_window import CLOCK_MS
 
     probe = StallProbe()
-    drawn0 = window.head_view.frames_drawn
+    view = window.head_view.surface
+    drawn0, heads0 = view.frames_drawn, view.head_draws
     probe.start()
     start = time.perf_counter()
     t0 = window.state.position
@@ -82,10 +83,12 @@ def _play(app: Any, window: Any, seconds: float) -> dict[str, float]:
         app.processEvents()
         time.sleep(0.001)
     elapsed = time.perf_counter() - start
+    heads = max(len(window.head_view.weights), 1)
     return {
         "stall_ms": round(probe.stop(), 1),
-        "head_fps": round((window.head_view.frames_drawn - drawn0) / elapsed, 1),
-        "heads": len(window.head_view.weights),
+        "frames_per_s": round((view.frames_drawn - drawn0) / elapsed, 1),
+        "updates_per_s_per_head": round((view.head_draws - heads0) / heads / elapsed, 1),
+        "heads": heads,
     }
 
 
@@ -165,7 +168,8 @@ def measure(
     ``playhead_update_cost`` is ``host_cost``: why the head view is a GL window, not a widget.
     Playback is measured too, with one head (``playback``) and in Compare mode (``compare``) on
     ``utterance`` (a corpus clip with its landmark track, so three heads; without one, the long
-    clip with two heads): the worst stall and the head view's frame rate while the playhead moves.
+    clip with two heads): the worst stall while the playhead moves, the frames shown per second
+    (paints after which every head shows a newer frame) and how often each head is redrawn.
     """
     import soundfile as sf
     from PySide6.QtCore import QSettings
