@@ -103,6 +103,7 @@ class HeadSurface(QOpenGLWindow):
         # Several heads are drawn one per paint into a persistent canvas, which each paint
         # shows whole: a head's draw is what one event-loop turn costs, not all of them.
         self._canvas: moderngl.Framebuffer | None = None
+        self._canvas_colour: moderngl.Framebuffer | None = None
         self._pending: list[int] = []
         """Heads whose weights changed since they were last drawn, oldest first."""
         self._generation = 0
@@ -296,9 +297,12 @@ class HeadSurface(QOpenGLWindow):
     def paintGL(self) -> None:
         if self.ctx is None:
             return
-        fbo = self.ctx.detect_framebuffer(self.defaultFramebufferObject())
         ratio = self.devicePixelRatio()
         viewport = (0, 0, round(self.width() * ratio), round(self.height() * ratio))
+        # moderngl sizes a detected default framebuffer from the current GL viewport, which the
+        # last draw (a head's part, a warm-up target) may have left smaller than the window.
+        self.ctx.viewport = viewport
+        fbo = self.ctx.detect_framebuffer(self.defaultFramebufferObject())
         if not self._weights or self.head is None:
             fbo.use()
             self.ctx.viewport = viewport
@@ -333,10 +337,13 @@ class HeadSurface(QOpenGLWindow):
         size = (viewport[2], viewport[3])
         if self._canvas is None or tuple(self._canvas.size) != size:
             self._release_canvas()
+            colour = self.ctx.renderbuffer(size, 4)
             self._canvas = self.ctx.framebuffer(
-                color_attachments=[self.ctx.renderbuffer(size, 4)],
-                depth_attachment=self.ctx.depth_renderbuffer(size),
+                color_attachments=[colour], depth_attachment=self.ctx.depth_renderbuffer(size)
             )
+            # Blitting depth into the window's own depth buffer fails when the formats differ
+            # (GL_INVALID_OPERATION, measured): the canvas is shown through a colour-only view.
+            self._canvas_colour = self.ctx.framebuffer(color_attachments=[colour])
             self._redraw_all()
         count = len(self._pending) if self._all_at_once else min(len(self._pending), 1)
         self._all_at_once = False
@@ -346,11 +353,44 @@ class HeadSurface(QOpenGLWindow):
             renderer.draw(self._canvas, None, labels=self._labels, slots=[slot])
             self._slot_generation[slot] = self._pending_generation.pop(slot, self._generation)
             self.head_draws += 1
-        self.ctx.copy_framebuffer(fbo, self._canvas)
+        assert self._canvas_colour is not None
+        self.ctx.copy_framebuffer(fbo, self._canvas_colour)
         if self._pending:
             self.update()
 
+    def grab_image(self) -> QImage:
+        """The current frame [every head at its current weights], drawn again off screen.
+
+        ``grabFramebuffer`` reads the back buffer, which after a swap holds an older frame (Qt
+        says so for NoPartialUpdate windows; measured here: it showed one head in Compare mode).
+        """
+        if self.ctx is None or self.context() is None or self.head is None or not self._weights:
+            return self.grabFramebuffer()
+        ratio = self.devicePixelRatio()
+        size = (max(round(self.width() * ratio), 1), max(round(self.height() * ratio), 1))
+        self.makeCurrent()
+        colour = self.ctx.renderbuffer(size, 4)
+        depth = self.ctx.depth_renderbuffer(size)
+        target = self.ctx.framebuffer(color_attachments=[colour], depth_attachment=depth)
+        try:
+            renderer = self._renderer(len(self._weights))
+            if renderer is None:
+                return QImage()
+            renderer.draw(target, self._weights, labels=self._labels)
+            pixels = np.frombuffer(target.read(components=4, alignment=1), np.uint8)
+        finally:
+            for obj in (target, colour, depth):
+                obj.release()
+            self.doneCurrent()
+        rows = np.ascontiguousarray(pixels.reshape(size[1], size[0], 4)[::-1])
+        image = QImage(rows.data, size[0], size[1], 4 * size[0], QImage.Format.Format_RGBA8888).copy()
+        image.setDevicePixelRatio(ratio)
+        return image
+
     def _release_canvas(self) -> None:
+        if self._canvas_colour is not None:
+            self._canvas_colour.release()
+            self._canvas_colour = None
         if self._canvas is not None:
             for attachment in (*self._canvas.color_attachments, self._canvas.depth_attachment):
                 if attachment is not None:
@@ -492,7 +532,7 @@ class HeadView(QWidget):
 
     def grab_frame(self) -> QImage:
         """The head view's pixels as drawn now (``QWidget.grab`` cannot see a GL window)."""
-        return self.surface.grabFramebuffer() if shiboken6.isValid(self.surface) else QImage()
+        return self.surface.grab_image() if shiboken6.isValid(self.surface) else QImage()
 
     def release_gl(self) -> None:
         """Free every GL object while the GL window's context still exists, then the GL window.
