@@ -1,7 +1,10 @@
-"""Shared fixtures: the seeded rng, the shared data folder, and a small real-data model."""
+"""Shared fixtures: the seeded rng, the shared data folder, a small real-data model, and the
+desktop (Xvfb and PulseAudio) that the GUI modules use."""
 
 from __future__ import annotations
 
+import os
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -42,3 +45,43 @@ def small_model(small_corpus):  # type: ignore[no-untyped-def]
 
     cfg = TrainConfig(mixtures=4, aux_mixtures=8, history=5, histories=(3, 5), max_iter=30, em_subsample=2)
     return train_model(small_corpus.utterances, small_corpus.kind, train_config=cfg)
+
+
+@pytest.fixture(scope="session")
+def desktop(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, str]]:
+    """X server, sound server and private user folders, set up before the QApplication exists:
+    one Xvfb and one PulseAudio for every GUI module of the session (``usefixtures("desktop")``)."""
+    from desktop_env import pulseaudio_null_sink, xvfb
+    from PySide6.QtGui import QSurfaceFormat
+
+    from lipsync_studio.ui.head_view import default_surface_format
+
+    root = tmp_path_factory.mktemp("desktop")
+    with xvfb(root) as display, pulseaudio_null_sink(root / "pulse") as pulse:
+        env = {
+            "DISPLAY": display,
+            "QT_QPA_PLATFORM": "xcb",
+            "PULSE_SERVER": pulse,
+            "XDG_DATA_HOME": str(root / "data"),
+            "XDG_CONFIG_HOME": str(root / "config"),
+        }
+        old = {k: os.environ.get(k) for k in env}
+        os.environ.update(env)
+        os.environ.pop("WAYLAND_DISPLAY", None)
+        QSurfaceFormat.setDefaultFormat(default_surface_format())
+        yield env
+        for k, v in old.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+@pytest.fixture(scope="session")
+def model_file(small_model, grid_utts: Path, grid_names: list[str], tmp_path_factory) -> Path:  # type: ignore[no-untyped-def]
+    """The small real-data model (L in {3, 5}) saved with its corpus and training names."""
+    from lipsync_studio.io.model_file import save_model
+
+    small_model.meta["corpus"] = str(grid_utts)
+    small_model.meta["train_utterances"] = grid_names[:120]
+    return Path(save_model(small_model, tmp_path_factory.mktemp("model") / "small.npz"))

@@ -74,6 +74,17 @@ def test_resample_reproduces_a_linear_ramp(fps: float) -> None:
     np.testing.assert_allclose(out.weights[:, 1], expected * 0.5, atol=1e-12)
 
 
+def test_resample_gives_as_many_frames_as_converting_at_that_rate() -> None:
+    """A 2.978 s clip has 298 frames at 100 fps; at 24 fps a conversion gives round(2.978 * 24)
+    = 71 frames (round(298 * 0.24) would be 72), and so must the resampled track."""
+    from lipsync_studio.pipeline.pipeline import output_frame_times
+
+    track = WeightTrack(fps=100.0, names=("a",), weights=np.zeros((298, 1)), audio={"seconds": 2.978})
+    for fps in EXPORT_FPS:
+        assert resample_track(track, fps).n_frames == len(output_frame_times(2.978, fps))
+    assert resample_track(track, 24.0).n_frames == 71
+
+
 def test_resample_rejects_other_rates() -> None:
     track = WeightTrack(fps=100.0, names=("a",), weights=np.zeros((10, 1)))
     with pytest.raises(ParameterError, match="24, 25, 30, 50, 60, 100"):

@@ -7,13 +7,11 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
 import soundfile as sf
-from desktop_env import pulseaudio_null_sink, xvfb
 
 from lipsync_studio.config import SHIPPED_HISTORIES
 from lipsync_studio.core.evaluation import rmse
@@ -21,42 +19,7 @@ from lipsync_studio.core.evaluation import rmse
 REPO = Path(__file__).resolve().parent.parent
 
 
-@pytest.fixture(scope="session", autouse=True)
-def desktop(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, str]]:
-    """X server, sound server and private user folders, set up before the QApplication exists."""
-    root = tmp_path_factory.mktemp("desktop")
-    with xvfb(root) as display, pulseaudio_null_sink(root / "pulse") as pulse:
-        env = {
-            "DISPLAY": display,
-            "QT_QPA_PLATFORM": "xcb",
-            "PULSE_SERVER": pulse,
-            "XDG_DATA_HOME": str(root / "data"),
-            "XDG_CONFIG_HOME": str(root / "config"),
-        }
-        old = {k: os.environ.get(k) for k in env}
-        os.environ.update(env)
-        os.environ.pop("WAYLAND_DISPLAY", None)
-        from PySide6.QtGui import QSurfaceFormat
-
-        from lipsync_studio.ui.head_view import default_surface_format
-
-        QSurfaceFormat.setDefaultFormat(default_surface_format())
-        yield env
-        for k, v in old.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
-
-
-@pytest.fixture(scope="session")
-def model_file(small_model, grid_utts: Path, grid_names: list[str], tmp_path_factory) -> Path:  # type: ignore[no-untyped-def]
-    """The small real-data model (L in {3, 5}) saved with its corpus and training names."""
-    from lipsync_studio.io.model_file import save_model
-
-    small_model.meta["corpus"] = str(grid_utts)
-    small_model.meta["train_utterances"] = grid_names[:120]
-    return Path(save_model(small_model, tmp_path_factory.mktemp("model") / "small.npz"))
+pytestmark = pytest.mark.usefixtures("desktop")
 
 
 @pytest.fixture(scope="session")
@@ -78,8 +41,8 @@ def window(qtbot, model_file: Path, tmp_path: Path):  # type: ignore[no-untyped-
         model=str(model_file), settings=settings, retrain_options={"cache_dir": tmp_path / "cache"}
     )
     w.resize(1400, 900)
-    w.show()
-    qtbot.waitExposed(w)
+    with qtbot.waitExposed(w, timeout=30000):
+        w.show()
     yield w
     w.close()
     w.deleteLater()
@@ -238,6 +201,40 @@ def test_compare_shows_truth_and_metrics(qtbot, window, utterance: Path) -> None
     assert f"{expected:.2f}" in window.controls.metrics.text()
     visible = [c for c in window.plots._pca_curves.values() if c.isVisible()]
     assert len(visible) == 3 * len(window.state.selected_pca)
+    # Heads are drawn one per paint in Compare mode into a canvas shown whole: after the
+    # playhead moves, every head shows the frame at the playhead, on the screen itself (read
+    # back from the X server) and in the app's own grab, and each third of the picture changed.
+    surface = window.head_view.surface
+    qtbot.waitUntil(lambda: not surface._pending, timeout=5000)
+    before = _thirds(_on_screen(window))
+    for t in (0.8, 1.0, 1.25):
+        window.seek(t)
+        qtbot.wait(5)
+    qtbot.waitUntil(lambda: not surface._pending, timeout=5000)
+    qtbot.wait(100)
+    for shown, expected in zip(window.head_view.weights, window.state.frame_weights(), strict=True):
+        np.testing.assert_array_equal(shown, expected)
+    screen, grabbed = _thirds(_on_screen(window)), _thirds(window.head_view.grab_frame())
+    for a, b, c in zip(before, screen, grabbed, strict=True):
+        assert (np.abs(a.astype(int) - b.astype(int)).max(axis=2) > 24).mean() > 0.002
+        assert np.abs(b.astype(int) - c.astype(int)).mean() < 1.0
+
+
+def _on_screen(window):  # type: ignore[no-untyped-def]
+    """The head view's pixels as the X server has them (what a user sees)."""
+    surface = window.head_view.surface
+    return window.screen().grabWindow(surface.winId()).toImage()
+
+
+def _thirds(image) -> list[np.ndarray]:  # type: ignore[no-untyped-def]
+    """The left, middle and right thirds of a QImage, as RGB arrays."""
+    from PySide6.QtGui import QImage
+
+    rgb = image.convertToFormat(QImage.Format.Format_RGB888)
+    pixels = np.frombuffer(rgb.constBits(), np.uint8).reshape(rgb.height(), rgb.bytesPerLine())
+    pixels = pixels[:, : 3 * rgb.width()].reshape(rgb.height(), rgb.width(), 3)
+    w = rgb.width() // 3
+    return [pixels[:, k * w : (k + 1) * w].copy() for k in range(3)]
 
 
 def test_record_from_the_null_sink_monitor_while_playing(

@@ -269,6 +269,10 @@ class MainWindow(QMainWindow):
                 ensure_history(pipeline.model, history, **self.retrain_options)  # type: ignore[arg-type]
             except LipsyncError as exc:
                 self.show_error(str(exc))
+        if self.state.results is not None and pipeline.names != self.state.names:
+            # Results for another head's channels cannot be plotted or drawn on this one; the
+            # clip is converted again below.
+            self.state.results = None
         self.pipeline = pipeline
         self.worker.warm_up(pipeline)
         m = pipeline.model
@@ -311,10 +315,8 @@ class MainWindow(QMainWindow):
             return False
         self.stop_playback()
         self.player = None
+        self.audio = None  # the previous clip is not what Play should play any more
         self.state.set_audio(path)
-        self.setWindowTitle(f"Lipsync Studio — {Path(path).name}")
-        self.settings.add_recent(path)
-        self._recent_menu_update()
         self.request_convert()
         return True
 
@@ -373,6 +375,10 @@ class MainWindow(QMainWindow):
             return
         self.audio = audio
         self._result_generation = generation
+        # Only a clip that converted becomes the window's clip and a recent file.
+        self.setWindowTitle(f"Lipsync Studio — {Path(audio.path).name}")
+        self.settings.add_recent(str(audio.path))
+        self._recent_menu_update()
         if self.player is None or self.player.samples is not audio.samples:
             self.stop_playback()
             self.player = None
@@ -725,8 +731,15 @@ class MainWindow(QMainWindow):
         )
         if dialog.exec() != QDialog.DialogCode.Accepted:
             return
+        if not dialog.stem.text().strip():
+            self.show_error("nothing exported: give a file name for the export")
+            return
+        paths = dialog.paths()
+        if not paths:
+            self.show_error("nothing exported: tick at least one format")
+            return
         try:
-            written = self.export(fps=dialog.fps(), method=dialog.method(), **dialog.paths())
+            written = self.export(fps=dialog.fps(), method=dialog.method(), **paths)
         except LipsyncError as exc:
             self.show_error(str(exc))
             return

@@ -58,7 +58,10 @@ class RedrawPacer(QObject):
             return
         name = next(iter(self._jobs))
         job = self._jobs.pop(name)
-        job()
-        self._last = time.perf_counter()
-        if self._jobs:
-            self._timer.start(self._interval)
+        try:
+            job()
+        finally:
+            # A job that raises must not stop the ones queued behind it.
+            self._last = time.perf_counter()
+            if self._jobs:
+                self._timer.start(self._interval)

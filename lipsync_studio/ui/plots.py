@@ -223,6 +223,8 @@ class PlotPanel(pg.GraphicsLayoutWidget):
         top = 0.0
         for method in shown if results is not None else []:
             weights = results.weights[method]  # type: ignore[union-attr]
+            if weights.shape[1] != len(names):
+                continue  # results for another head's channels, about to be replaced
             t = np.arange(len(weights)) / results.fps  # type: ignore[union-attr]
             for slot, j in enumerate(chosen_weights):
                 curve = self._curve(self._weight_curves, self.weights, method, slot)

@@ -144,7 +144,8 @@ class AppState(QObject):
             names
         )
         method = self.method if self.method in methods else (methods[0] if methods else "proposed")
-        history = self.history if self.history is not None else default_history
+        # A history the new model has no principal GMM for falls back to the model's own L.
+        history = self.history if self.history in histories else default_history
         self._convert = dataclasses.replace(self._convert, method=method, history=history)
         self.selectionChanged.emit()
 
