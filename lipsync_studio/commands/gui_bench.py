@@ -24,7 +24,10 @@ COMPARE_UTTERANCE = "grid_s1/utts/bbaf5a.wav"
 
 
 def gui_bench(
-    model: str | None = None, seconds: float = 60.0, utterance: str | Path | None = None
+    model: str | None = None,
+    seconds: float = 60.0,
+    utterance: str | Path | None = None,
+    retrain_cap: float = 60.0,
 ) -> dict[str, Any]:
     """Worst event-loop stall of the window while a ``seconds`` clip converts and a new L trains,
     and while the playhead moves with one head and in Compare mode (``utterance``, default
@@ -42,7 +45,10 @@ def gui_bench(
     if sys.platform.startswith("linux") and not (env.get("DISPLAY") or env.get("WAYLAND_DISPLAY")):
         xvfb, env["DISPLAY"] = start_xvfb()
     env.setdefault("QT_QPA_PLATFORM", "xcb")
-    command = [sys.executable, "-m", "lipsync_studio.ui.stall_probe", "--seconds", str(seconds)]
+    command = [
+        sys.executable, "-m", "lipsync_studio.ui.stall_probe",
+        "--seconds", str(seconds), "--retrain-cap", str(retrain_cap),
+    ]  # fmt: skip
     if model:
         command += ["--model", str(model)]
     if utterance is None:

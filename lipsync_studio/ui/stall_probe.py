@@ -151,13 +151,15 @@ def host_cost(app: Any) -> dict[str, dict[str, float]]:
             time.sleep(0.02)
         out[kind] = {"median_ms": round(float(np.median(costs)), 2), "max_ms": round(max(costs), 2)}
         window.close()
-        window.deleteLater()
-        app.processEvents()
+        _delete(app, window)
     return out
 
 
 def measure(
-    model: str | None = None, seconds: float = 60.0, utterance: str | None = None
+    model: str | None = None,
+    seconds: float = 60.0,
+    utterance: str | None = None,
+    retrain_cap: float = RETRAIN_CAP_SECONDS,
 ) -> dict[str, Any]:
     """Open the window, convert a ``seconds``-long clip, then train a new L; report the stalls.
 
@@ -233,7 +235,7 @@ def measure(
         probe.start()
         start = time.perf_counter()
         window.choose_history(str(new))
-        trained = _wait(app, lambda: bool(done) or window.retrain is None, RETRAIN_CAP_SECONDS)
+        trained = _wait(app, lambda: bool(done) or window.retrain is None, retrain_cap)
         out["retrain_seconds"] = round(time.perf_counter() - start, 2)
         if not done and window.retrain is not None:
             window.cancel_training()
@@ -245,14 +247,23 @@ def measure(
             out["retrain_note"] = (
                 window.errors[-1]
                 if window.errors
-                else (f"cancelled after {RETRAIN_CAP_SECONDS:.0f} s of training")
+                else (f"cancelled after {retrain_cap:.0f} s of training")
             )
         window.close()
-        window.deleteLater()
-        app.processEvents()
+        _delete(app, window)
     out["gui_max_stall_ms"] = max(out["convert_stall_ms"], out["retrain_stall_ms"])
     out["load_average"] = [load_start, _load_average()]
     return out
+
+
+def _delete(app: Any, window: Any) -> None:
+    """Delete a window now, while the QApplication exists (deleteLater alone waits for an event
+    loop; a GL widget freed after the application is gone crashed the probe on exit)."""
+    from PySide6.QtCore import QEvent
+
+    window.deleteLater()
+    app.sendPostedEvents(None, QEvent.Type.DeferredDelete)
+    app.processEvents()
 
 
 def _load_average() -> float | None:
@@ -266,9 +277,10 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m lipsync_studio.ui.stall_probe")
     p.add_argument("--model")
     p.add_argument("--seconds", type=float, default=60.0)
+    p.add_argument("--retrain-cap", type=float, default=RETRAIN_CAP_SECONDS)
     p.add_argument("--utterance", help="a corpus clip with its landmark track, for Compare mode")
     args = p.parse_args(argv)
-    print(json.dumps(measure(args.model, args.seconds, args.utterance)))
+    print(json.dumps(measure(args.model, args.seconds, args.utterance, args.retrain_cap)))
     return 0
 
 
