@@ -34,7 +34,12 @@ def tqdm_progress(desc: str, unit: str = "it") -> tuple[Callable[..., None], Cal
 
     def update(done: int, total: int, *info: object) -> None:
         if "bar" not in bar:
-            bar["bar"] = tqdm(total=total, desc=desc, unit=unit, file=sys.stderr, dynamic_ncols=True)
+            # Redrawn ten times a second on a terminal; into a log or a pipe, every 10 s at most.
+            interactive = sys.stderr.isatty()
+            bar["bar"] = tqdm(
+                total=total, desc=desc, unit=unit, file=sys.stderr, dynamic_ncols=True,
+                mininterval=0.1 if interactive else 10.0,
+            )  # fmt: skip
         b = bar["bar"]
         b.total = total
         if info:
