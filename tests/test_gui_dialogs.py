@@ -185,15 +185,18 @@ def fill(stem: Path, formats: tuple[str, ...], rate: str, method: str) -> Callab
 
 
 def test_export_dialog_writes_the_formats_rate_and_method_picked(
-    converted_window: MainWindow, tmp_path: Path
+    qtbot: QtBot, converted_window: MainWindow, tmp_path: Path
 ) -> None:
     w = converted_window
     assert w.audio is not None and w.pipeline is not None
     errors = len(w.errors)
     stem = tmp_path / "take"
+    # The files are written on a thread: the window says when (exportFinished).
     with ExportDriver(fill(stem, ("json", "fbx", "gltf", "csv"), "24", "conventional")) as driver:
-        w.export_dialog()
+        with qtbot.waitSignal(w.exportFinished, timeout=WAIT_MS) as finished:
+            w.export_dialog()
     assert driver.seen is not None
+    assert finished.args is not None and finished.args[1] == "" and len(finished.args[0]) == 4
     assert w.errors[errors:] == []
     names = {"take.json", "take.fbx", "take.glb", "take.csv"}
     assert listing(tmp_path) == names  # and no temporaries left behind
@@ -327,7 +330,11 @@ REFUSALS: dict[str, tuple[tuple[str, ...], str]] = {
 
 @pytest.mark.parametrize("case", list(REFUSALS))
 def test_export_to_a_missing_or_read_only_folder_says_so_and_leaves_no_file(
-    converted_window: MainWindow, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, case: str
+    qtbot: QtBot,
+    converted_window: MainWindow,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    case: str,
 ) -> None:
     refused, reason = REFUSALS[case]
     w = converted_window
@@ -338,8 +345,10 @@ def test_export_to_a_missing_or_read_only_folder_says_so_and_leaves_no_file(
         refuse_temporaries(monkeypatch, refused)
     errors = len(w.errors)
     with ExportDriver(fill(folder / "take", ("json", "fbx", "gltf", "csv"), "30", "proposed")) as driver:
-        w.export_dialog()
+        with qtbot.waitSignal(w.exportFinished, timeout=WAIT_MS) as finished:
+            w.export_dialog()
     assert driver.seen is not None
+    assert finished.args is not None and finished.args[0] == [] and finished.args[1]
     assert len(w.errors) == errors + 1
     message = w.errors[-1]
     assert "\n" not in message and reason in message and str(folder) in message, message

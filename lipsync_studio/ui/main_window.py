@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+from concurrent.futures import Future, ThreadPoolExecutor, wait
 from pathlib import Path
 
 import numpy as np
@@ -81,6 +82,9 @@ HEAD_SHARE, PLOTS_SHARE = 45, 55
 AUDIO_FILTER = "Audio (*.wav *.flac *.ogg *.mp3 *.m4a *.aiff);;All files (*)"
 EXPORT_FORMATS: tuple[str, ...] = ("json", "fbx", "gltf", "csv")
 EXPORT_SUFFIX = {"json": ".json", "fbx": ".fbx", "gltf": ".glb", "csv": ".csv"}
+_EXPORTER = ThreadPoolExecutor(max_workers=1, thread_name_prefix="lipsync-export")
+EXPORT_POLL_MS = 50
+"""How often the window looks whether a background export is done."""
 NO_OUTPUT = "no output sound device: playback is off (files still convert, render and export)"
 NO_INPUT = "no input sound device: recording is off (connect a microphone, then Playback > Refresh devices)"
 
@@ -98,10 +102,12 @@ class MainWindow(QMainWindow):
     -------
     resultsDrawn() : the head view drew a frame of the newest results
     trainingDone(int) : a new L is ready
+    exportFinished(list, str) : an export from the dialog ended: the paths written, or an error
     """
 
     resultsDrawn = Signal()
     trainingDone = Signal(int)
+    exportFinished = Signal(object, str)
 
     def __init__(
         self,
@@ -126,6 +132,10 @@ class MainWindow(QMainWindow):
         self.retrain: RetrainWorker | None = None
         self.errors: list[str] = []
         self.last_recording: RecordingStats | None = None
+        self._export: Future[list[Path]] | None = None
+        self._export_poll = QTimer(self)
+        self._export_poll.setInterval(EXPORT_POLL_MS)
+        self._export_poll.timeout.connect(self._export_progress)
         self._generation = 0
         self._result_generation = -1
         self._solve_generation = 0
@@ -738,12 +748,47 @@ class MainWindow(QMainWindow):
         if not paths:
             self.show_error("nothing exported: tick at least one format")
             return
+        self.export_in_background(fps=dialog.fps(), method=dialog.method(), **paths)
+
+    def export_in_background(self, *, fps: float, method: str, **paths: Path) -> bool:
+        """Write the exports on a thread (an hour of track takes seconds) and say when they are
+        done (``exportFinished``); False, with a message, when it cannot start."""
+        from lipsync_studio.io.export import write_exports
+
+        if self._export is not None and not self._export.done():
+            self.show_error("an export is still being written; wait for it to finish")
+            return False
         try:
-            written = self.export(fps=dialog.fps(), method=dialog.method(), **paths)
+            track = self.current_track(method)
         except LipsyncError as exc:
             self.show_error(str(exc))
+            self.exportFinished.emit([], str(exc))
+            return False
+        head = self.pipeline.head if self.pipeline is not None else None
+        self._export = _EXPORTER.submit(write_exports, track, head, fps=fps, **paths)
+        self.statusBar().showMessage(f"exporting {', '.join(p.name for p in paths.values())}…")
+        self._export_poll.start()
+        return True
+
+    def _export_progress(self) -> None:
+        future = self._export
+        if future is None or not future.done():
+            return
+        self._export_poll.stop()
+        self._export = None
+        try:
+            written = future.result()
+        except LipsyncError as exc:
+            self.show_error(str(exc))
+            self.exportFinished.emit([], str(exc))
+            return
+        except Exception as exc:  # noqa: BLE001 - anything else is a bug, told, not lost on stderr
+            logger.exception("export failed")
+            self.show_error(f"the export failed unexpectedly: {exc}; see the log file")
+            self.exportFinished.emit([], str(exc))
             return
         self.statusBar().showMessage("wrote " + ", ".join(str(p) for p in written), 10000)
+        self.exportFinished.emit(list(written), "")
 
     # -- screenshot ----------------------------------------------------------------------------
     def grab_window(self) -> QImage:
@@ -779,6 +824,10 @@ class MainWindow(QMainWindow):
             return
         self._shut_down = True
         self.clock.stop()
+        if self._export is not None:
+            # Exports are all-or-nothing; finishing one beats leaving it half-staged.
+            wait([self._export])
+            self._export_progress()
         self.stop_recording()
         self.stop_playback()
         if self.retrain is not None:
