@@ -6,6 +6,7 @@ this script and checks the JSON it prints last.
 
     python tests/app_fault_probe.py no-device AUDIO OUT_DIR
     python tests/app_fault_probe.py device-lost AUDIO OUT_DIR PULSE_PID
+    python tests/app_fault_probe.py crash AUDIO OUT_DIR    (records, then kills itself)
 """
 
 from __future__ import annotations
@@ -79,6 +80,14 @@ def main(argv: list[str]) -> int:
         report["recording_frames"] = stats.frames if stats is not None else None
         report["opened"] = window.state.audio_path
         report["reconverted"] = wait(app, lambda: len(drawn) > drawn_before, 60)
+    elif scenario == "crash":
+        target = out_dir / "crash.wav"
+        report["record_started"] = window.start_recording(target)
+        recorder = window.recorder
+        wait(app, lambda: recorder is not None and recorder.frames_written > 16000, 30)
+        frames = recorder.frames_written if recorder is not None else 0
+        print(json.dumps({"frames_before_crash": frames, "path": str(target)}), flush=True)
+        os.kill(os.getpid(), signal.SIGKILL)  # no clean-up of any kind: as a crash
     else:
         raise SystemExit(f"unknown scenario {scenario!r}")
     report["errors"] = list(window.errors)

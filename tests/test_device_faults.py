@@ -143,3 +143,18 @@ def test_app_without_any_sound_device_opens_converts_and_says_why_recording_is_o
     assert track["fps"] == 30.0 and len(track["weights"]) > 30
     assert not report["record_enabled_after_rescan"]
     assert any("recording is off" in e or "no input" in e for e in report["errors"]), report["errors"]
+
+
+def test_a_crash_while_recording_loses_nothing_written(pulse, display: str, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    """The app is killed (SIGKILL, no clean-up) mid-recording: the WAV is complete up to then."""
+    from lipsync_studio.resources import demo_audio_path
+
+    address, _ = pulse
+    done = subprocess.run(
+        [sys.executable, str(PROBE), "crash", str(demo_audio_path()), str(tmp_path)],
+        env=child_env(display, tmp_path, PULSE_SERVER=address), capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert done.returncode == -signal.SIGKILL, done.stderr[-3000:]
+    report = json.loads(done.stdout.strip().splitlines()[-1])
+    samples, rate = sf.read(report["path"], dtype="float32")
+    assert rate == RATE and len(samples) >= report["frames_before_crash"] > RATE
