@@ -1,0 +1,128 @@
+"""The main window under the mouse and across sessions: seeking by clicking a plot, the camera
+under the mouse, looped playback on the audio clock, and settings kept between runs."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PySide6.QtCore import QEvent, QPoint, QPointF, QSettings, Qt
+from PySide6.QtGui import QMouseEvent
+from PySide6.QtTest import QTest
+from PySide6.QtWidgets import QApplication
+from pytestqt.qtbot import QtBot
+
+from lipsync_studio.ui.main_window import MainWindow
+
+pytestmark = pytest.mark.usefixtures("desktop")
+
+WAIT_MS = 60000
+
+
+@pytest.fixture(scope="session")
+def utterance(grid_utts: Path, grid_names: list[str]) -> Path:
+    """A corpus utterance (about 3 s) the small model did not train on."""
+    return grid_utts / f"{grid_names[210]}.wav"
+
+
+def make_window(qtbot: QtBot, model_file: Path, settings_path: Path) -> MainWindow:
+    settings = QSettings(str(settings_path), QSettings.Format.IniFormat)
+    cache = settings_path.parent / "cache"
+    w = MainWindow(model=str(model_file), settings=settings, retrain_options={"cache_dir": cache})
+    if not w.settings.geometry()[0]:  # as the app does: a saved size wins
+        w.resize(1400, 900)
+    with qtbot.waitExposed(w, timeout=30000):
+        w.show()
+    return w
+
+
+@pytest.fixture
+def window(qtbot: QtBot, model_file: Path, utterance: Path, tmp_path: Path) -> Iterator[MainWindow]:
+    w = make_window(qtbot, model_file, tmp_path / "settings.ini")
+    with qtbot.waitSignal(w.resultsDrawn, timeout=WAIT_MS):
+        w.open_audio(utterance)
+    yield w
+    w.close()
+    w.deleteLater()
+
+
+def test_clicking_a_plot_seeks_there(qtbot: QtBot, window: MainWindow) -> None:
+    panel = window.plots
+    for plot, t in ((panel.wave, 1.0), (panel.weights, 2.0)):
+        box = plot.getViewBox()
+        y = float(np.mean(box.viewRange()[1]))
+        scene = box.mapViewToScene(QPointF(t, y))
+        at = panel.mapFromScene(scene)
+        QTest.mouseClick(panel.viewport(), Qt.MouseButton.LeftButton, Qt.KeyboardModifier.NoModifier, at)
+        qtbot.waitUntil(lambda t=t: abs(window.state.position - t) < 0.05, timeout=5000)
+        assert abs(panel.playhead_seconds() - window.state.position) < 1e-6
+    # The head follows the playhead.
+    np.testing.assert_array_equal(
+        window.head_view.weights[0],
+        window.state.results.weights[window.state.method][window.state.frame_index()],
+    )
+
+
+def _mouse(surface, kind: QEvent.Type, at: QPoint, button: Qt.MouseButton) -> None:  # type: ignore[no-untyped-def]
+    buttons = Qt.MouseButton.NoButton if kind == QEvent.Type.MouseButtonRelease else button
+    event = QMouseEvent(kind, QPointF(at), QPointF(at), button, buttons, Qt.KeyboardModifier.NoModifier)
+    QApplication.sendEvent(surface, event)
+
+
+def test_the_camera_follows_the_mouse_and_a_double_click_resets_it(qtbot: QtBot, window: MainWindow) -> None:
+    surface = window.head_view.surface
+    camera = window.head_view.camera
+    assert camera is not None
+    home = (camera.yaw, camera.pitch, camera.zoom)
+    before = window.head_view.grab_frame()
+    left = Qt.MouseButton.LeftButton
+    _mouse(surface, QEvent.Type.MouseButtonPress, QPoint(300, 200), left)
+    _mouse(surface, QEvent.Type.MouseMove, QPoint(380, 230), left)
+    _mouse(surface, QEvent.Type.MouseButtonRelease, QPoint(380, 230), left)
+    assert camera.yaw != home[0] and camera.pitch != home[1]
+    after = window.head_view.grab_frame()
+    assert after != before, "turning the head changes the picture"
+    _mouse(surface, QEvent.Type.MouseButtonDblClick, QPoint(380, 230), left)
+    assert (camera.yaw, camera.pitch, camera.zoom) == home
+
+
+def test_looped_playback_starts_again_at_the_beginning(qtbot: QtBot, window: MainWindow) -> None:
+    assert window.audio is not None
+    duration = window.audio.seconds
+    window.controls.loop.setChecked(True)
+    window.seek(duration - 0.4)
+    assert window.play()
+    # Near the end first, then back near the start, on the audio clock, still playing.
+    qtbot.waitUntil(
+        lambda: window.state.position < 0.5 and window.player.frames_played > 0.4 * 16000, timeout=10000
+    )
+    assert window.player.playing and window.controls.play_button.isChecked()
+    window.stop_playback()
+
+
+def test_settings_are_kept_between_runs(
+    qtbot: QtBot, window: MainWindow, model_file: Path, utterance: Path, tmp_path: Path
+) -> None:
+    c = window.controls
+    c.beta.box.setValue(42.0)
+    c.shapes.setCurrentText("mouth")
+    c.solver.setCurrentText("qp")
+    window.state.set_method("conventional")
+    c.compare.setChecked(True)
+    c.loop.setChecked(True)
+    window.resize(1200, 800)
+    window.close()
+    again = make_window(qtbot, model_file, tmp_path / "settings.ini")
+    try:
+        s = again.state
+        assert s.solver.beta == pytest.approx(42.0) and s.solver.shapes == "mouth" and s.solver.solver == "qp"
+        assert s.method == "conventional" and s.compare and s.loop
+        assert again.controls.beta.box.value() == pytest.approx(42.0)
+        assert again.controls.shapes.currentText() == "mouth"
+        assert str(utterance) in again.settings.recent_files()
+        assert (again.width(), again.height()) == (1200, 800)
+    finally:
+        again.close()
+        again.deleteLater()
