@@ -126,3 +126,34 @@ def test_settings_are_kept_between_runs(
     finally:
         again.close()
         again.deleteLater()
+
+
+@pytest.mark.qt_no_exception_capture
+def test_a_bug_in_a_slot_reaches_the_status_bar_and_the_log_file(qtbot: QtBot, window: MainWindow) -> None:
+    """What the app installs at start-up: an unexpected exception is shown, not left on stderr."""
+    import sys
+    import threading
+
+    from PySide6.QtCore import QTimer
+
+    from lipsync_studio.ui.logging_setup import install_error_hooks, log_file_path, setup_logging
+
+    hooks = sys.excepthook, threading.excepthook
+    setup_logging()
+    install_error_hooks()
+    try:
+
+        def broken_slot() -> None:
+            raise ZeroDivisionError("a bug in a slot")
+
+        QTimer.singleShot(0, broken_slot)
+        qtbot.waitUntil(lambda: "internal error" in window.statusBar().currentMessage(), timeout=5000)
+        assert "ZeroDivisionError: a bug in a slot" in window.statusBar().currentMessage()
+        worker = threading.Thread(target=lambda: 1 / 0, name="a-worker")
+        worker.start()
+        worker.join()
+        qtbot.waitUntil(lambda: "division by zero" in window.statusBar().currentMessage(), timeout=5000)
+    finally:
+        sys.excepthook, threading.excepthook = hooks
+    text = log_file_path().read_text()
+    assert "Traceback" in text and "a bug in a slot" in text and "broken_slot" in text

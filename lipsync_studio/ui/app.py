@@ -57,10 +57,11 @@ def main(argv: list[str] | None = None) -> int:
 
     from lipsync_studio.resources import demo_audio_path
     from lipsync_studio.ui.head_view import default_surface_format
-    from lipsync_studio.ui.logging_setup import setup_logging
+    from lipsync_studio.ui.logging_setup import install_error_hooks, setup_logging
     from lipsync_studio.ui.main_window import MainWindow
 
     log_path = setup_logging()
+    install_error_hooks()
     QSurfaceFormat.setDefaultFormat(default_surface_format())
     app = QApplication.instance() or QApplication(sys.argv[:1])
     app.setApplicationName("Lipsync Studio")

@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import logging
 import logging.handlers
+import sys
+import threading
 from pathlib import Path
+from types import TracebackType
 
 from PySide6.QtCore import QObject, Signal
 
@@ -35,6 +38,35 @@ def setup_logging(level: int = logging.INFO, path: Path | None = None) -> Path:
     handler.setFormatter(logging.Formatter(_FORMAT))
     root.addHandler(handler)
     return path
+
+
+def install_error_hooks() -> None:
+    """Unexpected exceptions (in a Qt slot or any thread) go to the log file with their
+    traceback, and, through ``StatusLogBridge``, to the status bar as one line; stderr still
+    gets them too. Without this a bug in a slot is a traceback on stderr the user never sees."""
+    logger = logging.getLogger("lipsync_studio")
+    previous = sys.excepthook
+
+    def report(kind: type[BaseException], value: BaseException, tb: TracebackType | None) -> None:
+        logger.error(
+            "internal error: %s: %s (the log file has the details: %s)",
+            kind.__name__,
+            value,
+            log_file_path(),
+            exc_info=(kind, value, tb),
+        )
+
+    def hook(kind: type[BaseException], value: BaseException, tb: TracebackType | None) -> None:
+        if not issubclass(kind, KeyboardInterrupt):
+            report(kind, value, tb)
+        previous(kind, value, tb)
+
+    def thread_hook(args: threading.ExceptHookArgs) -> None:
+        if args.exc_value is not None and not issubclass(args.exc_type, SystemExit):
+            report(args.exc_type, args.exc_value, args.exc_traceback)
+
+    sys.excepthook = hook
+    threading.excepthook = thread_hook
 
 
 class StatusLogBridge(QObject):
