@@ -9,6 +9,7 @@ on GRID utterances, the small real-data model, the bundled model and the shared 
 
 from __future__ import annotations
 
+import dataclasses
 import errno
 import json
 import os
@@ -213,13 +214,11 @@ def test_export_dialog_writes_the_formats_rate_and_method_picked(
     # One frame per 1/24 s of the clip, the last one inside it.
     n = len(weights)
     assert n == pytest.approx(seconds * 24, abs=1.0) and (n - 1) / 24 < seconds
-    # The current conventional track (100 fps), linearly resampled to frame k at k / 24 s.
-    track = w.current_track("conventional")
-    source_times = np.arange(len(track.weights)) / track.fps
-    expected = np.stack(
-        [np.interp(np.arange(n) / 24, source_times, track.weights[:, j]) for j in range(weights.shape[1])],
-        axis=1,
-    )
+    # What `lipsync convert --fps 24 --method conventional` gives with the window's settings:
+    # the clip converted and solved at 24 fps, not the 100 fps weights interpolated.
+    config = dataclasses.replace(w.state.convert_config, method="conventional", fps=24.0)
+    expected = w.pipeline.convert_file(w.state.audio_path, config).weights
+    assert n == len(expected) == round(seconds * 24)
     np.testing.assert_allclose(weights, expected, atol=1e-6)
     assert not np.allclose(weights, w.current_track("proposed").weights[: len(weights)])
     # The dialog writes what the window's own export writes for the same settings.

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import math
+from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor, wait
 from pathlib import Path
 
@@ -718,15 +720,41 @@ class MainWindow(QMainWindow):
         conversion = Conversion(method, results.fps, results.pca[method], results.weights[method])
         return self.pipeline.track(conversion, audio, config)
 
+    def _export_job(
+        self, fps: float | None, method: str | None, paths: dict[str, str | Path]
+    ) -> Callable[[], list[Path]]:
+        """The export as a job for any thread: at the clip's own rate the results on screen are
+        written; at another rate the clip is converted and solved at that rate, so the files
+        equal ``lipsync convert --fps`` with the same settings (not an interpolation)."""
+        from lipsync_studio.io.export import write_exports
+        from lipsync_studio.io.export.resample import check_fps
+
+        unknown = set(paths) - set(EXPORT_SUFFIX)
+        if unknown:
+            raise LipsyncError(f"unknown export format(s): {', '.join(sorted(unknown))}")
+        track = self.current_track(method)  # raises when there is nothing to export
+        pipeline, audio = self.pipeline, self.audio
+        assert pipeline is not None and audio is not None
+        config: ConvertConfig = dataclasses.replace(self.state.convert_config, method=track.params["method"])
+        rate = check_fps(fps) if fps is not None else track.fps
+
+        def job() -> list[Path]:
+            out = track
+            if not math.isclose(rate, track.fps):
+                at_rate = dataclasses.replace(config, fps=rate)
+                out = pipeline.track(pipeline.convert_audio(audio, at_rate), audio, at_rate)
+            return write_exports(
+                out, pipeline.head,
+                json=paths.get("json"), fbx=paths.get("fbx"), gltf=paths.get("gltf"), csv=paths.get("csv"),
+            )  # fmt: skip
+
+        return job
+
     def export(
         self, *, fps: float | None = None, method: str | None = None, **paths: str | Path
     ) -> list[Path]:
-        """Write the current track in the given formats (keywords json, fbx, gltf, csv)."""
-        from lipsync_studio.io.export import write_exports
-
-        track = self.current_track(method)
-        head = self.pipeline.head if self.pipeline is not None else None
-        return write_exports(track, head, fps=fps, **paths)
+        """Write the current track in the given formats (keywords json, fbx, gltf, csv), now."""
+        return self._export_job(fps, method, paths)()
 
     def export_dialog(self) -> None:
         if self.state.results is None:
@@ -753,19 +781,16 @@ class MainWindow(QMainWindow):
     def export_in_background(self, *, fps: float, method: str, **paths: Path) -> bool:
         """Write the exports on a thread (an hour of track takes seconds) and say when they are
         done (``exportFinished``); False, with a message, when it cannot start."""
-        from lipsync_studio.io.export import write_exports
-
         if self._export is not None and not self._export.done():
             self.show_error("an export is still being written; wait for it to finish")
             return False
         try:
-            track = self.current_track(method)
+            job = self._export_job(fps, method, dict(paths))
         except LipsyncError as exc:
             self.show_error(str(exc))
             self.exportFinished.emit([], str(exc))
             return False
-        head = self.pipeline.head if self.pipeline is not None else None
-        self._export = _EXPORTER.submit(write_exports, track, head, fps=fps, **paths)
+        self._export = _EXPORTER.submit(job)
         self.statusBar().showMessage(f"exporting {', '.join(p.name for p in paths.values())}…")
         self._export_poll.start()
         return True
