@@ -503,3 +503,14 @@ def test_raw_normals_point_the_same_way_as_unit_ones(ict: Head, rng: np.random.G
     length = np.linalg.norm(raw, axis=1)
     used = length > 0
     np.testing.assert_allclose(raw[used] / length[used, None], unit[used], atol=1e-5)
+
+
+def test_lash_cards_are_not_drawn(ict: Head) -> None:
+    """Made for an alpha texture, drawn solid they were thick bands around the eyes."""
+    mesh = BlendshapeMesh(ict)
+    lashes = [i for i, m in enumerate(ict.materials) if m.kind == "lashes"]
+    assert lashes, "the test head has lash cards"
+    assert all(r.material not in lashes for r in mesh.ranges)
+    drawn = int(sum(r.count for r in mesh.ranges)) // 3
+    face_material = np.asarray(ict.face_material)
+    assert drawn == int(np.sum(~np.isin(face_material, lashes) & (face_material >= 0)))

@@ -14,8 +14,10 @@ import scipy.sparse
 from lipsync_studio.data.head import Head
 from lipsync_studio.errors import HeadError
 
-HIDDEN_KINDS: frozenset[str] = frozenset({"hidden"})
-"""Material kinds that are not drawn (e.g. blended tear-film or occlusion shells)."""
+HIDDEN_KINDS: frozenset[str] = frozenset({"hidden", "lashes"})
+"""Material kinds that are not drawn: blended tear-film or occlusion shells, and lash cards.
+Lash cards are made for an alpha texture (the renderer draws no textures); drawn solid, ICT's
+showed as thick dark bands above and below each eye, so the eyes are shown without them."""
 
 INTERIOR_KINDS: frozenset[str] = frozenset({"mouth", "teeth", "gums", "tongue"})
 """Material kinds inside the mouth, darkened with depth to stand in for occlusion by the lips."""
