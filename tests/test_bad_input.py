@@ -1,4 +1,4 @@
-"""Bad and odd input (issue 7): each case gives a correct result, or one actionable line and exit 2.
+"""Bad and odd input: each case gives a correct result, or one actionable line and exit 2.
 
 Every bad file is made here, in ``tmp_path``; real speech and real tracks come from the shared
 GRID corpus. The CLI runs in-process through ``lipsync_studio.cli.main`` (the same code as
