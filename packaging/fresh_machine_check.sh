@@ -68,7 +68,7 @@ echo "fresh: test command exit $test_rc after $((SECONDS - start)) s: $(tail -n 
 
 # The run command on a second, separate venv: the app opens on its embedded defaults.
 start=$SECONDS
-in_root "LIPSYNC_VENV=/root/run-venv bash packaging/setup.sh run --screenshot /fresh-run.png --quit-after 40" \
+in_root "LIPSYNC_VENV=.venv-run bash packaging/setup.sh run --screenshot /fresh-run.png --quit-after 40" \
   >"$ROOT/fresh-run.log" 2>&1
 run_rc=$?
 set -e

@@ -9,6 +9,7 @@ set -euo pipefail
 MODE=${1:-run}
 HERE=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 VENV=${LIPSYNC_VENV:-$HERE/.venv}
+case "$VENV" in /*) ;; *) VENV=$PWD/$VENV ;; esac  # a relative LIPSYNC_VENV is from here
 PY=${PYTHON:-python3.11}
 export DEBIAN_FRONTEND=noninteractive
 command -v "$PY" >/dev/null 2>&1 || { echo "setup: $PY not found; install Python 3.11 (or set PYTHON=/path/to/python3.11)" >&2; exit 2; }

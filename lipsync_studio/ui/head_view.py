@@ -77,7 +77,7 @@ class HeadSurface(QOpenGLWindow):
 
     Signals
     -------
-    frameDrawn() : a frame with weights was drawn (the app's --screenshot waits for it)
+    frameDrawn() : every head shows a newer frame than before (the app's --screenshot waits for it)
     glFailed(str) : the GL context or the renderer could not be made
     filesDropped(list) : local file paths dropped on the head area
     """
@@ -469,14 +469,8 @@ class HeadSurface(QOpenGLWindow):
 
 
 class HeadView(QWidget):
-    """The head view as a widget: a container around a ``HeadSurface`` (see the module notes).
-
-    Signals
-    -------
-    frameDrawn() : a frame with weights was drawn (the app's --screenshot waits for it)
-    glFailed(str) : the GL context or the renderer could not be made
-    filesDropped(list) : local file paths dropped on the head area
-    """
+    """The head view as a widget: a container around a ``HeadSurface`` (see the module notes),
+    passing on its signals (``frameDrawn``, ``glFailed``, ``filesDropped``)."""
 
     frameDrawn = Signal()
     glFailed = Signal(str)
