@@ -669,9 +669,14 @@ def test_a_dropped_non_audio_file_says_so_and_the_window_keeps_working(
     qtbot.waitUntil(lambda: len(window.errors) > 0, timeout=WAIT_MS)
     assert len(window.errors) == 1
     one_line_naming(window.errors[0], fake)
-    assert window.state.results is None
+    assert window.state.results is None and window.audio is None
+    # It is neither the window's clip nor a recent file, and Play has nothing to play.
+    assert fake.name not in window.windowTitle() and str(fake) not in window.settings.recent_files()
+    assert not window.play()
     # A real clip dropped next opens and converts as usual.
     with qtbot.waitSignal(window.resultsDrawn, timeout=WAIT_MS):
         drop(window, [utterances[0]], QPoint(10, 10))
     assert window.state.audio_path == str(utterances[0]) and window.state.results is not None
-    assert len(window.errors) == 1
+    assert utterances[0].name in window.windowTitle()
+    assert str(utterances[0]) in window.settings.recent_files()
+    assert len(window.errors) == 2 and window.errors[1] == "open an audio file first"

@@ -328,6 +328,7 @@ class MainWindow(QMainWindow):
         self.stop_playback()
         self.player = None
         self.audio = None  # the previous clip is not what Play should play any more
+        self.setWindowTitle("Lipsync Studio")  # named after the clip once it has converted
         self.state.set_audio(path)
         self.request_convert()
         return True
