@@ -559,14 +559,14 @@ def test_pipeline_refuses_a_history_it_has_no_gmm_for(short_wav: Path) -> None:
 
 
 @functools.cache
-def _bundled_model_arrays() -> dict[str, Any]:
-    with np.load(default_model_path(), allow_pickle=False) as z:
+def _npz_arrays(path: Path) -> dict[str, Any]:
+    with np.load(path, allow_pickle=False) as z:
         return {k: z[k] for k in z.files}
 
 
 def _bundled_arrays() -> dict[str, Any]:
     """A fresh dict of the bundled model's arrays (edits replace entries, never write into them)."""
-    return dict(_bundled_model_arrays())
+    return dict(_npz_arrays(default_model_path()))
 
 
 def _with_header(**changes: object) -> Callable[[Path], None]:
@@ -922,15 +922,9 @@ def test_a_features_model_with_a_head_export_says_what_is_wrong(
 # ---------------------------------------------------------------------------------------------
 
 
-@functools.cache
-def _bundled_head_arrays() -> dict[str, Any]:
-    with np.load(default_head_path(), allow_pickle=False) as z:
-        return {k: z[k] for k in z.files}
-
-
 def _head_arrays() -> dict[str, Any]:
     """A fresh dict of the default head's arrays (edits replace entries, never write into them)."""
-    return dict(_bundled_head_arrays())
+    return dict(_npz_arrays(default_head_path()))
 
 
 def _dense(arrays: dict[str, Any]) -> np.ndarray:

@@ -58,6 +58,13 @@ def _features_corpus(grid_utts: Path, names: list[str], root: Path) -> Path:
     return root
 
 
+SMALL_TRAINING = (
+    "--mixtures", "2", "--aux-mixtures", "4", "--history", "5", "--histories", "5",
+    "--max-iter", "20", "--jobs", "1",
+)  # fmt: skip
+"""A quick model: enough mixtures and iterations to test the command end to end."""
+
+
 def test_landmarks_corpus_end_to_end(grid_utts: Path, grid_names: list[str], tmp_path: Path) -> None:
     train = _link_corpus(grid_utts, grid_names[:60], tmp_path / "train")
     test = _link_corpus(grid_utts, grid_names[-20:], tmp_path / "test")
@@ -67,18 +74,7 @@ def test_landmarks_corpus_end_to_end(grid_utts: Path, grid_names: list[str], tmp
         str(train),
         "-o",
         str(model),
-        "--mixtures",
-        "2",
-        "--aux-mixtures",
-        "4",
-        "--history",
-        "5",
-        "--histories",
-        "5",
-        "--max-iter",
-        "20",
-        "--jobs",
-        "1",
+        *SMALL_TRAINING,
     )
     assert proc.returncode == 0, proc.stderr
     assert "60 utterances" in proc.stderr
@@ -103,18 +99,7 @@ def test_features_corpus_end_to_end(grid_utts: Path, grid_names: list[str], tmp_
         str(train),
         "-o",
         str(model),
-        "--mixtures",
-        "2",
-        "--aux-mixtures",
-        "4",
-        "--history",
-        "5",
-        "--histories",
-        "5",
-        "--max-iter",
-        "20",
-        "--jobs",
-        "1",
+        *SMALL_TRAINING,
     )
     assert proc.returncode == 0, proc.stderr
     assert "features model" in proc.stdout
