@@ -6,7 +6,7 @@ from pathlib import Path
 
 from shared_data import require_shared
 
-from lipsync_studio.data.head import Head
+from lipsync_studio.core.head import Head
 from lipsync_studio.data.heads import load_head
 
 

@@ -1105,7 +1105,7 @@ def test_the_sheet_head_itself_is_valid(tmp_path: Path) -> None:
 def _read_only(monkeypatch: pytest.MonkeyPatch) -> None:
     """A read-only folder: creating any file in it fails with EROFS (tests run as root, so a
     chmod would not stop the writes)."""
-    import lipsync_studio.io.export.atomic as atomic
+    import lipsync_studio.io.atomic as atomic
 
     def refuse(*args: object, **kwargs: object) -> tuple[int, str]:
         raise OSError(errno.EROFS, os.strerror(errno.EROFS))
@@ -1116,7 +1116,7 @@ def _read_only(monkeypatch: pytest.MonkeyPatch) -> None:
 def _disk_full_on(monkeypatch: pytest.MonkeyPatch, name: str) -> None:
     """The disk fills up halfway through writing the file called ``name``, after some of its
     bytes are really on disk."""
-    import lipsync_studio.io.export.atomic as atomic
+    import lipsync_studio.io.atomic as atomic
 
     real_write, real_mkstemp = atomic._write_all, atomic.tempfile.mkstemp
     opened: list[str] = []

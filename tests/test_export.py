@@ -16,6 +16,7 @@ from readers.heads import SMALL_NAMES, ict_head, small_head
 from lipsync_studio.config import EXPORT_FPS
 from lipsync_studio.core.track import WeightTrack
 from lipsync_studio.errors import ExportError, ParameterError
+from lipsync_studio.io import atomic as atomic_mod
 from lipsync_studio.io.export import (
     ARKIT_52,
     NameMap,
@@ -29,7 +30,6 @@ from lipsync_studio.io.export import (
     write_exports,
     write_track,
 )
-from lipsync_studio.io.export import atomic as atomic_mod
 from lipsync_studio.io.export.csv_arkit import CSV_COLUMNS, timecodes
 from lipsync_studio.io.export.fbx import KTIME_PER_SECOND, encode_fbx, ktimes, time_mode
 from lipsync_studio.io.export.json_track import track_schema, validate_document

@@ -14,8 +14,8 @@ import pytest
 from readers.heads import SMALL_NAMES, ict_head, small_head
 from readers.runner import blender_dump, gltf_validate, pyassimp_module
 
+from lipsync_studio.core.head import Head
 from lipsync_studio.core.track import WeightTrack
-from lipsync_studio.data.head import Head
 from lipsync_studio.io.export import read_track, resample_track, write_exports, write_track
 from lipsync_studio.io.export.geometry import moved_vertices
 

@@ -136,7 +136,7 @@ def test_shipped_L_switches_at_once_and_a_new_L_trains_and_caches(
     fresh = Pipeline.load(window.pipeline.model_path)
     gmm, trained = ensure_history(fresh.model, new, cache_dir=tmp_path / "cache")
     assert not trained
-    np.testing.assert_allclose(gmm.means_, window.pipeline.model.markov.principal_gmms[new].means_)
+    np.testing.assert_allclose(gmm.means_, window.pipeline.model.proposed.principal_gmms[new].means_)
 
 
 def test_training_a_new_L_can_be_cancelled(qtbot, window, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]

@@ -305,7 +305,7 @@ def test_export_before_anything_is_converted_says_so(
 def refuse_temporaries(monkeypatch: pytest.MonkeyPatch, suffixes: tuple[str, ...]) -> None:
     """The folder refuses new files ending in ``suffixes`` (EROFS): tests run as root, where a
     chmod would not stop the writes."""
-    import lipsync_studio.io.export.atomic as atomic
+    import lipsync_studio.io.atomic as atomic
 
     real = atomic.tempfile.mkstemp
 

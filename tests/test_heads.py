@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from shared_data import require_shared
 
-from lipsync_studio.data.head import Head, Material
+from lipsync_studio.core.head import Head, Material
 from lipsync_studio.data.heads import (
     KIND_COLORS,
     derive_untextured_materials,

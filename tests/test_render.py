@@ -14,8 +14,8 @@ import soundfile
 from render_heads import build_ict_head
 
 from lipsync_studio.config import RenderConfig
+from lipsync_studio.core.head import Head, Material
 from lipsync_studio.core.track import WeightTrack
-from lipsync_studio.data.head import Head, Material
 from lipsync_studio.errors import ParameterError
 from lipsync_studio.render import (
     HeadRenderer,

@@ -12,8 +12,8 @@ import logging
 from pathlib import Path
 
 from lipsync_studio.config import EXPORT_FPS
+from lipsync_studio.core.head import Head
 from lipsync_studio.core.track import WeightTrack
-from lipsync_studio.data.head import Head
 from lipsync_studio.errors import ParameterError
 
 logger = logging.getLogger(__name__)

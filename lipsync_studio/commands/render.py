@@ -13,8 +13,8 @@ import re
 from pathlib import Path
 
 from lipsync_studio.config import METHODS, ConvertConfig, RenderConfig
+from lipsync_studio.core.head import Head
 from lipsync_studio.core.track import WeightTrack
-from lipsync_studio.data.head import Head
 from lipsync_studio.errors import ParameterError
 
 log = logging.getLogger(__name__)

@@ -60,7 +60,7 @@ def principal_inputs(x: np.ndarray, auxiliary_gmm: JointGMM, history: int) -> np
     return np.hstack([x, previous_visual_state(aux, history)])
 
 
-class MarkovConverter:
+class ProposedConverter:
     """The paper's proposed conversion: auxiliary GMM, previous visual state, principal GMM.
 
     Parameters
@@ -250,10 +250,10 @@ class StreamingConventional:
         return self.gmm.predict_frame(x_t)
 
 
-class StreamingMarkov:
+class StreamingProposed:
     """Frame-by-frame proposed conversion with a ring buffer of the last L auxiliary estimates."""
 
-    def __init__(self, converter: MarkovConverter, history: int) -> None:
+    def __init__(self, converter: ProposedConverter, history: int) -> None:
         self.auxiliary_gmm = converter.auxiliary_gmm
         self.principal_gmm = converter.principal_gmm(history)
         self.history = history

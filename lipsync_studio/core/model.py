@@ -19,9 +19,9 @@ import numpy as np
 
 from lipsync_studio.config import METHODS, FeatureConfig, TrainConfig
 from lipsync_studio.core.conversion import (
-    MarkovConverter,
+    ProposedConverter,
     StreamingConventional,
-    StreamingMarkov,
+    StreamingProposed,
     TrajectoryConverter,
     train_principal_gmm,
     train_trajectory_gmm,
@@ -188,7 +188,7 @@ class AudioVisualModel:
     neutral: np.ndarray
     history: int
     conventional: JointGMM | None = None
-    markov: MarkovConverter | None = None
+    proposed: ProposedConverter | None = None
     trajectory: TrajectoryConverter | None = None
     feature_names: tuple[str, ...] = ()
     meta: dict[str, Any] = field(default_factory=dict)
@@ -197,14 +197,14 @@ class AudioVisualModel:
     def methods(self) -> tuple[str, ...]:
         have = {
             "conventional": self.conventional is not None,
-            "proposed": self.markov is not None,
+            "proposed": self.proposed is not None,
             "trajectory": self.trajectory is not None,
         }
         return tuple(m for m in METHODS if have[m])
 
     @property
     def histories(self) -> tuple[int, ...]:
-        return self.markov.histories if self.markov else ()
+        return self.proposed.histories if self.proposed else ()
 
     def standardise_x(self, mfcc: np.ndarray) -> np.ndarray:
         """Standardised, range-clipped MFCCs, [shape=(T, 13)]."""
@@ -260,8 +260,8 @@ class AudioVisualModel:
             assert self.conventional is not None
             y = self.conventional.predict(x)
         elif method == "proposed":
-            assert self.markov is not None
-            y = self.markov.predict(x, history or self.history)
+            assert self.proposed is not None
+            y = self.proposed.predict(x, history or self.history)
         else:
             assert self.trajectory is not None
             y = self.trajectory.predict(x)
@@ -274,10 +274,10 @@ class AudioVisualModel:
             raise ParameterError("the trajectory method needs the whole utterance; it cannot stream")
         if method == "conventional":
             assert self.conventional is not None
-            inner: StreamingConventional | StreamingMarkov = StreamingConventional(self.conventional)
+            inner: StreamingConventional | StreamingProposed = StreamingConventional(self.conventional)
         else:
-            assert self.markov is not None
-            inner = StreamingMarkov(self.markov, history or self.history)
+            assert self.proposed is not None
+            inner = StreamingProposed(self.proposed, history or self.history)
         return StreamingConverter(self, inner)
 
     @property
@@ -300,9 +300,9 @@ class AudioVisualModel:
         gmms: dict[str, JointGMM] = {}
         if self.conventional is not None:
             gmms["conventional"] = self.conventional
-        if self.markov is not None:
-            gmms["auxiliary"] = self.markov.auxiliary_gmm
-            for hist, g in self.markov.principal_gmms.items():
+        if self.proposed is not None:
+            gmms["auxiliary"] = self.proposed.auxiliary_gmm
+            for hist, g in self.proposed.principal_gmms.items():
                 gmms[f"principal_L{hist}"] = g
         if self.trajectory is not None:
             gmms["trajectory"] = self.trajectory.gmm
@@ -382,7 +382,7 @@ class AudioVisualModel:
                 neutral=arrays["neutral"],
                 history=int(header["history"]),
                 conventional=gmm("conventional"),
-                markov=MarkovConverter(aux, principal) if aux is not None and principal else None,
+                proposed=ProposedConverter(aux, principal) if aux is not None and principal else None,
                 trajectory=TrajectoryConverter(traj) if traj is not None else None,
                 feature_names=tuple(header.get("feature_names", ())),
                 meta=header.get("meta", {}),
@@ -402,7 +402,7 @@ class AudioVisualModel:
 class StreamingConverter:
     """Causal conversion of raw MFCC frames to PCA coefficients, one frame at a time."""
 
-    def __init__(self, model: AudioVisualModel, inner: StreamingConventional | StreamingMarkov) -> None:
+    def __init__(self, model: AudioVisualModel, inner: StreamingConventional | StreamingProposed) -> None:
         self.model = model
         self.inner = inner
 
@@ -542,7 +542,7 @@ def train_model(
             done += 1
             if progress:
                 progress("EM", done, total)
-        model.markov = MarkovConverter(aux, principal)
+        model.proposed = ProposedConverter(aux, principal)
     model.conventional = fitted.get("conventional")
     if "trajectory" in fitted:
         model.trajectory = TrajectoryConverter(fitted["trajectory"])

@@ -36,7 +36,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from lipsync_studio.data.head import Head, Material
+from lipsync_studio.core.head import Head, Material
 from lipsync_studio.data.heads import KIND_COLORS, MATERIAL_KINDS, save_npz_head
 
 log = logging.getLogger(__name__)

@@ -1,6 +1,6 @@
 """Loaders for blendshape heads: the bundled default head, ICT-FaceKit, OBJ folders and glTF.
 
-Every loader returns a :class:`~lipsync_studio.data.head.Head` whose 68 landmark vertices are in
+Every loader returns a :class:`~lipsync_studio.core.head.Head` whose 68 landmark vertices are in
 iBUG/Multi-PIE order; the paper's 2-D key shapes (section 3.2, eq. 12-14) are projections of
 these vertices, so a head is only usable once they are right.
 
@@ -58,7 +58,7 @@ from typing import Any
 
 import numpy as np
 
-from lipsync_studio.data.head import N_LANDMARKS, Head, Material
+from lipsync_studio.core.head import N_LANDMARKS, Head, Material
 from lipsync_studio.errors import HeadError
 from lipsync_studio.resources import default_head_path, shared_data_dir
 

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from lipsync_studio.config import FeatureConfig, TrainConfig
-from lipsync_studio.core.conversion import MarkovConverter, TrajectoryConverter
+from lipsync_studio.core.conversion import ProposedConverter, TrajectoryConverter
 from lipsync_studio.core.evaluation import evaluate_predictions
 from lipsync_studio.core.gmm import EMSettings, JointGMM
 from lipsync_studio.core.model import AudioVisualModel, Segment, fit_gmm_job, make_segments, prepare
@@ -96,7 +96,7 @@ def _variant(
         return replace(base, trajectory=TrajectoryConverter(fits[(fold, f"trajectory_M{m}")]))
     ma = int(label.removeprefix("proposed_Ma"))
     principal = {history: fits[(fold, f"principal_Ma{ma}_M{m}")]}
-    return replace(base, markov=MarkovConverter(fits[(fold, f"auxiliary_M{ma}")], principal))
+    return replace(base, proposed=ProposedConverter(fits[(fold, f"auxiliary_M{ma}")], principal))
 
 
 def _check_settings(out_dir: Path, cfg: CrossvalConfig) -> None:

@@ -4,7 +4,7 @@ The paper's "Audio-visual model training" paragraph: the model's own auxiliary G
 every training frame (eq. 3), the previous visual state y^p_t is the mean of the last L
 auxiliary estimates (eq. 11), and EM fits the principal GMM on [x_t; y^p_t; y_t] (eq. 6-8).
 Everything else of the model (shape model, standardisation, auxiliary GMM) is reused as is, so
-the new principal GMM plugs into ``MarkovConverter`` beside the shipped ones.
+the new principal GMM plugs into ``ProposedConverter`` beside the shipped ones.
 
 EM runs one iteration at a time (scikit-learn's warm start), so training reports progress per
 iteration and can be cancelled between iterations. The result is cached in the user data
@@ -56,10 +56,10 @@ class RetrainCancelled(LipsyncError):
 
 def model_fingerprint(model: AudioVisualModel) -> str:
     """A short hash of what a principal GMM depends on: standardisation and auxiliary GMM."""
-    if model.markov is None:
+    if model.proposed is None:
         raise ParameterError("this model has no proposed method, so it has no L to train")
     h = hashlib.sha256()
-    aux = model.markov.auxiliary_gmm
+    aux = model.proposed.auxiliary_gmm
     for array in (
         model.x_norm.mean,
         model.x_norm.scale,
@@ -229,7 +229,7 @@ def train_principal_for_history(
 
     if history < 1:
         raise ParameterError(f"L must be at least 1, got {history}")
-    if model.markov is None:
+    if model.proposed is None:
         raise ParameterError("this model has no proposed method, so it has no L to train")
     root = root if root is not None else corpus_root(model)
     names = names if names is not None else training_names(model, root)
@@ -246,7 +246,7 @@ def train_principal_for_history(
         raise CorpusError(f"{root}: a {corpus.kind} corpus cannot train this {model.kind} model")
     segments = make_segments(corpus.utterances, model.visual_model, model.feature_config)
     xs, ys = [], []
-    aux = model.markov.auxiliary_gmm
+    aux = model.proposed.auxiliary_gmm
     for i, s in enumerate(segments):
         _check(should_stop)
         x = model.standardise_x(s.x)
@@ -255,7 +255,7 @@ def train_principal_for_history(
         if progress:
             progress("auxiliary estimates", i + 1, len(segments))
     meta = model.meta
-    shipped = next(iter(model.markov.principal_gmms.values()))
+    shipped = next(iter(model.proposed.principal_gmms.values()))
     em = EMSettings(
         reg_covar=float(meta.get("reg_covar", 1e-3)),
         max_iter=int(meta.get("max_iter", 100)),
@@ -321,22 +321,22 @@ def ensure_history(
 ) -> tuple[JointGMM, bool]:
     """The principal GMM for L = ``history``: the model's, the cached one, or a newly trained one.
 
-    The GMM is added to ``model.markov.principal_gmms``.
+    The GMM is added to ``model.proposed.principal_gmms``.
 
     Returns
     -------
     (gmm, trained) : trained is True when EM ran now
     """
-    if model.markov is None:
+    if model.proposed is None:
         raise ParameterError("this model has no proposed method, so it has no L to train")
-    if history in model.markov.principal_gmms:
-        return model.markov.principal_gmms[history], False
+    if history in model.proposed.principal_gmms:
+        return model.proposed.principal_gmms[history], False
     fingerprint = model_fingerprint(model)
     path = cache_path(model, history, cache_dir)
     if path.is_file():
         try:
             gmm = load_principal(path, history=history, fingerprint=fingerprint)
-            model.markov.principal_gmms[history] = gmm
+            model.proposed.principal_gmms[history] = gmm
             logger.info("loaded principal GMM for L=%d from %s", history, path)
             return gmm, False
         except ModelFileError as exc:
@@ -345,13 +345,13 @@ def ensure_history(
         model, history, root=root, names=names, progress=progress, should_stop=should_stop
     )
     save_principal(gmm, path, history=history, fingerprint=fingerprint)
-    model.markov.principal_gmms[history] = gmm
+    model.proposed.principal_gmms[history] = gmm
     return gmm, True
 
 
 def cached_histories(model: AudioVisualModel, cache_dir: Path | None = None) -> tuple[int, ...]:
     """Values of L with a cache file for this model (trained earlier)."""
-    if model.markov is None:
+    if model.proposed is None:
         return ()
     folder = cache_path(model, 1, cache_dir).parent
     prefix = f"{model_fingerprint(model)}_L"
@@ -392,9 +392,9 @@ def ensure_history_in_child(
     -------
     (gmm, trained) : trained is True when EM ran now
     """
-    if model.markov is None:
+    if model.proposed is None:
         raise ParameterError("this model has no proposed method, so it has no L to train")
-    if history in model.markov.principal_gmms or cache_path(model, history, cache_dir).is_file():
+    if history in model.proposed.principal_gmms or cache_path(model, history, cache_dir).is_file():
         return ensure_history(model, history, cache_dir=cache_dir)
     if history < 1:
         raise ParameterError(f"L must be at least 1, got {history}")

@@ -13,7 +13,7 @@ import time
 import numpy as np
 
 from lipsync_studio.config import RenderConfig
-from lipsync_studio.data.head import Head
+from lipsync_studio.core.head import Head
 from lipsync_studio.render.offscreen import OffscreenRenderer
 
 

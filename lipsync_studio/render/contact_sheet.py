@@ -10,7 +10,7 @@ import moderngl
 import numpy as np
 
 from lipsync_studio.config import RenderConfig
-from lipsync_studio.data.head import Head
+from lipsync_studio.core.head import Head
 from lipsync_studio.errors import ParameterError
 from lipsync_studio.render.offscreen import OffscreenRenderer, save_png, weights_for
 

@@ -17,8 +17,8 @@ import moderngl
 import numpy as np
 
 from lipsync_studio.config import RenderConfig
+from lipsync_studio.core.head import Head
 from lipsync_studio.core.track import WeightTrack
-from lipsync_studio.data.head import Head
 from lipsync_studio.render.contact_sheet import contact_sheet
 from lipsync_studio.render.context import create_offscreen_context
 from lipsync_studio.render.offscreen import OffscreenRenderer, save_png, weights_for

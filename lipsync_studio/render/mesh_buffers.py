@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse
 
-from lipsync_studio.data.head import Head
+from lipsync_studio.core.head import Head
 from lipsync_studio.errors import HeadError
 
 HIDDEN_KINDS: frozenset[str] = frozenset({"hidden", "lashes"})

@@ -10,7 +10,7 @@ import numpy as np
 from PIL import Image
 
 from lipsync_studio.config import RenderConfig
-from lipsync_studio.data.head import Head
+from lipsync_studio.core.head import Head
 from lipsync_studio.errors import ExportError, ParameterError
 from lipsync_studio.render.camera import OrbitCamera
 from lipsync_studio.render.context import OffscreenTarget, create_offscreen_context

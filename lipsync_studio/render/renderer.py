@@ -18,7 +18,7 @@ import numpy as np
 import scipy.spatial
 
 from lipsync_studio.config import RenderConfig
-from lipsync_studio.data.head import Head
+from lipsync_studio.core.head import Head
 from lipsync_studio.errors import ParameterError, RenderError
 from lipsync_studio.render.camera import OrbitCamera
 from lipsync_studio.render.labels import LabelTextures

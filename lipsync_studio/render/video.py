@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 
 from lipsync_studio.config import RenderConfig
+from lipsync_studio.core.head import Head
 from lipsync_studio.core.track import WeightTrack
-from lipsync_studio.data.head import Head
 from lipsync_studio.errors import ExportError, ParameterError
 from lipsync_studio.render.offscreen import OffscreenRenderer, save_png
 

@@ -33,7 +33,7 @@ from PySide6.QtOpenGL import QOpenGLWindow
 from PySide6.QtWidgets import QVBoxLayout, QWidget
 
 from lipsync_studio.config import RenderConfig
-from lipsync_studio.data.head import Head
+from lipsync_studio.core.head import Head
 from lipsync_studio.errors import LipsyncError
 from lipsync_studio.render.camera import OrbitCamera
 from lipsync_studio.render.mesh_buffers import BlendshapeMesh

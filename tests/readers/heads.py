@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import trimesh
 
-from lipsync_studio.data.head import Head, Material
+from lipsync_studio.core.head import Head, Material
 from lipsync_studio.resources import shared_data_dir
 
 SMALL_NAMES = (

@@ -12,10 +12,10 @@ import logging
 from dataclasses import replace
 from pathlib import Path
 
+from lipsync_studio.core.head import Head
 from lipsync_studio.core.track import WeightTrack
-from lipsync_studio.data.head import Head
 from lipsync_studio.errors import ExportError
-from lipsync_studio.io.export.atomic import all_or_nothing
+from lipsync_studio.io.atomic import all_or_nothing
 from lipsync_studio.io.export.csv_arkit import read_csv, write_csv
 from lipsync_studio.io.export.fbx import write_fbx
 from lipsync_studio.io.export.geometry import merged_deltas

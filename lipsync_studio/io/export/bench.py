@@ -9,8 +9,8 @@ from typing import Any
 
 import numpy as np
 
+from lipsync_studio.core.head import Head
 from lipsync_studio.core.track import WeightTrack
-from lipsync_studio.data.head import Head
 from lipsync_studio.io.export import write_exports
 
 

@@ -23,7 +23,7 @@ import numpy as np
 
 from lipsync_studio.core.track import WeightTrack
 from lipsync_studio.errors import ExportError
-from lipsync_studio.io.export.atomic import atomic_write_text
+from lipsync_studio.io.atomic import atomic_write_text
 from lipsync_studio.io.export.name_map import ARKIT_52, arkit_name, to_arkit
 
 logger = logging.getLogger(__name__)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from lipsync_studio.data.head import Head
+from lipsync_studio.core.head import Head
 
 MOVED_TOLERANCE = 1e-6
 """A vertex takes part in a blendshape when its delta is longer than this fraction of the

@@ -20,10 +20,10 @@ from pathlib import Path
 import numpy as np
 import pygltflib as gl
 
+from lipsync_studio.core.head import Head
 from lipsync_studio.core.track import WeightTrack
-from lipsync_studio.data.head import Head
 from lipsync_studio.errors import ExportError
-from lipsync_studio.io.export.atomic import atomic_write_bytes
+from lipsync_studio.io.atomic import atomic_write_bytes
 from lipsync_studio.io.export.geometry import moved_vertices, vertex_normals
 
 logger = logging.getLogger(__name__)

@@ -24,8 +24,8 @@ import numpy as np
 
 from lipsync_studio.core.track import TRACK_FORMAT, TRACK_VERSION, WeightTrack
 from lipsync_studio.errors import ExportError
-from lipsync_studio.io.export import atomic
-from lipsync_studio.io.export.atomic import atomic_write
+from lipsync_studio.io import atomic
+from lipsync_studio.io.atomic import atomic_write
 
 logger = logging.getLogger(__name__)
 
