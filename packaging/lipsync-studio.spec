@@ -34,7 +34,6 @@ datas = [
 datas += collect_data_files("librosa", includes=["**/*.pyi"])
 datas += collect_data_files("lazy_loader")
 datas += collect_data_files("pygltflib")
-datas += collect_data_files("superqt")
 
 hiddenimports = [
     # The CLI imports its subcommands by name (cli.build_parser), invisible to the import graph.
