@@ -141,3 +141,42 @@ def test_recorder_reports_an_unwritable_file(tmp_path: Path) -> None:
     blocker.write_text("x")
     with pytest.raises(AudioDeviceError, match="recording file"):
         Recorder(blocker / "sub" / "rec.wav", device="pulse").start()
+
+
+@pytest.mark.parametrize(
+    ("blocksize", "win_length", "blocks", "compute_seconds", "expected_compute_ms"),
+    [
+        (320, 320, 0, 0.0, 0.0),  # before the first block: no division by zero
+        (320, 400, 4, 0.010, 2.5),
+        (160, 512, 10, 0.031, 3.1),
+    ],
+)
+def test_live_latency_adds_block_device_window_and_compute(
+    tmp_path: Path,
+    blocksize: int,
+    win_length: int,
+    blocks: int,
+    compute_seconds: float,
+    expected_compute_ms: float,
+) -> None:
+    from lipsync_studio.io.latency import LiveLatency
+
+    recorder = Recorder(tmp_path / "take.wav", device="pulse", blocksize=blocksize)
+    recorder.start()
+    try:
+        assert wait_until(lambda: recorder.frames_written > 0)
+        latency = LiveLatency.of(
+            recorder, win_length=win_length, feature_rate=RATE, blocks=blocks, compute_seconds=compute_seconds
+        )
+        device_ms = 1000.0 * recorder.latency_seconds
+    finally:
+        recorder.stop()
+    assert latency.block_ms == pytest.approx(1000.0 * blocksize / RATE)
+    assert latency.algorithmic_ms == pytest.approx(1000.0 * win_length / RATE)
+    assert latency.compute_ms == pytest.approx(expected_compute_ms)
+    assert latency.device_ms == pytest.approx(device_ms) and device_ms > 0.0
+    assert latency.total_ms == pytest.approx(
+        latency.block_ms + device_ms + latency.algorithmic_ms + expected_compute_ms
+    )
+    assert latency.xruns == recorder.xruns
+    assert 0.0 < latency.recorded_seconds <= recorder.frames_written / RATE
