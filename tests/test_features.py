@@ -1,4 +1,5 @@
-"""MFCC extraction: causal framing, streaming equals batch, and a known gain invariant."""
+"""MFCC extraction: causal framing, streaming equals batch, a known gain invariant, and the kernel
+against librosa built with the same settings."""
 
 from __future__ import annotations
 
@@ -57,3 +58,85 @@ def test_gain_moves_only_c0_by_the_known_amount(rng: np.random.Generator) -> Non
 def test_digital_silence_is_finite() -> None:
     mfcc = MFCCExtractor()(np.zeros(16000))
     assert np.all(np.isfinite(mfcc))
+
+
+# ---------------------------------------------------------------------------------------------
+# The kernel against librosa, step by step with the same settings
+# ---------------------------------------------------------------------------------------------
+
+
+def _librosa_mfcc(
+    y: np.ndarray, *, htk: bool = True, window: str | np.ndarray | None = None, preemphasis: bool = True
+) -> np.ndarray:
+    """Our documented front end built from librosa's pieces [shape=(T, n_mfcc)].
+
+    librosa frames ``n_fft`` samples with the window centred in them; we frame ``win_length``
+    samples and zero-pad the FFT at the end. Padding the signal by the window's lead on both
+    sides makes librosa's frame k window exactly our samples ``[k * hop, k * hop + win)``: the
+    two FFT inputs differ by a circular shift, which leaves the power spectrum unchanged.
+    """
+    import librosa
+
+    c = FeatureConfig()
+    # zi = 0: the sample before the signal is taken as silence, as in our causal pre-emphasis.
+    pre = librosa.effects.preemphasis(y, coef=c.preemphasis, zi=[0.0]) if preemphasis else y
+    lead = (c.n_fft - c.win_length) // 2
+    padded = np.pad(pre, (lead, c.n_fft - c.win_length - lead))
+    spectrum = librosa.stft(
+        padded,
+        n_fft=c.n_fft,
+        hop_length=c.hop_length,
+        win_length=c.win_length,
+        window=np.hamming(c.win_length) if window is None else window,
+        center=False,
+    )
+    basis = librosa.filters.mel(
+        sr=c.sample_rate, n_fft=c.n_fft, n_mels=c.n_mels, fmin=c.fmin, fmax=c.fmax, htk=htk, norm="slaney"
+    )
+    mel = basis.astype(np.float64) @ (np.abs(spectrum) ** 2)
+    power_floor = 1e-7  # the kernel's documented floor on every mel band
+    log_mel = np.log(np.maximum(mel + power_floor, c.log_floor))
+    return np.asarray(librosa.feature.mfcc(S=log_mel, n_mfcc=c.n_mfcc, dct_type=2, norm="ortho")).T
+
+
+def _grid_speech() -> np.ndarray:
+    import soundfile as sf
+    from shared_data import require_shared
+
+    y, sr = sf.read(require_shared("grid_s1", "utts", "bbaf2n.wav"), dtype="float64")
+    assert sr == FeatureConfig().sample_rate
+    return np.asarray(y)
+
+
+def _synthetic(rng: np.random.Generator) -> np.ndarray:
+    """A 1.5 s voiced glide (harmonics of 100-220 Hz) in noise, with 0.2 s of digital silence."""
+    sr = FeatureConfig().sample_rate
+    t = np.arange(int(1.5 * sr)) / sr
+    phase = 2 * np.pi * (100 * t + 40 * t**2)
+    y = sum(np.sin(k * phase) / k for k in range(1, 30)) * 0.2 + 0.01 * rng.standard_normal(t.size)
+    y[sr // 2 : sr // 2 + sr // 5] = 0.0
+    return np.asarray(y)
+
+
+@pytest.mark.parametrize("signal", ["grid speech", "synthetic"])
+def test_mfcc_matches_librosa_built_with_the_same_settings(signal: str, rng: np.random.Generator) -> None:
+    y = _grid_speech() if signal == "grid speech" else _synthetic(rng)
+    ours = MFCCExtractor()(y)
+    reference = _librosa_mfcc(y)
+    assert ours.shape == reference.shape == (MFCCExtractor().n_frames(len(y)), 13)
+    np.testing.assert_allclose(ours, reference, rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize(
+    "change",
+    [
+        {"htk": False},  # Slaney's mel scale instead of HTK's
+        {"window": "hamming"},  # librosa's periodic Hamming instead of the symmetric one
+        {"window": "hann"},
+        {"preemphasis": False},
+    ],
+)
+def test_librosa_reference_tells_other_front_ends_apart(change: dict[str, object]) -> None:
+    """The comparison above is tight enough to notice any one setting changed."""
+    y = _grid_speech()
+    assert np.abs(MFCCExtractor()(y) - _librosa_mfcc(y, **change)).max() > 0.1  # type: ignore[arg-type]
