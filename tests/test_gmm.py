@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
-from scipy.stats import norm
+import pytest
+from scipy.stats import multivariate_normal, norm
 
-from lipsync_studio.core.gmm import JointGMM
+from lipsync_studio.core.gmm import _CHUNK, JointGMM
 
 
 def test_mmse_two_mixture_hand_computed() -> None:
@@ -53,3 +54,48 @@ def test_long_input_is_chunked_consistently(rng: np.random.Generator) -> None:
     gmm = JointGMM(3).fit(x, y)
     long = rng.standard_normal((10000, 2))
     np.testing.assert_allclose(gmm.predict(long)[:5], gmm.predict(long[:5]), atol=1e-12)
+
+
+def _random_joint_gmm(rng: np.random.Generator, *, m: int, dx: int, dy: int) -> tuple[np.ndarray, ...]:
+    """Weights, means and well-conditioned full covariances of a random joint GMM."""
+    d = dx + dy
+    weights = rng.dirichlet(np.ones(m))
+    means = rng.standard_normal((m, d))
+    factors = rng.standard_normal((m, d, d))
+    covariances = np.einsum("mij,mkj->mik", factors, factors) / d + 0.5 * np.eye(d)
+    return weights, means, covariances
+
+
+@pytest.mark.parametrize("n_frames", [_CHUNK - 1, _CHUNK, _CHUNK + 1, 2 * _CHUNK + 7])
+def test_every_row_across_chunk_boundaries_matches_a_per_frame_reference(
+    n_frames: int, rng: np.random.Generator
+) -> None:
+    """predict works in chunks of frames: each row, the ones either side of every chunk boundary
+    included, must equal eq. 3-5 computed for that frame alone from the raw parameters."""
+    dx, dy = 3, 2
+    w, mu, cov = _random_joint_gmm(rng, m=4, dx=dx, dy=dy)
+    gmm = JointGMM.from_params(w, mu, cov, dx=dx)
+    x = 1.5 * rng.standard_normal((n_frames, dx))
+    # Independent reference: p(m|x) from scipy's densities, E_m = mu_y + S_yx S_xx^-1 (x - mu_x).
+    lik = np.stack(
+        [w[m] * multivariate_normal(mu[m, :dx], cov[m, :dx, :dx]).pdf(x) for m in range(len(w))], axis=1
+    )
+    post = lik / lik.sum(axis=1, keepdims=True)
+    cond = np.stack(
+        [
+            mu[m, dx:] + np.linalg.solve(cov[m, :dx, :dx], (x - mu[m, :dx]).T).T @ cov[m, :dx, dx:]
+            for m in range(len(w))
+        ],
+        axis=1,
+    )
+    expected = np.einsum("tm,tmi->ti", post, cond)
+
+    predicted = gmm.predict(x)
+    assert predicted.shape == (n_frames, dy)
+    np.testing.assert_allclose(np.exp(gmm.log_posterior(x)), post, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(predicted, expected, rtol=1e-9, atol=1e-12)
+    for boundary in range(_CHUNK, n_frames, _CHUNK):
+        rows = slice(boundary - 2, boundary + 2)
+        np.testing.assert_allclose(predicted[rows], expected[rows], rtol=1e-9, atol=1e-12)
+        # The same rows converted on their own, well inside one chunk.
+        np.testing.assert_allclose(gmm.predict(x[rows]), expected[rows], rtol=1e-9, atol=1e-12)
