@@ -402,6 +402,46 @@ def test_fbx_header_footer_and_record_chain(rng: np.random.Generator) -> None:
     assert len(data) == after_id + pad + 4 + 120 + 16
 
 
+def _fbx_records(data: bytes, pos: int = 27, end: int | None = None, path: str = ""):
+    """(path, props start, props end) of every record below ``pos``, walked by end offsets."""
+    end = len(data) if end is None else end
+    while pos < end:
+        rec_end, _, props_len, name_len = struct.unpack("<IIIB", data[pos : pos + 13])
+        if rec_end == 0:
+            return
+        name = f"{path}/{data[pos + 13 : pos + 13 + name_len].decode()}"
+        props = pos + 13 + name_len
+        yield name, props, props + props_len
+        yield from _fbx_records(data, props + props_len, rec_end, name)
+        pos = rec_end
+
+
+def test_fbx_bytes_depend_on_the_creation_time_only_in_its_fields(rng: np.random.Generator) -> None:
+    from datetime import datetime
+
+    head, track = small_head(), smooth_track(SMALL_NAMES, 12, 30.0, rng)
+    when = datetime(2024, 5, 6, 7, 8, 9, 123000)
+    first = encode_fbx(track, head, creation_time=when)
+    assert encode_fbx(track, head, creation_time=when) == first
+    later = encode_fbx(track, head, creation_time=datetime(2025, 12, 31, 23, 59, 58, 7000))
+    assert len(later) == len(first)
+    stamp = {
+        name.rsplit("/", 1)[1]: (start, stop)
+        for name, start, stop in _fbx_records(later)
+        if name.startswith("/FBXHeaderExtension/CreationTimeStamp/")
+    }
+    fields = ("Year", "Month", "Day", "Hour", "Minute", "Second", "Millisecond")
+    # Each field is one int32 property: type code I, then the value.
+    assert [struct.unpack("<ci", later[slice(*stamp[f])]) for f in fields] == [
+        (b"I", v) for v in (2025, 12, 31, 23, 59, 58, 7)
+    ]
+    changed = np.flatnonzero(np.frombuffer(first, np.uint8) != np.frombuffer(later, np.uint8))
+    in_fields = np.zeros(len(first), dtype=bool)
+    for f in fields:
+        in_fields[slice(*stamp[f])] = True
+    assert changed.size > 0 and in_fields[changed].all()
+
+
 def test_fbx_and_gltf_need_the_head_channels(rng: np.random.Generator, tmp_path: Path) -> None:
     track = smooth_track(("jawOpen", "other"), 5, 30.0, rng)
     with pytest.raises(ExportError, match="give a head"):
