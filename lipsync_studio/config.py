@@ -21,6 +21,9 @@ SHIPPED_HISTORIES: tuple[int, ...] = (1, 3, 5, 7, 11, 15, 21, 31)
 
 EXPORT_FPS: tuple[float, ...] = (24.0, 25.0, 30.0, 50.0, 60.0, 100.0)
 
+SAMPLE_RATE = 16000
+"""The pipeline's audio rate in Hz: features, file reading and sound devices all run at it."""
+
 
 def _check(ok: bool, message: str) -> None:
     if not ok:
@@ -34,7 +37,7 @@ class FeatureConfig:
     Frame k covers samples ``[k * hop_length, k * hop_length + win_length)`` at ``sample_rate``.
     """
 
-    sample_rate: int = 16000
+    sample_rate: int = SAMPLE_RATE
     n_mfcc: int = 13
     win_length: int = 320
     hop_length: int = 160

@@ -1,7 +1,9 @@
 """Reading audio files: WAV, FLAC and OGG through soundfile, MP3 through librosa.
 
 Whatever the rate, channel count or sample width, the result is mono float32 at the requested
-rate (16 kHz by default), resampled with soxr (librosa's default high-quality resampler).
+rate (``config.SAMPLE_RATE``, 16 kHz, by default), resampled with soxr (librosa's default
+high-quality resampler). A WAV holding less audio than its header promises is read as far as it
+goes, with a warning.
 """
 
 from __future__ import annotations
@@ -13,11 +15,16 @@ from pathlib import Path
 
 import numpy as np
 
+from lipsync_studio.config import SAMPLE_RATE
 from lipsync_studio.errors import AudioFileError
 
 logger = logging.getLogger(__name__)
 
 MIN_SAMPLE_RATE = 8000
+
+_UNKNOWN_DATA_SIZES = (0, 0xFFFFFFFF)
+"""data-chunk sizes that streaming writers leave when the length was not known yet; readers
+then take the data to the end of the file, so such a header promises nothing."""
 
 
 @dataclass(frozen=True)
@@ -92,7 +99,57 @@ def looks_like_audio(head: bytes, suffix: str = "") -> bool:
     return is_mpeg_sync and suffix.lower() in (".mp3", ".mp2", ".mpga")
 
 
-def load_audio(path: str | Path, sample_rate: int = 16000) -> Audio:
+def wav_promised_frames(path: str | Path) -> int | None:
+    """Sample frames a WAV file's header promises: its data-chunk size over the frame size.
+
+    Reads the RIFF (or RIFX, RF64, BW64) chunk headers only. None for any other file, a header
+    cut short, or a data size left open (``_UNKNOWN_DATA_SIZES``).
+    """
+    import struct
+
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(12)
+            if head[:4] not in (b"RIFF", b"RIFX", b"RF64", b"BW64") or head[8:12] != b"WAVE":
+                return None
+            order = ">" if head[:4] == b"RIFX" else "<"
+            frame_bytes, long_data_size = 0, None
+            for _ in range(64):  # a real header has a handful of chunks before its data
+                chunk = fh.read(8)
+                if len(chunk) < 8:
+                    return None
+                name, size = chunk[:4], struct.unpack(order + "I", chunk[4:])[0]
+                body_start = fh.tell()
+                if name == b"ds64":  # RF64 / BW64 keep the 64-bit data size here
+                    long_data_size = struct.unpack("<Q", fh.read(16)[8:16])[0]
+                elif name == b"fmt ":
+                    frame_bytes = struct.unpack(order + "H", fh.read(14)[12:14])[0]
+                elif name == b"data":
+                    if size == 0xFFFFFFFF and long_data_size is not None:
+                        size = long_data_size
+                    if size in _UNKNOWN_DATA_SIZES or frame_bytes == 0:
+                        return None
+                    return int(size // frame_bytes)
+                fh.seek(body_start + size + (size & 1))  # chunks are padded to even sizes
+    except (OSError, struct.error):
+        return None
+    return None
+
+
+def _warn_if_cut_short(path: Path, promised_frames: int | None, found_frames: int, rate: int) -> None:
+    """One warning line, as sox gives, when the file holds less audio than its header promises."""
+    if promised_frames is None or found_frames >= promised_frames:
+        return
+    logger.warning(
+        "%s: premature end of file: its header promises %.2f s of audio but the file holds %.2f s; "
+        "using what is there",
+        path,
+        promised_frames / rate,
+        found_frames / rate,
+    )
+
+
+def load_audio(path: str | Path, sample_rate: int = SAMPLE_RATE) -> Audio:
     """Read an audio file as mono float32 at ``sample_rate``.
 
     Raises
@@ -129,6 +186,7 @@ def load_audio(path: str | Path, sample_rate: int = 16000) -> Audio:
         raise AudioFileError(f"{path}: sample rate {rate} Hz is below {MIN_SAMPLE_RATE} Hz")
     if not np.all(np.isfinite(data)):
         raise AudioFileError(f"{path}: the file holds NaN or infinite samples; re-export it")
+    _warn_if_cut_short(path, wav_promised_frames(path), int(data.shape[0]), rate)
     mono = to_mono(data)
     samples = resample(mono, rate, sample_rate)
     logger.info("read %s: %d Hz, %d channels, %.2f s", path, rate, data.shape[1], len(mono) / rate)
@@ -164,7 +222,7 @@ def audio_info(path: str | Path) -> AudioInfo | None:
 
 
 def iter_audio_blocks(
-    path: str | Path, sample_rate: int = 16000, *, block_seconds: float = 10.0
+    path: str | Path, sample_rate: int = SAMPLE_RATE, *, block_seconds: float = 10.0
 ) -> tuple[AudioInfo, Iterator[np.ndarray]]:
     """Read a long file block by block as mono float32 at ``sample_rate``, in bounded memory.
 
@@ -189,6 +247,8 @@ def iter_audio_blocks(
         raise AudioFileError(f"{path}: cannot be read in blocks; use WAV, FLAC or OGG for long files")
     if info.source_rate < MIN_SAMPLE_RATE:
         raise AudioFileError(f"{path}: sample rate {info.source_rate} Hz is below {MIN_SAMPLE_RATE} Hz")
+    # libsndfile counts the frames actually present, so the header alone tells a cut file.
+    _warn_if_cut_short(path, wav_promised_frames(path), info.source_frames, info.source_rate)
 
     def blocks() -> Iterator[np.ndarray]:
         block = max(int(block_seconds * info.source_rate), 1)

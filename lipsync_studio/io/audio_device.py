@@ -22,12 +22,12 @@ from typing import Any
 
 import numpy as np
 
+from lipsync_studio.config import SAMPLE_RATE
 from lipsync_studio.errors import AudioDeviceError, ParameterError
 
 logger = logging.getLogger(__name__)
 
-SAMPLE_RATE = 16000
-"""Devices run at the pipeline's rate; PulseAudio or the driver resamples if it must."""
+# Devices run at the pipeline's rate (SAMPLE_RATE); PulseAudio or the driver resamples if it must.
 
 BLOCK_FRAMES = 320
 """20 ms blocks: small enough for a live head, large enough to be safe on a busy machine."""
