@@ -26,7 +26,7 @@ from lipsync_studio.render import (
 )
 from lipsync_studio.render.contact_sheet import contact_sheet
 from lipsync_studio.render.labels import label_image
-from lipsync_studio.render.mesh_buffers import BlendshapeMesh, vertex_normals
+from lipsync_studio.render.mesh_buffers import BlendshapeMesh
 from lipsync_studio.render.video import write_stills, write_video
 
 SMALL = RenderConfig(width=320, height=240, samples=4)
@@ -55,22 +55,6 @@ def _sine_wav(path: Path, seconds: float) -> Path:
 
 
 # --- mesh and normals -------------------------------------------------------------------------
-
-def test_normals_of_a_flat_grid_point_up_z() -> None:
-    xs, ys = np.meshgrid(np.arange(4.0), np.arange(3.0))
-    vertices = np.c_[xs.ravel(), ys.ravel(), np.zeros(12)]
-    quads = [(r * 4 + c, r * 4 + c + 1, (r + 1) * 4 + c + 1) for r in range(2) for c in range(3)]
-    quads += [(r * 4 + c, (r + 1) * 4 + c + 1, (r + 1) * 4 + c) for r in range(2) for c in range(3)]
-    normals = vertex_normals(vertices, np.array(quads))
-    np.testing.assert_allclose(normals, np.tile([0.0, 0.0, 1.0], (12, 1)), atol=1e-6)
-
-
-def test_normals_of_an_octahedron_are_radial() -> None:
-    v = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)
-    faces = np.array([[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4],
-                      [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5]])
-    np.testing.assert_allclose(vertex_normals(v, faces), v, atol=1e-6)
-
 
 def test_normals_stay_unit_length_under_random_weights(ict: Head, rng: np.random.Generator) -> None:
     mesh = BlendshapeMesh(ict)

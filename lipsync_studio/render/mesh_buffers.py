@@ -9,9 +9,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse
 
-from lipsync_studio.core.head import Head
+from lipsync_studio.core.head import Head, NormalAccumulator
 from lipsync_studio.errors import HeadError
 
 HIDDEN_KINDS: frozenset[str] = frozenset({"hidden", "lashes"})
@@ -30,49 +29,6 @@ OUTWARD_FRACTION = 0.5
 
 ACTIVE_WEIGHT = 1e-6
 """Weights at or below this magnitude are skipped when blending."""
-
-
-class NormalAccumulator:
-    """Area-weighted vertex normals for a fixed triangle list, recomputed per frame.
-
-    The vertex-triangle incidence is a sparse (N, F) matrix built once, so each frame costs one
-    cross product per triangle and one sparse product.
-
-    Parameters
-    ----------
-    triangles : np.ndarray [shape=(F, 3), int]
-    n_vertices : int
-    """
-
-    def __init__(self, triangles: np.ndarray, n_vertices: int) -> None:
-        tri = np.asarray(triangles, dtype=np.int64)
-        self.triangles = tri
-        self._corners = (np.ascontiguousarray(tri[:, 0]), np.ascontiguousarray(tri[:, 1]),
-                         np.ascontiguousarray(tri[:, 2]))
-        n_faces = tri.shape[0]
-        rows = tri.reshape(-1)
-        cols = np.repeat(np.arange(n_faces), 3)
-        self._incidence = scipy.sparse.csr_matrix(
-            (np.ones(rows.shape[0], dtype=np.float32), (rows, cols)), shape=(n_vertices, n_faces)
-        )
-
-    def __call__(self, vertices: np.ndarray, *, unit: bool = True) -> np.ndarray:
-        """Unit vertex normals of ``vertices`` (N, 3); (N, 3) float32.
-
-        A vertex in no triangle, or whose triangles cancel out, gets +z (facing the camera) so
-        every normal stays unit length. With ``unit=False`` the area-weighted sums are returned
-        as they are, for a consumer that normalises anyway (the vertex shaders): a third cheaper.
-        """
-        v = np.asarray(vertices, dtype=np.float32)
-        # The cross product's length is twice the triangle area: big triangles weigh more.
-        face = _face_vectors(v, self._corners)
-        normals = np.asarray(self._incidence @ face, dtype=np.float32)
-        return _unit(normals) if unit else normals
-
-
-def vertex_normals(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
-    """Unit area-weighted normals (N, 3) float32 of ``vertices`` (N, 3), ``triangles`` (F, 3)."""
-    return NormalAccumulator(triangles, int(np.asarray(vertices).shape[0]))(vertices)
 
 
 @dataclass(frozen=True)
@@ -158,7 +114,8 @@ class BlendshapeMesh:
     def deform(self, weights: np.ndarray, *, unit: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """(positions, normals), each (N, 3) float32, for weights (J,).
 
-        Normals are unit length unless ``unit=False`` (see :class:`NormalAccumulator`).
+        Normals are unit length unless ``unit=False`` (see
+        :class:`~lipsync_studio.core.head.NormalAccumulator`).
         """
         positions = self.blend(weights)
         return positions, self.normals(positions, unit=unit)
@@ -204,25 +161,3 @@ def _mouth_occlusion(head: Head, tris: np.ndarray, mats: np.ndarray) -> np.ndarr
     depth = (front - z) / max(front - back, 1e-6)
     occlusion[inside] = 0.2 + 0.8 * (1.0 - depth) ** 2
     return occlusion
-
-
-def _face_vectors(vertices: np.ndarray,
-                  corners: tuple[np.ndarray, np.ndarray, np.ndarray]) -> np.ndarray:
-    """Cross products (F, 3) float32 of triangle edges: normal times twice the area."""
-    # Written out per component: several times faster than np.cross on (F, 3) arrays.
-    x, y, z = vertices[:, 0], vertices[:, 1], vertices[:, 2]
-    i0, i1, i2 = corners
-    ax, ay, az = x[i0], y[i0], z[i0]
-    ux, uy, uz = x[i1] - ax, y[i1] - ay, z[i1] - az
-    vx, vy, vz = x[i2] - ax, y[i2] - ay, z[i2] - az
-    return np.stack([uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx], axis=1)
-
-
-def _unit(normals: np.ndarray) -> np.ndarray:
-    """Rows scaled to unit length; a zero row (no triangle, or cancelling ones) becomes +z."""
-    length = np.linalg.norm(normals, axis=1)
-    degenerate = length < 1e-20
-    normals[degenerate] = (0.0, 0.0, 1.0)
-    length[degenerate] = 1.0
-    normals /= length[:, None]
-    return normals

@@ -1,40 +1,20 @@
-"""Mesh helpers the exporters share: vertex normals, moved vertices, retargeted blendshapes."""
+"""Mesh helpers the exporters share: moved vertices and retargeted blendshapes.
+
+``vertex_normals`` is the one in :mod:`lipsync_studio.core.head`, importable from here beside the
+other mesh helpers.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 
-from lipsync_studio.core.head import Head
+from lipsync_studio.core.head import Head, vertex_normals
+
+__all__ = ["MOVED_TOLERANCE", "merged_deltas", "moved_vertices", "vertex_normals"]
 
 MOVED_TOLERANCE = 1e-6
 """A vertex takes part in a blendshape when its delta is longer than this fraction of the
 neutral's bounding-box diagonal (ICT-FaceKit's deltas carry ~1e-13 cm of float noise)."""
-
-
-def vertex_normals(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
-    """Area-weighted unit vertex normals.
-
-    Parameters
-    ----------
-    vertices : np.ndarray [shape=(N, 3)]
-    triangles : np.ndarray [shape=(F, 3)], counter-clockwise seen from outside
-
-    Returns
-    -------
-    np.ndarray [shape=(N, 3), float64], unit length; (0, 0, 1) for a vertex on no triangle or
-    only on degenerate ones.
-    """
-    v = np.asarray(vertices, dtype=np.float64)
-    t = np.asarray(triangles, dtype=np.int64)
-    face_n = np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]])
-    n = np.zeros_like(v)
-    for c in range(3):
-        np.add.at(n, t[:, c], face_n)
-    length = np.linalg.norm(n, axis=1)
-    ok = length > 1e-20
-    n[ok] /= length[ok, None]
-    n[~ok] = (0.0, 0.0, 1.0)
-    return n
 
 
 def moved_vertices(head: Head) -> list[np.ndarray]:
