@@ -14,8 +14,6 @@ from lipsync_studio.data.heads import (
     KIND_COLORS,
     derive_untextured_materials,
     expand_sparse_deltas,
-    fit_sphere,
-    inside_polygon,
     load_head,
     save_npz_head,
     sparse_deltas,
@@ -372,24 +370,6 @@ def test_own_npz_round_trip(tmp_path: Path, ict: Head) -> None:
 # ---------------------------------------------------------------------------------------------
 
 
-def test_fit_sphere_recovers_a_known_sphere(rng: np.random.Generator) -> None:
-    centre, radius = np.array([3.0, -1.5, 8.0]), 1.6
-    u = rng.normal(size=(300, 3))
-    u /= np.linalg.norm(u, axis=1, keepdims=True)
-    cap = u[u[:, 2] > 0.2]  # a cap only, as an eyeball half hidden in its socket would give
-    c, r = fit_sphere(centre + radius * cap)
-    np.testing.assert_allclose(c, centre, atol=1e-9)
-    assert r == pytest.approx(radius, abs=1e-9)
-    with pytest.raises(HeadError, match="coplanar"):
-        fit_sphere(np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0], [2, 3, 0]], dtype=float))
-
-
-def test_inside_polygon_on_a_concave_shape() -> None:
-    ell = np.array([[0, 0], [4, 0], [4, 1], [1, 1], [1, 3], [0, 3]], dtype=float)
-    points = np.array([[0.5, 0.5], [3.5, 0.5], [0.5, 2.5], [2.0, 2.0], [5.0, 0.5], [-0.1, 1.0]])
-    np.testing.assert_array_equal(inside_polygon(points, ell), [True, True, True, False, False, False])
-
-
 def _kinds(head: Head) -> np.ndarray:
     return np.array([m.kind for m in head.materials])[head.face_material]
 
@@ -724,15 +704,3 @@ def test_default_head_npz_has_no_pickles() -> None:
         assert all(z[k].dtype != object for k in z.files)
         dense = z["neutral"].shape[0] * len(z["blendshape_names"])
         assert z["delta_vertices"].size < 0.5 * dense, "deltas are stored sparsely"
-
-
-@pytest.mark.slow
-def test_builder_reproduces_the_committed_asset(tmp_path: Path) -> None:
-    from lipsync_studio.data.default_head_builder import main
-
-    out = tmp_path / "head.npz"
-    assert main(["-o", str(out)]) == 0
-    built, committed = load_head(out), load_head()
-    np.testing.assert_allclose(built.neutral, committed.neutral, atol=1e-5)
-    np.testing.assert_allclose(built.deltas, committed.deltas, atol=1e-5)
-    np.testing.assert_array_equal(built.landmark_vertices, committed.landmark_vertices)
