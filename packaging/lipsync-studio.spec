@@ -37,7 +37,8 @@ datas += collect_data_files("pygltflib")
 
 hiddenimports = [
     # The CLI imports its subcommands by name (cli.build_parser), invisible to the import graph.
-    *collect_submodules("lipsync_studio"),
+    # headgen only builds assets/heads/default_head.npz at development time: not shipped.
+    *collect_submodules("lipsync_studio", filter=lambda name: not name.startswith("lipsync_studio.headgen")),
     # moderngl picks its context backend at run time: x11/GLX for the widget's context,
     # EGL for the headless renderer (`lipsync render`, benchmarks).
     "glcontext",

@@ -1,0 +1,160 @@
+"""Putting it together: snap the lip and brow outlines onto the grid, paint their materials,
+add the separate parts, blend the fields into blendshapes and pick the landmarks; and the
+command that writes the npz."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+from pathlib import Path
+
+import numpy as np
+
+from lipsync_studio.core.head import Head, vertex_normals
+from lipsync_studio.data.heads import save_npz_head
+from lipsync_studio.headgen.anatomy import BLENDSHAPE_NAMES, MAT, MATERIALS, MOUTH_HALF_WIDTH, MOUTH_Y
+from lipsync_studio.headgen.blendshapes import blendshape_deltas
+from lipsync_studio.headgen.fields import skin_fields
+from lipsync_studio.headgen.geometry import smoothstep
+from lipsync_studio.headgen.landmarks import landmark_vertices
+from lipsync_studio.headgen.mesh import Mesh, Skin, build_skin
+from lipsync_studio.headgen.parts import add_ears, add_eyeballs, add_lip_lining, add_mouth
+from lipsync_studio.headgen.sculpt import lower_vermilion, sculpt_eyes, sculpt_lips, upper_vermilion
+
+log = logging.getLogger(__name__)
+
+
+def _snap_lip_borders(skin: Skin) -> np.ndarray:
+    """Move, in each grid column over the mouth, the vertex nearest each vermilion border onto
+    it, and return the vertices on or inside the red of the lips (before sculpting)."""
+    v = skin.vertices
+    n_grid = len(skin.theta) - len(skin.seam_lower) - 2
+    grid = np.arange(len(v)) < n_grid
+    red = np.zeros(len(v), dtype=bool)
+    for t in np.unique(skin.theta[:n_grid][np.abs(skin.theta[:n_grid]) < 40.0]):
+        col = np.nonzero(grid & (skin.theta == t) & (v[:, 2] > 8.0))[0]
+        xs = v[col, 0]
+        if col.size == 0 or np.abs(xs).min() >= MOUTH_HALF_WIDTH - 0.05:
+            continue
+        x0 = float(xs[np.argmin(np.abs(v[col, 1] - MOUTH_Y))])
+        for border, sign in (
+            (float(upper_vermilion(np.array([x0]))[0]), 1.0),
+            (float(lower_vermilion(np.array([x0]))[0]), -1.0),
+        ):
+            if border <= 0.05:
+                continue
+            target = MOUTH_Y + sign * border
+            k = col[np.argmin(np.abs(v[col, 1] - target))]
+            v[k, 1] = target
+            inside = col[(sign * (v[col, 1] - MOUTH_Y) >= -1e-6) & (sign * (v[col, 1] - target) <= 1e-6)]
+            red[inside] = True
+    red[skin.seam_lower] = red[skin.seam_upper]
+    v[skin.seam_lower] = v[skin.seam_upper]
+    return red
+
+
+def _brow_band(bx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper edge (y, cm) of a brow at distance ``bx`` from the mid-line: an arch that
+    peaks two thirds of the way out and thins towards its tail."""
+    t = np.clip((bx - 1.0) / 5.0, 0.0, 1.0)
+    centre = 5.85 + 0.45 * np.sin(np.pi * t**0.8) - 0.25 * smoothstep(4.5, 6.0, bx)
+    half = 0.34 - 0.16 * t
+    return centre - half, centre + half
+
+
+def _snap_brows(skin: Skin) -> np.ndarray:
+    """Snap, per grid column over each brow, the vertices nearest its two edges onto them and
+    return the vertices on or inside the brows, so the brows have clean outlines."""
+    v = skin.vertices
+    n_grid = len(skin.theta) - len(skin.seam_lower) - 2
+    inside = np.zeros(len(v), dtype=bool)
+    grid = np.arange(len(v)) < n_grid
+    for t in np.unique(skin.theta[:n_grid][np.abs(skin.theta[:n_grid]) < 45.0]):
+        col = np.nonzero(grid & (skin.theta == t) & (v[:, 2] > 6.0) & (v[:, 1] > 4.0) & (v[:, 1] < 8.0))[0]
+        if col.size == 0:
+            continue
+        bx = float(np.abs(v[col, 0]).mean())
+        if not 0.95 < bx < 6.0:
+            continue
+        lo, hi = (float(e[0]) for e in _brow_band(np.array([bx])))
+        taken: set[int] = set()
+        for edge in (lo, hi):
+            order = np.argsort(np.abs(v[col, 1] - edge))
+            k = next(int(c) for c in col[order] if int(c) not in taken)
+            taken.add(k)
+            v[k, 1] = edge
+        inside[col[(v[col, 1] >= lo - 1e-6) & (v[col, 1] <= hi + 1e-6)]] = True
+    return inside
+
+
+def _skin_materials(tris: np.ndarray, red: np.ndarray, brows: np.ndarray) -> np.ndarray:
+    """Lips and brows painted on the skin's triangles from their vertex masks."""
+    mat = np.full(len(tris), MAT["skin"])
+    mat[red[tris].all(axis=1)] = MAT["lips"]
+    mat[brows[tris].all(axis=1)] = MAT["brows"]
+    return mat
+
+
+def build_default_head() -> Head:
+    """Build the default head from scratch (about 20 s); deterministic."""
+    skin = build_skin()
+    sculpt_eyes(skin)
+    red = _snap_lip_borders(skin)
+    brows = _snap_brows(skin)
+    sculpt_lips(skin)
+    mesh = Mesh()
+    skin_mat = _skin_materials(skin.triangles, red, brows)
+    skin_idx = mesh.add("skin", skin.vertices, skin.triangles, skin_mat)
+    lining = add_lip_lining(mesh, skin, skin_idx)
+    add_eyeballs(mesh)
+    centre_seam = skin.seam_upper[np.argmin(np.abs(skin.vertices[skin.seam_upper, 0]))]
+    add_mouth(mesh, float(skin.vertices[centre_seam, 2]))
+    add_ears(mesh)
+    verts, tris, face_mat = mesh.arrays()
+
+    fields = skin_fields(skin)
+    jaw_weight = np.zeros(len(verts))
+    jaw_weight[skin_idx] = fields.jaw
+    rigid_jaw = np.zeros(len(verts), dtype=bool)
+    for name in ("teeth_lower", "gums_lower", "tongue"):
+        rigid_jaw[mesh.parts[name]] = True
+    jaw_weight[rigid_jaw] = 1.0
+    bag = mesh.parts["mouth_bag"]
+    jaw_weight[bag] = smoothstep(MOUTH_Y + 0.4, MOUTH_Y - 0.6, verts[bag, 1])
+
+    shapes = blendshape_deltas(verts, skin_idx, fields, rigid_jaw, jaw_weight)
+    deltas = np.stack([shapes[name] for name in BLENDSHAPE_NAMES]).astype(np.float32)
+    for tag in ("upper", "lower"):
+        deltas[:, lining[f"{tag}_index"]] = deltas[:, skin_idx[lining[tag]]]
+    normals = vertex_normals(verts, tris)
+    landmarks = landmark_vertices(verts, skin, skin_idx, normals)
+    return Head(
+        name="default head",
+        neutral=verts.astype(np.float32),
+        triangles=tris.astype(np.int32),
+        blendshape_names=BLENDSHAPE_NAMES,
+        deltas=deltas,
+        landmark_vertices=landmarks,
+        face_material=face_mat.astype(np.int16),
+        materials=MATERIALS,
+        uv=None,
+        source="lipsync_studio.headgen",
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description="Generate the bundled default head (npz).")
+    parser.add_argument("-o", "--output", type=Path, required=True, help="where to write the .npz")
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    head = build_default_head()
+    path = save_npz_head(head, args.output)
+    log.info(
+        "wrote %s: %d vertices, %d triangles, %d blendshapes, %.2f MB",
+        path,
+        head.n_vertices,
+        len(head.triangles),
+        head.n_blendshapes,
+        path.stat().st_size / 1e6,
+    )
+    return 0

@@ -1,0 +1,143 @@
+"""The implicit skin solid: a smooth union of ellipsoids (cranium, face, jaw, chin, nose,
+cheekbones, brow ridge), a neck and carved eye sockets, ray-cast from a point behind the mouth
+and relaxed onto the surface."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+import scipy.sparse as sp
+
+from lipsync_studio.headgen.anatomy import EYE_CENTRE_X, EYE_CENTRE_Y, EYE_CENTRE_Z
+from lipsync_studio.headgen.geometry import ellipsoid, smin, smoothstep
+
+
+def face_parts(p: np.ndarray) -> dict[str, np.ndarray]:
+    """Signed distances of the primitives of the skin solid at points p (..., 3)."""
+    x, y, z = p[..., 0], p[..., 1], p[..., 2]
+    # The lower face narrows towards the chin: evaluate the face ellipsoid in x-stretched space.
+    taper = 1.0 - 0.36 * smoothstep(0.0, -8.5, y)
+    pf = np.stack([x / taper, y, z], axis=-1)
+    parts = {
+        "cranium": ellipsoid(p, (0.0, 4.9, -0.4), (7.3, 8.9, 10.0)),
+        "face": ellipsoid(pf, (0.0, -0.4, 2.6), (6.3, 7.2, 7.9)),
+        "jaw": ellipsoid(pf, (0.0, -4.4, 4.4), (5.0, 2.7, 5.6)),
+        "chin": ellipsoid(p, (0.0, -6.4, 8.3), (2.5, 1.95, 1.9)),
+        "muzzle": ellipsoid(p, (0.0, -2.9, 7.9), (3.3, 2.9, 3.2)),
+        "cheek_l": ellipsoid(p, (4.4, 1.2, 6.6), (2.2, 2.0, 2.2)),
+        "cheek_r": ellipsoid(p, (-4.4, 1.2, 6.6), (2.2, 2.0, 2.2)),
+        "brow": ellipsoid(p, (0.0, 5.7, 7.6), (5.6, 1.6, 2.6)),
+        "nose_bridge": ellipsoid(
+            np.stack(
+                [x, (y - 1.7) * 0.94 - (z - 11.3) * 0.34, (y - 1.7) * 0.34 + (z - 11.3) * 0.94], axis=-1
+            ),
+            (0.0, 0.0, 0.0),
+            (0.72, 2.55, 1.0),
+        ),
+        "nose_tip": ellipsoid(p, (0.0, 0.2, 12.15), (0.95, 0.78, 0.85)),
+        "ala_l": ellipsoid(p, (1.0, -0.5, 11.0), (0.72, 0.5, 0.8)),
+        "ala_r": ellipsoid(p, (-1.0, -0.5, 11.0), (0.72, 0.5, 0.8)),
+        "neck": np.maximum(np.hypot(x / 5.3, (z + 0.9) / 5.0) * 5.0 - 5.0, np.maximum(y - 0.5, -(y + 19.0))),
+        "socket_l": ellipsoid(p, (EYE_CENTRE_X, EYE_CENTRE_Y + 0.1, EYE_CENTRE_Z + 0.4), (1.9, 1.35, 1.3)),
+        "socket_r": ellipsoid(p, (-EYE_CENTRE_X, EYE_CENTRE_Y + 0.1, EYE_CENTRE_Z + 0.4), (1.9, 1.35, 1.3)),
+    }
+    return parts
+
+
+def skin_field(p: np.ndarray) -> np.ndarray:
+    """The skin solid: negative inside, about a signed distance in cm, for p (..., 3)."""
+    d = face_parts(p)
+    f = smin(d["cranium"], d["face"], 2.5)
+    f = smin(f, d["jaw"], 1.5)
+    f = smin(f, d["chin"], 1.9)
+    f = smin(f, d["muzzle"], 1.0)
+    f = smin(f, smin(d["cheek_l"], d["cheek_r"], 0.1), 1.4)
+    f = smin(f, d["brow"], 1.2)
+    f = smin(f, d["nose_bridge"], 0.8)
+    f = smin(f, d["nose_tip"], 0.45)
+    f = smin(f, smin(d["ala_l"], d["ala_r"], 0.1), 0.5)
+    f = smin(f, d["neck"], 1.6)
+    return f
+
+
+def field_normal(p: np.ndarray, h: float = 1e-3) -> np.ndarray:
+    g = np.zeros_like(p)
+    for axis in range(3):
+        e = np.zeros(3)
+        e[axis] = h
+        g[:, axis] = skin_field(p + e) - skin_field(p - e)
+    return g / np.maximum(np.linalg.norm(g, axis=1, keepdims=True), 1e-12)
+
+
+def cast_rays(
+    origin: np.ndarray, dirs: np.ndarray, *, r_max: float = 24.0, step: float = 0.04
+) -> np.ndarray:
+    """Outermost crossing of the skin along each ray from ``origin``: distances (R,)."""
+    r_out = np.full(dirs.shape[0], r_max)
+    inside_found = np.zeros(dirs.shape[0], dtype=bool)
+    r = r_max
+    while r > 0.0 and not inside_found.all():
+        todo = ~inside_found
+        f = skin_field(origin + dirs[todo] * r)
+        hit = f < 0.0
+        idx = np.nonzero(todo)[0][hit]
+        r_out[idx] = r
+        inside_found[idx] = True
+        r -= step
+    lo = r_out.copy()
+    hi = r_out + step
+    for _ in range(30):
+        mid = 0.5 * (lo + hi)
+        inside = skin_field(origin + dirs * mid[:, None]) < 0.0
+        lo = np.where(inside, mid, lo)
+        hi = np.where(inside, hi, mid)
+    return 0.5 * (lo + hi)
+
+
+def adjacency(n: int, tris: np.ndarray) -> sp.csr_matrix:
+    edges = np.concatenate([tris[:, [0, 1]], tris[:, [1, 2]], tris[:, [2, 0]]])
+    a = sp.coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n, n)).tocsr()
+    a = ((a + a.T) > 0).astype(np.float64)
+    return sp.csr_matrix(a)
+
+
+def _project_to_surface(p: np.ndarray, steps: int = 4) -> np.ndarray:
+    for _ in range(steps):
+        p = p - skin_field(p)[:, None] * field_normal(p)
+    return p
+
+
+def relax_onto_surface(
+    verts: np.ndarray, tris: np.ndarray, fixed: np.ndarray, iterations: int = 12
+) -> np.ndarray:
+    """Even out a ray-cast mesh: Laplacian smoothing, each step projected back onto the skin.
+
+    Ray casting cannot see under overhangs (nostrils, brow ridge); smoothing spreads the
+    vertices over them and the projection keeps every vertex on the implicit surface.
+    """
+    a = adjacency(len(verts), tris)
+    deg = np.asarray(a.sum(axis=1)).ravel()
+    v = verts.copy()
+    free = ~fixed
+    for _ in range(iterations):
+        mean = (a @ v) / deg[:, None]
+        v[free] = v[free] + 0.6 * (mean[free] - v[free])
+        v[free] = _project_to_surface(v[free])
+    return v
+
+
+def graded_samples(lo: float, hi: float, density: Callable[[np.ndarray], np.ndarray], n: int) -> np.ndarray:
+    """n samples in [lo, hi] spaced inversely to ``density`` (samples per degree)."""
+    fine = np.linspace(lo, hi, 4001)
+    cum = np.concatenate([[0.0], np.cumsum(0.5 * (density(fine[1:]) + density(fine[:-1])) * np.diff(fine))])
+    return np.interp(np.linspace(0.0, cum[-1], n), cum, fine)
+
+
+def theta_density(t: np.ndarray) -> np.ndarray:
+    return 1.0 / 4.5 + (1.0 / 1.25 - 1.0 / 4.5) * smoothstep(68.0, 52.0, np.abs(t))
+
+
+def phi_density(p: np.ndarray) -> np.ndarray:
+    face = smoothstep(-48.0, -36.0, p) * smoothstep(60.0, 48.0, p)
+    return 1.0 / 3.5 + (1.0 / 1.2 - 1.0 / 3.5) * face
