@@ -11,8 +11,11 @@ from shared_data import require_shared
 
 from lipsync_studio.config import SolverConfig
 from lipsync_studio.core.blendshape_solver import (
+    REST_THETA,
     BlendshapeSolver,
-    paper_energy_and_gradient,
+    lbfgs_minimise,
+    paper_energy,
+    paper_gradient,
     sigmoid_weights,
     solve_box_qp,
 )
@@ -55,22 +58,70 @@ def _well_posed_key_shapes(rng: np.random.Generator, n_b: int = 12) -> np.ndarra
 
 @pytest.mark.parametrize("r", [0.05, 0.2, 1.0])
 def test_gradient_matches_finite_differences(rng: np.random.Generator, r: float) -> None:
+    """The energy and gradient that lbfgs_minimise runs: eq. 12 directly, eq. 14 by differences."""
     K = _well_posed_key_shapes(rng)
     d = rng.normal(size=136) * 3.0
     gram, c, dd = K.T @ K, K.T @ d, float(d @ d)
+    diag_a = np.diagonal(gram) + 10.0
     theta = rng.normal(size=K.shape[1]) * 3.0 / r
-    energy, grad = paper_energy_and_gradient(theta, gram, c, dd, beta=10.0, r=r)
-    b = sigmoid_weights(theta, r)
+    energy, b, hb = paper_energy(theta, gram, c, dd, beta=10.0, r=r)
+    grad, curvature, _ = paper_gradient(b, hb, c, diag_a, beta=10.0, r=r)
+    np.testing.assert_allclose(b, sigmoid_weights(theta, r), rtol=1e-15)
     assert energy == pytest.approx(float(np.sum((K @ b - d) ** 2) + 10.0 * b @ b), rel=1e-12)
+
+    def e_at(x: np.ndarray) -> float:
+        return paper_energy(x, gram, c, dd, beta=10.0, r=r)[0]
+
     h = 1e-5 / r
     numeric = np.empty_like(theta)
+    second = np.empty_like(theta)
     for j in range(theta.size):
         e = np.zeros_like(theta)
         e[j] = h
-        plus = paper_energy_and_gradient(theta + e, gram, c, dd, beta=10.0, r=r)[0]
-        minus = paper_energy_and_gradient(theta - e, gram, c, dd, beta=10.0, r=r)[0]
-        numeric[j] = (plus - minus) / (2.0 * h)
+        numeric[j] = (e_at(theta + e) - e_at(theta - e)) / (2.0 * h)
+        e[j] = 1e-3 / r
+        second[j] = (e_at(theta + e) - 2.0 * energy + e_at(theta - e)) / e[j] ** 2
     np.testing.assert_allclose(grad, numeric, rtol=1e-6, atol=1e-8 * np.abs(grad).max())
+    # The L-BFGS start is the exact diagonal second derivative where that is positive-definite
+    # by its form, and bounds its magnitude everywhere.
+    exact_form = (1.0 - 2.0 * b) * (hb + 10.0 * b - c) >= 0.0
+    assert 0 < exact_form.sum() < theta.size
+    scale = np.abs(second).max()
+    np.testing.assert_allclose(curvature[exact_form], second[exact_form], rtol=1e-4, atol=1e-7 * scale)
+    assert np.all(curvature >= np.abs(second) * (1.0 - 1e-4) - 1e-7 * scale)
+
+
+def test_kkt_residual_vanishes_only_at_the_minimiser(rng: np.random.Generator) -> None:
+    K = _well_posed_key_shapes(rng)
+    truth = rng.uniform(0.1, 0.9, size=K.shape[1])
+    gram = K.T @ K
+    c = gram @ truth
+    r = 0.2
+    at_truth = np.log(truth / (1.0 - truth)) / r
+    for theta, expected_zero in ((at_truth, True), (at_truth + 1.0, False)):
+        _, b, hb = paper_energy(theta, gram, c, float(truth @ c), beta=0.0, r=r)
+        kkt = paper_gradient(b, hb, c, np.diagonal(gram).copy(), beta=0.0, r=r)[2]
+        assert (kkt < 1e-3) == expected_zero
+
+
+def test_stream_starts_from_rest_so_silence_needs_no_iteration(rng: np.random.Generator) -> None:
+    """The first frame starts at b = 1.2e-4 (rest), not at theta = 0 (b = 0.5): a clip opening
+    in silence is already solved, where theta = 0 would take many iterations to get there."""
+    K = _well_posed_key_shapes(rng)
+    config = SolverConfig()
+    stream = BlendshapeSolver(K).stream(config)
+    np.testing.assert_allclose(sigmoid_weights(stream.theta, config.r), 1.2e-4, rtol=0.03)
+    assert np.all(stream.theta == REST_THETA / config.r)
+    weights = stream.step(np.zeros(136))
+    assert stream.last_iterations == 0 and np.all(weights < 2e-4)
+    stream.step(K @ np.full(K.shape[1], 0.5))
+    stream.reset()
+    assert np.all(stream.theta == REST_THETA / config.r)
+    gram = K.T @ K
+    _, from_half = lbfgs_minimise(
+        np.zeros(K.shape[1]), gram, np.zeros(K.shape[1]), 0.0, beta=config.beta, r=config.r, max_iter=500
+    )
+    assert from_half > 5
 
 
 def test_qp_matches_bounded_least_squares(
@@ -111,10 +162,7 @@ def test_weights_shrink_monotonically_as_beta_grows(
     solver = BlendshapeSolver(ks.K)
     betas = [0.0, 1.0, 10.0, 100.0, 1000.0, 1e4]
     norms = np.array(
-        [
-            np.linalg.norm(solver.solve(deltas, SolverConfig(solver="qp", beta=b)), axis=1)
-            for b in betas
-        ]
+        [np.linalg.norm(solver.solve(deltas, SolverConfig(solver="qp", beta=b)), axis=1) for b in betas]
     )
     assert np.all(np.diff(norms, axis=0) <= 1e-9)
     assert norms[-1].mean() < 0.5 * norms[0].mean()
@@ -147,6 +195,26 @@ def test_budget_not_r_is_what_changes_the_answer(
     for weights in short:
         assert np.max(np.abs(weights - qp)) > 0.05
         np.testing.assert_allclose(weights, short[1], atol=1e-6)
+
+
+def test_r_moves_no_weight_over_a_clip(
+    ict_setup: tuple[KeyShapes, list[str], np.ndarray],
+) -> None:
+    """What the app's Advanced section says of r, over real frames at the default budget.
+
+    Scaling r by a power of two is exact in floating point, and then the weights are identical:
+    the solver is invariant to r. Any other r differs only by rounding, which can move where the
+    tolerance stops a frame: less than the budget already leaves the default from the minimiser.
+    """
+    ks, _, deltas = ict_setup
+    solver = BlendshapeSolver(ks.K)
+    default = solver.solve(deltas, SolverConfig())
+    for r in (0.05, 0.8, 3.2):
+        np.testing.assert_array_equal(solver.solve(deltas, SolverConfig(r=r)), default)
+    default_error = np.abs(default - solver.solve(deltas, SolverConfig(solver="qp")))
+    for r in (0.01, 1.0, 10.0):
+        gap = np.abs(solver.solve(deltas, SolverConfig(r=r)) - default)
+        assert gap.mean() <= default_error.mean() and gap.max() <= default_error.max()
 
 
 @pytest.mark.parametrize("method", ["qp", "paper"])

@@ -13,18 +13,18 @@ Two solvers:
 * ``'paper'``: b = sigmoid(r theta) (eq. 13) turns the box into an unconstrained problem in theta,
   minimised by our own L-BFGS with the analytic gradient of eq. 14, ``dE/dtheta = 2 G K^T (K b - d)
   + 2 beta G b`` with ``G = diag(r b (1 - b))``. Each frame starts from the previous frame's theta
-  and stops after ``SolverConfig.max_iter`` iterations, or earlier once converged.
+  (the first from rest, b = 1.2e-4) and stops after ``SolverConfig.max_iter`` iterations, or
+  earlier once converged.
 * ``'qp'``: the exact box-constrained minimiser, by a projected Newton method (Bertsekas 1982)
   vectorised over all frames at once. It is the reference and the fast batch path.
 
-About r. The sigmoid maps theta onto the open box, so at full convergence the paper's solver
-reaches the box-QP minimiser whatever r is (weights the QP puts on a bound end within 1.3e-4 of
-it, since ``|r theta|`` is clamped to ``THETA_LIMIT``). r can only change the optimiser's path,
-and our L-BFGS (diagonally scaled, see :func:`lbfgs_minimise`) is invariant to rescaling theta,
-so it does not even do that: for any budget the weights agree across r to rounding. What
-changes the answer is the iteration budget ``max_iter`` and the warm start; tune those. (An
-unscaled L-BFGS would make r matter through its first step length, and would need thousands of
-iterations per frame on real key shapes.)
+About r. The sigmoid maps theta onto the open box, so at full convergence every r reaches the
+box-QP minimiser (to 1.3e-4 for weights the QP puts on a bound, as ``|r theta| <= THETA_LIMIT``).
+r could only change the path, and our diagonally scaled L-BFGS (:func:`lbfgs_minimise`) is
+invariant to rescaling theta, so after any budget the weights agree across r to rounding; over a
+clip, rounding can move where the tolerance stops a frame (on the bundled demo: 2e-4 mean, 0.05
+at most, for r from 0.01 to 10). ``max_iter`` and the warm start change the answer; why r is not
+given an effect of its own (it was measured) is in docs/solver.md.
 
 Units: ``||K_j||^2`` is in px^2 of the aligned frame and beta is compared with it
 (see :mod:`lipsync_studio.core.key_shapes`).
@@ -81,16 +81,10 @@ def sigmoid_weights(theta: np.ndarray, r: float) -> np.ndarray:
     return 0.5 * (1.0 + np.tanh(0.5 * r * np.asarray(theta, dtype=np.float64)))
 
 
-def paper_energy_and_gradient(
-    theta: np.ndarray,
-    gram: np.ndarray,
-    projection: np.ndarray,
-    delta_energy: float,
-    *,
-    beta: float,
-    r: float,
-) -> tuple[float, np.ndarray]:
-    """E of eq. 12 at b = sigmoid(r theta) (eq. 13) and its gradient in theta (eq. 14).
+def paper_energy(
+    theta: np.ndarray, gram: np.ndarray, projection: np.ndarray, delta_energy: float, *, beta: float, r: float
+) -> tuple[float, np.ndarray, np.ndarray]:
+    """E of eq. 12 at b = sigmoid(r theta) (eq. 13), the energy :func:`lbfgs_minimise` descends.
 
     Parameters
     ----------
@@ -102,37 +96,37 @@ def paper_energy_and_gradient(
 
     Returns
     -------
-    energy : float, ``||K b - d||^2 + beta ||b||^2``
-    gradient : np.ndarray [shape=(J,)],
-        ``2 G (K^T (K b - d) + beta b)`` with ``G = diag(r b (1 - b))``
+    energy : float, ``||K b - d||^2 + beta ||b||^2 = b^T (H b + beta b) - 2 c^T b + d^T d``
+    b : np.ndarray [shape=(J,)], the weights of eq. 13
+    hb : np.ndarray [shape=(J,)], ``H b``, kept so that :func:`paper_gradient` need not redo it
     """
-    b = 0.5 * (1.0 + np.tanh(0.5 * r * theta))
-    hb = gram @ b
-    residual_b = hb + beta * b - projection
-    energy = float(b @ (hb + beta * b) - 2.0 * (projection @ b) + delta_energy)
-    gradient = (2.0 * r) * (b * (1.0 - b)) * residual_b
-    return energy, gradient
-
-
-def _energy(
-    theta: np.ndarray, gram: np.ndarray, projection: np.ndarray, delta_energy: float, beta: float, r: float
-) -> tuple[float, np.ndarray, np.ndarray]:
-    """E of eq. 12 at b = sigmoid(r theta), with b and H b kept for :func:`_derivatives`."""
     b = 0.5 * (1.0 + np.tanh(0.5 * r * theta))
     hb = gram @ b
     energy = float(b @ (hb + beta * b) - 2.0 * (projection @ b) + delta_energy)
     return energy, b, hb
 
 
-def _derivatives(
-    b: np.ndarray, hb: np.ndarray, projection: np.ndarray, diag_a: np.ndarray, beta: float, r: float
+def paper_gradient(
+    b: np.ndarray, hb: np.ndarray, projection: np.ndarray, diag_a: np.ndarray, *, beta: float, r: float
 ) -> tuple[np.ndarray, np.ndarray, float]:
-    """The theta gradient (eq. 14), a positive diagonal curvature and the KKT residual at b.
+    """The theta gradient of eq. 14 at b, a positive diagonal curvature and the KKT residual.
 
-    The exact second derivative along theta_j is ``2 g_j^2 A_jj + 2 r g_j (1 - 2 b_j) e_j``
-    with ``g_j = r b_j (1 - b_j)`` and ``e = A b - c``; the second term can be negative, so its
-    magnitude is used. The KKT residual is ``max |b - clip(b - e / diag(A), 0, 1)|``, in weight
-    units: zero only at the box-QP minimiser.
+    Parameters
+    ----------
+    b, hb : np.ndarray [shape=(J,)], from :func:`paper_energy`
+    projection : np.ndarray [shape=(J,)], ``c = K^T d``
+    diag_a : np.ndarray [shape=(J,)], the diagonal of ``A = H + beta I``
+    beta, r : float, the constants of eq. 12 and eq. 13
+
+    Returns
+    -------
+    gradient : np.ndarray [shape=(J,)], ``2 G (K^T (K b - d) + beta b)`` with ``G = diag(g)``,
+        ``g = r b (1 - b)`` (eq. 14), i.e. ``2 g e`` with ``e = A b - c``
+    curvature : np.ndarray [shape=(J,)], ``2 g (g A_jj + r |(1 - 2 b_j) e_j|)``: the exact second
+        derivative along theta_j is ``2 g_j^2 A_jj + 2 r g_j (1 - 2 b_j) e_j``, whose second term
+        can be negative, so its magnitude is used (the L-BFGS start, see :func:`lbfgs_minimise`)
+    kkt : float, ``max |b - clip(b - e / diag(A), 0, 1)|`` in weight units, with b rescaled so
+        the theta clamp counts as the box bound: zero only at the box-QP minimiser
     """
     e = hb + beta * b - projection
     slope = r * b * (1.0 - b)
@@ -166,13 +160,12 @@ def lbfgs_minimise(
     kept in the box ``|r theta| <= THETA_LIMIT``; coordinates on that bound whose gradient
     pushes outwards are held for the iteration.
 
-    This iteration is invariant to rescaling theta, so r changes the iterates only through
-    rounding: after any budget the weights are, to rounding, the same for every r.
+    The iteration is invariant to rescaling theta: r changes the iterates only by rounding.
 
     Parameters
     ----------
     theta0 : np.ndarray [shape=(J,)], the start (the previous frame's theta)
-    gram, projection, delta_energy, beta, r : as in :func:`paper_energy_and_gradient`
+    gram, projection, delta_energy, beta, r : as in :func:`paper_energy`
     max_iter : int, iteration budget
     tol : float, stop once the KKT residual of the box QP at b is at most this (weight units)
     memory : int, number of (s, y) pairs kept
@@ -186,8 +179,8 @@ def lbfgs_minimise(
     edge = limit * (1.0 - 1e-12)
     diag_a = np.diagonal(gram) + beta + 1e-300
     theta = np.minimum(np.maximum(theta0, -limit), limit)
-    energy, b, hb = _energy(theta, gram, projection, delta_energy, beta, r)
-    grad, curvature, kkt = _derivatives(b, hb, projection, diag_a, beta, r)
+    energy, b, hb = paper_energy(theta, gram, projection, delta_energy, beta=beta, r=r)
+    grad, curvature, kkt = paper_gradient(b, hb, projection, diag_a, beta=beta, r=r)
     pairs: deque[tuple[np.ndarray, np.ndarray, float]] = deque(maxlen=memory)
     iterations = 0
     while iterations < max_iter and kkt > tol:
@@ -211,7 +204,7 @@ def lbfgs_minimise(
         for _ in range(MAX_BACKTRACKS):
             trial = np.minimum(np.maximum(theta + step * q, -limit), limit)
             # Only the energy decides the line search; derivatives are taken where it stops.
-            t_energy, t_b, t_hb = _energy(trial, gram, projection, delta_energy, beta, r)
+            t_energy, t_b, t_hb = paper_energy(trial, gram, projection, delta_energy, beta=beta, r=r)
             if t_energy <= energy + ARMIJO_C1 * float(grad @ (trial - theta)):
                 accepted = True
                 break
@@ -223,7 +216,7 @@ def lbfgs_minimise(
                 pairs.clear()
                 continue
             break
-        t_grad, t_curv, t_kkt = _derivatives(t_b, t_hb, projection, diag_a, beta, r)
+        t_grad, t_curv, t_kkt = paper_gradient(t_b, t_hb, projection, diag_a, beta=beta, r=r)
         s_new = trial - theta
         y_new = t_grad - grad
         sy = float(s_new @ y_new)
@@ -443,8 +436,10 @@ class BlendshapeSolver:
 class StreamingSolver:
     """The paper's per-frame solve (eq. 13-14), warm-started from the previous frame's theta.
 
-    Made by :meth:`BlendshapeSolver.stream`. Theta starts at 0 (every weight at 0.5) and after a
-    :meth:`reset`.
+    Made by :meth:`BlendshapeSolver.stream`. The first frame, and the first after a :meth:`reset`,
+    starts from rest: ``r theta = REST_THETA`` for every weight, so b = 1.2e-4 (the clamp's edge),
+    the neutral face. A clip begins in silence, so rest is where its first weights are, and most
+    weights stay near 0; theta = 0 would instead start every blendshape at 0.5, far from both.
     """
 
     def __init__(self, solver: BlendshapeSolver, config: SolverConfig, *, tol: float = KKT_TOLERANCE) -> None:
@@ -463,7 +458,7 @@ class StreamingSolver:
         return self._theta.copy()
 
     def reset(self) -> None:
-        """Forget the warm start: the next frame starts from theta = 0."""
+        """Forget the warm start: the next frame starts from rest, as the first one did."""
         self._theta = np.full(self._n_active, REST_THETA / self.config.r)
         self.last_iterations = 0
 

@@ -12,17 +12,23 @@ from lipsync_studio.core.blendshape_solver import (
     REST_THETA,
     THETA_LIMIT,
     BlendshapeSolver,
-    paper_energy_and_gradient,
+    paper_energy,
+    paper_gradient,
     sigmoid_weights,
 )
 
 
-def _scipy_stream_ms(
-    solver: BlendshapeSolver, deltas: np.ndarray, config: SolverConfig
-) -> list[float]:
+def _scipy_stream_ms(solver: BlendshapeSolver, deltas: np.ndarray, config: SolverConfig) -> list[float]:
     """Per-frame time of the same warm-started solve done by scipy's L-BFGS-B, for comparison."""
     K = solver.key_shapes[:, solver.active]
     gram = solver.gram
+    diag_a = np.diagonal(gram) + config.beta
+
+    def energy_and_gradient(x: np.ndarray, c: np.ndarray, dd: float) -> tuple[float, np.ndarray]:
+        # The same energy and gradient (eq. 12-14) that lbfgs_minimise runs in production.
+        energy, b, hb = paper_energy(x, gram, c, dd, beta=config.beta, r=config.r)
+        return energy, paper_gradient(b, hb, c, diag_a, beta=config.beta, r=config.r)[0]
+
     limit = THETA_LIMIT / config.r
     theta = np.full(K.shape[1], REST_THETA / config.r)
     bounds = [(-limit, limit)] * K.shape[1]
@@ -32,10 +38,9 @@ def _scipy_stream_ms(
         c = K.T @ d
         dd = float(d @ d)
         result = minimize(
-            lambda x, c=c, dd=dd: paper_energy_and_gradient(
-                x, gram, c, dd, beta=config.beta, r=config.r
-            ),
+            energy_and_gradient,
             theta,
+            args=(c, dd),
             jac=True,
             method="L-BFGS-B",
             bounds=bounds,
