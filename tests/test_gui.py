@@ -43,6 +43,7 @@ def window(qtbot, model_file: Path, tmp_path: Path):  # type: ignore[no-untyped-
     w.resize(1400, 900)
     with qtbot.waitExposed(w, timeout=30000):
         w.show()
+    qtbot.waitUntil(lambda: w.pipeline is not None, timeout=60000)  # loaded on a thread
     yield w
     w.close()
     w.deleteLater()
@@ -180,6 +181,7 @@ def test_a_new_L_finds_the_corpus_by_name_in_LIPSYNC_DATA_or_says_what_to_do(
     settings = QSettings(str(tmp_path / "s.ini"), QSettings.Format.IniFormat)
     w = MainWindow(model=str(named), settings=settings, retrain_options={"cache_dir": tmp_path / "cache"})
     w.show()
+    qtbot.waitUntil(lambda: w.pipeline is not None, timeout=60000)
     before = w.state.history
     w.choose_history("4")
     qtbot.waitUntil(lambda: w.retrain is None, timeout=30000)

@@ -31,8 +31,9 @@ from lipsync_studio.errors import LipsyncError
 from lipsync_studio.io.export import read_csv
 from lipsync_studio.pipeline.pipeline import Pipeline
 from lipsync_studio.resources import default_model_path
-from lipsync_studio.ui import main_window
-from lipsync_studio.ui.main_window import ExportDialog, MainWindow
+from lipsync_studio.ui import loading
+from lipsync_studio.ui.export import ExportDialog
+from lipsync_studio.ui.main_window import MainWindow
 from lipsync_studio.ui.workers import convert_clip
 
 WAIT_MS = 60000
@@ -56,12 +57,14 @@ def ict_head() -> Path:
 
 
 def new_window(qtbot: QtBot, model: Path, folder: Path) -> MainWindow:
-    """A window on ``model`` with its settings and L cache in ``folder``, shown and exposed."""
+    """A window on ``model`` with its settings and L cache in ``folder``, shown, exposed and
+    with its model loaded (the window loads it on a thread)."""
     settings = QSettings(str(folder / "settings.ini"), QSettings.Format.IniFormat)
     w = MainWindow(model=str(model), settings=settings, retrain_options={"cache_dir": folder / "cache"})
     w.resize(1400, 900)
     with qtbot.waitExposed(w, timeout=WAIT_MS):
         w.show()
+    qtbot.waitUntil(lambda: w.pipeline is not None, timeout=WAIT_MS)
     return w
 
 
@@ -372,7 +375,7 @@ def pick_file(monkeypatch: pytest.MonkeyPatch, path: Path | str) -> list[str]:
         asked.append(caption)
         return str(path), ""
 
-    monkeypatch.setattr(main_window.QFileDialog, "getOpenFileName", get_open_file_name)
+    monkeypatch.setattr(loading.QFileDialog, "getOpenFileName", get_open_file_name)
     return asked
 
 
@@ -468,6 +471,7 @@ def test_a_corrupt_model_says_so_in_one_line_and_keeps_the_pipeline(
     generation = window._generation
     pick_file(monkeypatch, bad)
     window.choose_model()
+    qtbot.waitUntil(lambda: len(window.errors) > 0, timeout=WAIT_MS)  # the model loads on a thread
     assert len(window.errors) == 1
     one_line_naming(window.errors[0], bad)
     assert window.errors[0] in window.statusBar().currentMessage()
@@ -587,6 +591,7 @@ def test_a_bad_head_file_says_so_in_one_line_and_the_old_head_stays(
     head, pipeline, label = window.head_view.head, window.pipeline, window.controls.head_label.text()
     pick_file(monkeypatch, bad)
     window.choose_head()
+    qtbot.waitUntil(lambda: len(window.errors) > 0, timeout=WAIT_MS)  # the head loads on a thread
     assert len(window.errors) == 1
     one_line_naming(window.errors[0], bad)
     assert window.head_view.head is head and window.pipeline is pipeline

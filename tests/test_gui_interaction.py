@@ -35,6 +35,7 @@ def make_window(qtbot: QtBot, model_file: Path, settings_path: Path) -> MainWind
         w.resize(1400, 900)
     with qtbot.waitExposed(w, timeout=30000):
         w.show()
+    qtbot.waitUntil(lambda: w.pipeline is not None, timeout=WAIT_MS)  # loaded on a thread
     return w
 
 

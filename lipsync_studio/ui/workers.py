@@ -327,13 +327,14 @@ class RetrainWorker(QThread):
     Signals
     -------
     progress(str, int, int) : stage, done, total
-    trained(int, bool) : L, whether EM ran now (False: loaded from the cache)
+    trained(int, object, bool) : L, its principal GMM (a JointGMM, for the main thread to
+        install with ``ProposedConverter.add_principal``), whether EM ran now (False: cached)
     failed(str)
     cancelled(int)
     """
 
     progress = Signal(str, int, int)
-    trained = Signal(int, bool)
+    trained = Signal(int, object, bool)
     failed = Signal(str)
     cancelled = Signal(int)
 
@@ -352,7 +353,7 @@ class RetrainWorker(QThread):
 
     def run(self) -> None:
         try:
-            _, trained = ensure_history_in_child(
+            gmm, trained = ensure_history_in_child(
                 self.pipeline.model_path,
                 self.pipeline.model,
                 self.history,
@@ -360,7 +361,7 @@ class RetrainWorker(QThread):
                 should_stop=self._stop.is_set,
                 **self.kwargs,  # type: ignore[arg-type]
             )
-            self.trained.emit(self.history, trained)
+            self.trained.emit(self.history, gmm, trained)
         except RetrainCancelled:
             self.cancelled.emit(self.history)
         except LipsyncError as exc:

@@ -1,0 +1,469 @@
+"""The GL window that draws the heads: one moderngl ``HeadRenderer`` per layout (1 to 3 heads
+side by side), camera under the mouse, files dropped on it. ``head_view.HeadView`` embeds it in
+the main window and says why it is a window, not a widget.
+
+The moderngl context wraps the GL window's own context (made in ``initializeGL``); every
+``paintGL`` draws into ``ctx.detect_framebuffer(defaultFramebufferObject())`` because Qt may
+recreate that framebuffer on resize. Mouse: left drag orbits, right or middle drag pans,
+the wheel zooms, a double click resets the camera.
+
+A head's CPU-side mesh (triangles, normals, occlusion) is built by an executor the surface owns
+and shuts down in ``shutdown``.
+"""
+
+from __future__ import annotations
+
+import logging
+from concurrent.futures import Future, ThreadPoolExecutor
+
+import moderngl
+import numpy as np
+from PySide6.QtCore import QEvent, QPointF, Qt, QTimer, Signal
+from PySide6.QtGui import QDropEvent, QImage, QMouseEvent, QSurfaceFormat, QWheelEvent
+from PySide6.QtOpenGL import QOpenGLWindow
+
+from lipsync_studio.config import RenderConfig
+from lipsync_studio.core.head import Head
+from lipsync_studio.errors import LipsyncError
+from lipsync_studio.render.camera import OrbitCamera
+from lipsync_studio.render.mesh_buffers import BlendshapeMesh
+from lipsync_studio.render.renderer import MAX_HEADS, HeadRenderer, prepare_mesh
+
+logger = logging.getLogger(__name__)
+
+LABELS: dict[str, str] = {
+    "conventional": "Conventional",
+    "proposed": "Proposed",
+    "trajectory": "Trajectory",
+    "truth": "Ground truth",
+    "live": "Live",
+}
+
+MESH_POLL_MS = 20
+"""How often the GL window checks whether the mesh is built, before building its renderers."""
+MAX_PREBUILT = 3
+"""Renderers for 1..MAX_PREBUILT heads side by side are built ahead of their first use."""
+WARM_UP_SIZE = 64
+"""Pixels a side of the off-screen target each renderer draws once into when it is built."""
+RENDER_SAMPLES = 0
+"""MSAA samples of the widget's surface: llvmpipe draws 0 samples far faster than 4 (see report)."""
+
+
+def default_surface_format() -> QSurfaceFormat:
+    """OpenGL 3.3 core, which the renderer's shaders need; set before the QApplication exists."""
+    fmt = QSurfaceFormat()
+    fmt.setVersion(3, 3)
+    fmt.setProfile(QSurfaceFormat.OpenGLContextProfile.CoreProfile)
+    fmt.setDepthBufferSize(24)
+    fmt.setSamples(RENDER_SAMPLES)
+    fmt.setSwapInterval(0)
+    return fmt
+
+
+class HeadSurface(QOpenGLWindow):
+    """The GL window: draws one head per shown method, side by side, each with its label.
+
+    Signals
+    -------
+    frameDrawn() : every head shows a newer frame than before (the app's --screenshot waits for it)
+    glFailed(str) : the GL context or the renderer could not be made
+    filesDropped(list) : local file paths dropped on the head area
+    """
+
+    frameDrawn = Signal()
+    glFailed = Signal(str)
+    filesDropped = Signal(list)
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.ctx: moderngl.Context | None = None
+        self.head: Head | None = None
+        self._renderers: dict[int, HeadRenderer] = {}
+        self._weights: list[np.ndarray] = []
+        self._labels: list[str] = []
+        self._camera: OrbitCamera | None = None
+        self._drag: tuple[Qt.MouseButton, QPointF] | None = None
+        self.frames_drawn = 0
+        """Paints after which every head shows a newer ``set_frame`` than before (frameDrawn)."""
+        self.head_draws = 0
+        """Heads drawn, one count per head (several per paint when all are drawn at once)."""
+        self._mesh: Future[BlendshapeMesh] | None = None
+        self._mesh_builder: ThreadPoolExecutor | None = ThreadPoolExecutor(
+            max_workers=1, thread_name_prefix="lipsync-mesh"
+        )
+        # Several heads are drawn one per paint into a persistent canvas, which each paint
+        # shows whole: a head's draw is what one event-loop turn costs, not all of them.
+        self._canvas: moderngl.Framebuffer | None = None
+        self._canvas_colour: moderngl.Framebuffer | None = None
+        self._pending: list[int] = []
+        """Heads whose weights changed since they were last drawn, oldest first."""
+        self._generation = 0
+        self._slot_generation: list[int] = []
+        """For each head, the generation of ``set_frame`` whose weights it shows."""
+        self._pending_generation: dict[int, int] = {}
+        self._shown_generation = 0
+        self._all_at_once = True
+        """Draw every waiting head in the next paint (new layout or size: nothing to keep)."""
+
+    # -- what to draw (main thread) ------------------------------------------------------------
+    def set_head(self, head: Head) -> None:
+        """Show another head; its CPU-side mesh is built on a thread now, renderers after."""
+        self.head = head
+        self._camera = None
+        self._drop_renderers()
+        self._weights, self._labels = [], []
+        if self._mesh_builder is None:
+            return  # released: the window is closing
+        self._mesh = self._mesh_builder.submit(prepare_mesh, head)
+        if self.ctx is not None and self.context() is not None:
+            self._prebuild()
+        self.update()
+
+    def prepare(self, weights: list[np.ndarray]) -> None:
+        """Blend and upload the meshes for these weights now, so that the paint that shows them
+        (``set_frame``) has only drawing left: the two halves then fit in separate event-loop
+        turns (blending 3 heads is ~10-30 ms of numpy, drawing them as much again on llvmpipe)."""
+        weights = weights[:MAX_HEADS]
+        if self.ctx is None or self.context() is None or not weights:
+            return
+        self.makeCurrent()
+        try:
+            renderer = self._renderer(len(weights))
+            if renderer is not None:
+                for slot, w in enumerate(weights):
+                    renderer.set_weights(slot, w)
+        except LipsyncError as exc:
+            self.glFailed.emit(str(exc))
+        finally:
+            self.doneCurrent()
+
+    @property
+    def weights(self) -> list[np.ndarray]:
+        """Weights [shape=(J,)] of each head drawn (or about to be)."""
+        return list(self._weights)
+
+    @property
+    def labels(self) -> list[str]:
+        """The label over each head drawn (or about to be)."""
+        return list(self._labels)
+
+    def set_frame(self, weights: list[np.ndarray], methods: list[str]) -> bool:
+        """Weights [shape=(J,)] of each head to draw, and the method each shows.
+
+        Repaints only when something changed: a paused playhead or a re-solve that left this
+        frame alone costs nothing. Returns whether a repaint was asked for.
+        """
+        new = [np.asarray(w) for w in weights[:MAX_HEADS]]
+        labels = [LABELS.get(m, m) for m in methods[: len(new)]]
+        layout_same = labels == self._labels and len(new) == len(self._weights)
+        changed = [
+            slot
+            for slot, w in enumerate(new)
+            if not layout_same or not np.array_equal(w, self._weights[slot])
+        ]
+        if not changed:
+            return False
+        self._weights, self._labels = new, labels
+        self._generation += 1
+        if not layout_same:
+            self._slot_generation = [0] * len(new)
+            self._pending = []
+            self._pending_generation = {}
+            self._all_at_once = True
+        self._mark(changed)
+        self.update()
+        return True
+
+    def _mark(self, slots: list[int]) -> None:
+        """Heads ``slots`` need drawing for the current generation; the others already show it."""
+        for slot in slots:
+            self._pending_generation[slot] = self._generation
+            if slot not in self._pending:
+                self._pending.append(slot)
+        for slot in range(len(self._slot_generation)):
+            if slot not in self._pending:
+                self._slot_generation[slot] = self._generation
+
+    def _redraw_all(self) -> None:
+        """The camera or the view's size changed: every head is drawn again, in one paint, so
+        that they never show different views."""
+        if self._weights:
+            self._generation += 1
+            self._mark(list(range(len(self._weights))))
+        self._all_at_once = True
+
+    @property
+    def camera(self) -> OrbitCamera | None:
+        return self._camera
+
+    # -- GL ------------------------------------------------------------------------------------
+    def initializeGL(self) -> None:
+        try:
+            self.ctx = moderngl.create_context()
+        except Exception as exc:  # noqa: BLE001 - any GL failure is reported the same way
+            self.ctx = None
+            self.glFailed.emit(f"no OpenGL 3.3 context for the head view ({exc}); the plots still work")
+            return
+        logger.info("head view GL: %s", self.ctx.info.get("GL_RENDERER"))
+        ctx = self.context()
+        if ctx is not None:
+            ctx.aboutToBeDestroyed.connect(self.release_gl)
+        self._prebuild()
+
+    def _prebuild(self) -> None:
+        """Build the one-, two- and three-head renderers in later event-loop turns, one per turn,
+        once the mesh is built, drawing each once off screen: then neither the first frame of a
+        conversion nor the Compare toggle stalls, and start-up is not one long freeze. llvmpipe
+        compiles a shader variant at its first draw, not when the program is linked. The mesh
+        (most of a renderer's set-up) is built on a thread and shared by all three."""
+        head = self.head
+        QTimer.singleShot(0, lambda: self._warm_later(1, head))
+
+    def _warm_later(self, n: int, head: Head | None) -> None:
+        if head is not self.head or self.ctx is None or self.context() is None:
+            return
+        if self._mesh is not None and not self._mesh.done():
+            QTimer.singleShot(MESH_POLL_MS, lambda: self._warm_later(n, head))
+            return
+        if n < MAX_PREBUILT:
+            QTimer.singleShot(0, lambda: self._warm_later(n + 1, head))
+        if n in self._renderers:
+            return
+        self.makeCurrent()
+        try:
+            self._warm(n)
+        finally:
+            self.doneCurrent()
+
+    def _warm(self, n: int) -> None:
+        """Build the ``n``-head renderer and draw it once into a small target (context current)."""
+        if self.ctx is None or self.head is None:
+            return
+        size = (WARM_UP_SIZE, WARM_UP_SIZE)
+        colour = self.ctx.renderbuffer(size, 4)
+        depth = self.ctx.depth_renderbuffer(size)
+        target = self.ctx.framebuffer(color_attachments=[colour], depth_attachment=depth)
+        neutral = np.zeros(self.head.n_blendshapes, dtype=np.float32)
+        try:
+            renderer = self._renderer(n)
+            if renderer is not None:
+                renderer.draw(target, [neutral] * n, labels=[LABELS["proposed"]] * n)
+            self.ctx.finish()
+        except LipsyncError as exc:
+            self.glFailed.emit(str(exc))
+        finally:
+            for obj in (target, colour, depth):
+                obj.release()
+
+    def _renderer(self, n: int) -> HeadRenderer | None:
+        if self.ctx is None or self.head is None:
+            return None
+        renderer = self._renderers.get(n)
+        if renderer is None:
+            try:
+                shared = self._shared_mesh()
+                renderer = HeadRenderer(
+                    self.ctx, self.head, config=RenderConfig(samples=RENDER_SAMPLES), heads=n, mesh=shared
+                )
+            except LipsyncError as exc:
+                self.glFailed.emit(str(exc))
+                return None
+            # One camera for every layout, so toggling Compare keeps the view.
+            if self._camera is None:
+                self._camera = renderer.camera
+            renderer.camera = self._camera
+            self._renderers[n] = renderer
+        return renderer
+
+    def _shared_mesh(self) -> BlendshapeMesh | None:
+        """The current head's mesh from the builder thread (waits if it is not done yet)."""
+        if self._mesh is None:
+            return None
+        try:
+            mesh = self._mesh.result()
+        except LipsyncError as exc:
+            self.glFailed.emit(str(exc))
+            self._mesh = None
+            return None
+        return mesh if mesh.head is self.head else None
+
+    def paintGL(self) -> None:
+        if self.ctx is None:
+            return
+        ratio = self.devicePixelRatio()
+        viewport = (0, 0, round(self.width() * ratio), round(self.height() * ratio))
+        # moderngl sizes a detected default framebuffer from the current GL viewport, which the
+        # last draw (a head's part, a warm-up target) may have left smaller than the window.
+        self.ctx.viewport = viewport
+        fbo = self.ctx.detect_framebuffer(self.defaultFramebufferObject())
+        if not self._weights or self.head is None:
+            fbo.use()
+            self.ctx.viewport = viewport
+            fbo.clear(0.12, 0.13, 0.15, 1.0)
+            return
+        renderer = self._renderer(len(self._weights))
+        if renderer is None:
+            return
+        try:
+            if len(self._weights) == 1:
+                renderer.draw(fbo, self._weights, labels=self._labels, viewport=viewport)
+                self._slot_generation = [self._generation]
+                self._pending.clear()
+                self.head_draws += 1
+            else:
+                self._draw_next_head(renderer, fbo, viewport)
+        except (LipsyncError, moderngl.Error) as exc:
+            self.glFailed.emit(str(exc))
+            return
+        shown = min(self._slot_generation, default=0)
+        if shown > self._shown_generation:
+            self._shown_generation = shown
+            self.frames_drawn += 1
+            self.frameDrawn.emit()
+
+    def _draw_next_head(
+        self, renderer: HeadRenderer, fbo: moderngl.Framebuffer, viewport: tuple[int, int, int, int]
+    ) -> None:
+        """Draw the oldest changed head into the canvas, then show the canvas; ask for another
+        paint while heads are still waiting."""
+        assert self.ctx is not None
+        size = (viewport[2], viewport[3])
+        if self._canvas is None or tuple(self._canvas.size) != size:
+            self._release_canvas()
+            colour = self.ctx.renderbuffer(size, 4)
+            self._canvas = self.ctx.framebuffer(
+                color_attachments=[colour], depth_attachment=self.ctx.depth_renderbuffer(size)
+            )
+            # Blitting depth into the window's own depth buffer fails when the formats differ
+            # (GL_INVALID_OPERATION, measured): the canvas is shown through a colour-only view.
+            self._canvas_colour = self.ctx.framebuffer(color_attachments=[colour])
+            self._redraw_all()
+        count = len(self._pending) if self._all_at_once else min(len(self._pending), 1)
+        self._all_at_once = False
+        for _ in range(count):
+            slot = self._pending.pop(0)
+            renderer.set_weights(slot, self._weights[slot])
+            renderer.draw(self._canvas, None, labels=self._labels, slots=[slot])
+            self._slot_generation[slot] = self._pending_generation.pop(slot, self._generation)
+            self.head_draws += 1
+        assert self._canvas_colour is not None
+        self.ctx.copy_framebuffer(fbo, self._canvas_colour)
+        if self._pending:
+            self.update()
+
+    def grab_image(self) -> QImage:
+        """The current frame [every head at its current weights], drawn again off screen.
+
+        ``grabFramebuffer`` reads the back buffer, which after a swap holds an older frame (Qt
+        says so for NoPartialUpdate windows; measured here: it showed one head in Compare mode).
+        """
+        if self.ctx is None or self.context() is None or self.head is None or not self._weights:
+            return self.grabFramebuffer()
+        ratio = self.devicePixelRatio()
+        size = (max(round(self.width() * ratio), 1), max(round(self.height() * ratio), 1))
+        self.makeCurrent()
+        colour = self.ctx.renderbuffer(size, 4)
+        depth = self.ctx.depth_renderbuffer(size)
+        target = self.ctx.framebuffer(color_attachments=[colour], depth_attachment=depth)
+        try:
+            renderer = self._renderer(len(self._weights))
+            if renderer is None:
+                return QImage()
+            renderer.draw(target, self._weights, labels=self._labels)
+            pixels = np.frombuffer(target.read(components=4, alignment=1), np.uint8)
+        finally:
+            for obj in (target, colour, depth):
+                obj.release()
+            self.doneCurrent()
+        rows = np.ascontiguousarray(pixels.reshape(size[1], size[0], 4)[::-1])
+        image = QImage(rows.data, size[0], size[1], 4 * size[0], QImage.Format.Format_RGBA8888).copy()
+        image.setDevicePixelRatio(ratio)
+        return image
+
+    def _release_canvas(self) -> None:
+        if self._canvas_colour is not None:
+            self._canvas_colour.release()
+            self._canvas_colour = None
+        if self._canvas is not None:
+            for attachment in (*self._canvas.color_attachments, self._canvas.depth_attachment):
+                if attachment is not None:
+                    attachment.release()
+            self._canvas.release()
+            self._canvas = None
+
+    def _drop_renderers(self) -> None:
+        if not self._renderers:
+            return
+        if self.ctx is not None and self.context() is not None:
+            self.makeCurrent()
+            for r in self._renderers.values():
+                r.release()
+            self.doneCurrent()
+        self._renderers.clear()
+
+    def shutdown(self) -> None:
+        """Free the GL objects and end the mesh builder (a mesh still being built is dropped, not
+        waited for); the surface draws no new head after this."""
+        self.release_gl()
+        if self._mesh_builder is not None:
+            self._mesh_builder.shutdown(wait=False, cancel_futures=True)
+            self._mesh_builder = None
+
+    def release_gl(self) -> None:
+        """Free every GL object while the widget's context still exists."""
+        self._drop_renderers()
+        if self._canvas is not None and self.ctx is not None and self.context() is not None:
+            self.makeCurrent()
+            self._release_canvas()
+            self.doneCurrent()
+        self._canvas = None
+        if self.ctx is not None:
+            self.ctx = None
+
+    # -- files dropped on the head area -------------------------------------------------------
+    def event(self, event: QEvent) -> bool:
+        kind = event.type()
+        if kind in (QEvent.Type.DragEnter, QEvent.Type.DragMove) and isinstance(event, QDropEvent):
+            if event.mimeData().hasUrls():
+                event.acceptProposedAction()
+                return True
+        if kind == QEvent.Type.Drop and isinstance(event, QDropEvent):
+            paths = [u.toLocalFile() for u in event.mimeData().urls() if u.isLocalFile()]
+            if paths:
+                event.acceptProposedAction()
+                self.filesDropped.emit(paths)
+                return True
+        return super().event(event)
+
+    # -- camera under the mouse ----------------------------------------------------------------
+    def mousePressEvent(self, event: QMouseEvent) -> None:
+        self._drag = (event.button(), event.position())
+
+    def mouseMoveEvent(self, event: QMouseEvent) -> None:
+        if self._drag is None or self._camera is None:
+            return
+        button, last = self._drag
+        d = event.position() - last
+        self._drag = (button, event.position())
+        if button == Qt.MouseButton.LeftButton:
+            self._camera.orbit(-0.4 * d.x(), 0.4 * d.y())
+        else:
+            h = max(self.height(), 1)
+            self._camera.pan(-d.x() / h, d.y() / h)
+        self._redraw_all()
+        self.update()
+
+    def mouseReleaseEvent(self, event: QMouseEvent) -> None:
+        self._drag = None
+
+    def mouseDoubleClickEvent(self, event: QMouseEvent) -> None:
+        if self._camera is not None:
+            self._camera.reset()
+            self._redraw_all()
+            self.update()
+
+    def wheelEvent(self, event: QWheelEvent) -> None:
+        if self._camera is not None:
+            self._camera.zoom_by(float(1.0015 ** event.angleDelta().y()))
+            self._redraw_all()
+            self.update()
