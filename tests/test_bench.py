@@ -1,10 +1,27 @@
-"""`lipsync bench` runs and reports its figures (their values are read, not bounded, here)."""
+"""`lipsync bench` runs and reports every figure it promises.
+
+The figures are timings of this machine at this moment: the bench is where they are read. Here
+only their presence, their type, the counts and the relations between figures are checked.
+"""
 
 from __future__ import annotations
 
 import json
+import math
+import platform
 import subprocess
 import sys
+from typing import Any
+
+import pytest
+
+
+def _finite_positive(figures: dict[str, Any], *keys: str) -> None:
+    for key in keys:
+        assert key in figures, f"{key} missing from {sorted(figures)}"
+        value = figures[key]
+        assert isinstance(value, int | float) and not isinstance(value, bool), (key, value)
+        assert math.isfinite(value) and value > 0, (key, value)
 
 
 def test_bench_reports_conversion_and_batch_figures() -> None:
@@ -14,11 +31,37 @@ def test_bench_reports_conversion_and_batch_figures() -> None:
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr[-2000:]
     figures = json.loads(proc.stdout)
-    assert figures["realtime_factor"] > 1
-    assert 0 < figures["stream_frame_ms"] < 10
+    assert figures["machine"]["python"] == platform.python_version()
+    assert figures["audio_seconds"] == 60.0
+    _finite_positive(
+        figures,
+        "realtime_factor",
+        "stream_frame_ms",
+        "stream_frame_ms_with_solve",
+        "conventional_frames_per_s",
+        "proposed_frames_per_s",
+        "sklearn_predict_proba_frames_per_s",
+        "our_posterior_frames_per_s",
+        "conventional_vs_sklearn_predict_proba",
+        "batch_files_per_s",
+        "single_files_per_s",
+        "batch_speedup_vs_single",
+    )
+    assert figures["conventional_vs_sklearn_predict_proba"] == pytest.approx(
+        figures["conventional_frames_per_s"] / figures["sklearn_predict_proba_frames_per_s"]
+    )
+    _finite_positive(figures["solve_frames_per_s"], "qp", "paper")
+
     batch = figures["batch"]
     assert batch["files"] == 6 and batch["outputs_written"] == 6 and batch["exit_code"] == 0
-    assert figures["batch_files_per_s"] > 0 and figures["single_files_per_s"] > 0
+    assert batch["jobs"] >= 1
+    assert 6 * 1.5 - 0.1 <= batch["audio_seconds"] <= 6 * 3.5 + 0.1  # six 1.5-3.5 s lines
+    _finite_positive(batch, "batch_seconds", "single_seconds_per_file")
+    # The rates are the rounded reciprocals of the measured times.
+    assert figures["batch_files_per_s"] == pytest.approx(6 / batch["batch_seconds"], rel=0.05, abs=0.1)
+    assert figures["single_files_per_s"] == pytest.approx(
+        1 / batch["single_seconds_per_file"], rel=0.05, abs=0.1
+    )
     assert "converted 6 of 6 files" in proc.stderr
 
 
@@ -37,9 +80,19 @@ def test_gui_bench_measures_the_real_window_and_exits_cleanly() -> None:
     finally:
         os.environ.update(env)
     assert figures["convert_ok"]
-    for phase in ("convert_stall_ms", "retrain_stall_ms", "startup_stall_ms", "gui_max_stall_ms"):
-        assert figures[phase] >= 0
+    assert figures["clip_seconds"] == 5.0
+    phases = ("convert_stall_ms", "retrain_stall_ms", "startup_stall_ms", "gui_max_stall_ms")
+    for phase in phases:
+        assert isinstance(figures[phase], int | float) and math.isfinite(figures[phase]), phase
+    assert figures["gui_max_stall_ms"] == max(figures["convert_stall_ms"], figures["retrain_stall_ms"])
+    _finite_positive(figures, "startup_seconds", "convert_seconds")
+    assert isinstance(figures["retrain_completed"], bool)
+    assert len(figures["load_average"]) == 2
     assert figures["playback"]["heads"] == 1 and figures["compare"]["heads"] == 3
-    assert figures["compare"]["updates_per_s_per_head"] > 0
+    for mode in ("playback", "compare"):
+        # Heads drew while the playhead moved: a count over time, not a speed bound.
+        _finite_positive(figures[mode], "updates_per_s_per_head", "frames_per_s")
     cost = figures["playhead_update_cost"]
-    assert cost["qopenglwidget"]["median_ms"] > 0 and cost["qopenglwindow"]["median_ms"] > 0
+    for host in ("qopenglwidget", "qopenglwindow"):
+        _finite_positive(cost[host], "median_ms", "max_ms")
+        assert cost[host]["max_ms"] >= cost[host]["median_ms"]
