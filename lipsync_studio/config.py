@@ -108,9 +108,12 @@ MOUTH_PREFIXES: tuple[str, ...] = ("jaw", "mouth")
 class SolverConfig:
     """Blendshape weights from a landmark shape (eq. 12-14).
 
-    ``beta`` weights the ridge term of eq. 12, ``r`` is the sigmoid slope of eq. 13, and
-    ``max_iter`` is the L-BFGS budget per frame: with a warm start and a small budget, r
-    changes the optimiser's path; at full convergence every r reaches the box-QP minimiser.
+    ``beta`` weights the ridge term of eq. 12 and ``max_iter`` is the L-BFGS budget per frame,
+    warm-started from the previous frame: a small budget lags behind fast mouth movements.
+    ``r`` is the sigmoid slope of eq. 13, kept for the paper's form: our L-BFGS is invariant to
+    rescaling theta, so r changes no weight beyond rounding at any budget, and at full
+    convergence every r reaches the box-QP minimiser (docs/solver.md says why and what was
+    measured). ``solver`` is ``"paper"`` (eq. 13-14, per frame) or ``"qp"`` (exact, batched).
     """
 
     beta: float = 10.0

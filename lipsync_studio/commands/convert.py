@@ -31,7 +31,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--model", default=None, help="model file (default: the bundled model)")
     p.add_argument("--head", default=None, help="head: default, ict, or a head file/folder")
     p.add_argument("--beta", type=float, default=s.beta, help="regularisation beta of eq. 12")
-    p.add_argument("--r", type=float, default=s.r, help="sigmoid slope r of eq. 13")
+    p.add_argument(
+        "--r",
+        type=float,
+        default=s.r,
+        help="sigmoid slope r of eq. 13; changes no weight beyond rounding (the solver is "
+        "invariant to rescaling theta): tune --max-iter or --beta",
+    )
     p.add_argument(
         "--history", type=int, default=None, help="L of the proposed method (default: the model's)"
     )

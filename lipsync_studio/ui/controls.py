@@ -1,4 +1,4 @@
-"""The control panel: method, L, beta, r, iterations, compare, plot picks, metrics, audio.
+"""The control panel: method, L, beta, iterations, compare, plot picks, metrics, audio, advanced r.
 
 Widgets write to the ``AppState`` and follow its signals; buttons that start work (open, play,
 record, train) are exposed for the main window to connect. No maths here.
@@ -35,6 +35,7 @@ from lipsync_studio.errors import ParameterError
 from lipsync_studio.ui.state import AppState
 
 SLIDER_STEPS = 1000
+R_NOTE = "Moves no weight beyond rounding (the solver is invariant to rescaling theta): tune Iterations."
 
 
 class LogSlider(QWidget):
@@ -145,6 +146,7 @@ class ControlsPanel(QWidget):
         self.compare = QCheckBox("Compare conventional | proposed (| truth)")
         self.beta = LogSlider(0.01, 1000.0, 2, minimum=0.0)
         self.r = LogSlider(0.01, 10.0, 3)
+        self.r.setToolTip("Sigmoid slope of eq. 13, b = 1 / (1 + exp(-r theta)); see docs/solver.md")
         self.max_iter = QSpinBox()
         self.max_iter.setRange(1, 1000)
         self.solver = QComboBox()
@@ -160,7 +162,6 @@ class ControlsPanel(QWidget):
         form.addRow("L (history)", self.history)
         form.addRow("", train_row)
         form.addRow("beta", self.beta)
-        form.addRow("r", self.r)
         form.addRow("Iterations", self.max_iter)
         form.addRow("Solver", self.solver)
         form.addRow("Shapes", self.shapes)
@@ -220,6 +221,14 @@ class ControlsPanel(QWidget):
         self.head_button = QPushButton("Head…")
         form.addRow(self.model_button, self.model_label)
         form.addRow(self.head_button, self.head_label)
+        layout.addWidget(box)
+
+        # r stays settable for the paper's form (eq. 13), but out of the way: it moves no weight.
+        box, form = _form("Advanced")
+        self.r_note = QLabel(R_NOTE)
+        self.r_note.setWordWrap(True)
+        form.addRow("r (eq. 13)", self.r)
+        form.addRow(self.r_note)
         layout.addWidget(box)
         layout.addStretch(1)
 
