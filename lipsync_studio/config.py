@@ -9,12 +9,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from lipsync_studio.core.rest_gate import RestGateConfig
 from lipsync_studio.errors import ParameterError
 
 METHODS: tuple[str, ...] = ("conventional", "proposed", "trajectory")
 """Conversion methods: frame-wise MMSE (eq. 3-5), the paper's Markov method (eq. 6-11),
 and Toda's trajectory GMM with MLPG (the non-causal baseline)."""
+COMPARE_METHODS: tuple[str, ...] = ("conventional", "proposed")
+"""The methods a comparison puts side by side (GUI Compare, ``lipsync render --compare``), plus truth."""
 
 SHIPPED_HISTORIES: tuple[int, ...] = (1, 3, 5, 7, 11, 15, 21, 31)
 """Values of L for which the bundled model carries a principal GMM."""
@@ -25,7 +26,7 @@ SAMPLE_RATE = 16000
 """The pipeline's audio rate in Hz: features, file reading and sound devices all run at it."""
 
 
-def _check(ok: bool, message: str) -> None:
+def _require(ok: bool, message: str) -> None:
     if not ok:
         raise ParameterError(message)
 
@@ -49,18 +50,32 @@ class FeatureConfig:
     log_floor: float = 1e-10
 
     def __post_init__(self) -> None:
-        _check(
+        _require(
             self.sample_rate >= 8000,
             f"sample_rate must be at least 8000 Hz, got {self.sample_rate}",
         )
-        _check(1 <= self.n_mfcc <= self.n_mels, "n_mfcc must be between 1 and n_mels")
-        _check(0 < self.hop_length <= self.win_length <= self.n_fft, "need hop <= window <= n_fft")
-        _check(0.0 <= self.preemphasis < 1.0, "preemphasis must be in [0, 1)")
+        _require(1 <= self.n_mfcc <= self.n_mels, "n_mfcc must be between 1 and n_mels")
+        _require(0 < self.hop_length <= self.win_length <= self.n_fft, "need hop <= window <= n_fft")
+        _require(0.0 <= self.preemphasis < 1.0, "preemphasis must be in [0, 1)")
 
     @property
     def frame_rate(self) -> float:
         """MFCC frames per second (100 for the defaults)."""
         return self.sample_rate / self.hop_length
+
+
+@dataclass(frozen=True, kw_only=True)
+class EMSettings:
+    """What one EM fit of a joint GMM needs (scikit-learn ``GaussianMixture``, full covariances).
+
+    No defaults here: they live in ``TrainConfig``, and ``TrainConfig.em_settings()`` builds these.
+    """
+
+    reg_covar: float
+    max_iter: int
+    tol: float
+    subsample: int
+    random_state: int
 
 
 @dataclass(frozen=True)
@@ -69,7 +84,8 @@ class TrainConfig:
 
     ``reg_covar`` is added to the diagonal of every covariance, on standardised features.
     EM sees every ``em_subsample``-th training frame; conversion of training data for the
-    principal GMM (paper, "Audio-visual model training") uses all frames.
+    principal GMM (paper, "Audio-visual model training") uses all frames. ``random_state``
+    seeds EM's k-means++ start and the split into held-out or cross-validation folds.
     """
 
     mixtures: int = 32
@@ -80,22 +96,33 @@ class TrainConfig:
     em_subsample: int = 4
     max_iter: int = 100
     tol: float = 1e-3
-    seed: int = 0
+    random_state: int = 0
     methods: tuple[str, ...] = METHODS
     histories: tuple[int, ...] = SHIPPED_HISTORIES
 
     def __post_init__(self) -> None:
-        _check(self.mixtures >= 1, f"--mixtures must be at least 1, got {self.mixtures}")
-        _check(self.aux_mixtures >= 1, f"--aux-mixtures must be at least 1, got {self.aux_mixtures}")
-        _check(self.history >= 1, f"--history (L) must be at least 1, got {self.history}")
-        _check(self.pca_dims >= 1, f"--pca-dims must be at least 1, got {self.pca_dims}")
-        _check(self.reg_covar > 0, "reg_covar must be positive")
-        _check(self.em_subsample >= 1, "em_subsample must be at least 1")
-        _check(self.max_iter >= 1, "max_iter must be at least 1")
+        _require(self.mixtures >= 1, f"--mixtures must be at least 1, got {self.mixtures}")
+        _require(self.aux_mixtures >= 1, f"--aux-mixtures must be at least 1, got {self.aux_mixtures}")
+        _require(self.history >= 1, f"--history (L) must be at least 1, got {self.history}")
+        _require(self.pca_dims >= 1, f"--pca-dims must be at least 1, got {self.pca_dims}")
+        _require(self.reg_covar > 0, "reg_covar must be positive")
+        _require(self.em_subsample >= 1, "em_subsample must be at least 1")
+        _require(self.max_iter >= 1, "max_iter must be at least 1")
+        _require(self.tol > 0, "tol must be positive")
         for m in self.methods:
-            _check(m in METHODS, f"unknown method {m!r}; choose from {', '.join(METHODS)}")
+            _require(m in METHODS, f"unknown method {m!r}; choose from {', '.join(METHODS)}")
         for h in self.histories:
-            _check(h >= 1, f"every history L must be at least 1, got {h}")
+            _require(h >= 1, f"every history L must be at least 1, got {h}")
+
+    def em_settings(self) -> EMSettings:
+        """The EM settings of every fit this configuration trains."""
+        return EMSettings(
+            reg_covar=self.reg_covar,
+            max_iter=self.max_iter,
+            tol=self.tol,
+            subsample=self.em_subsample,
+            random_state=self.random_state,
+        )
 
 
 SHAPE_SETS: tuple[str, ...] = ("all", "mouth")
@@ -125,17 +152,30 @@ class SolverConfig:
     the rest stay at 0), for speech whose brows and lids should not follow the voice."""
 
     def __post_init__(self) -> None:
-        _check(
+        _require(
             math.isfinite(self.beta) and self.beta >= 0,
             f"beta must be finite and >= 0, got {self.beta}",
         )
-        _check(math.isfinite(self.r) and self.r > 0, f"r must be finite and > 0, got {self.r}")
-        _check(self.max_iter >= 1, f"max_iter must be at least 1, got {self.max_iter}")
-        _check(self.solver in ("paper", "qp"), f"solver must be 'paper' or 'qp', got {self.solver!r}")
-        _check(
+        _require(math.isfinite(self.r) and self.r > 0, f"r must be finite and > 0, got {self.r}")
+        _require(self.max_iter >= 1, f"max_iter must be at least 1, got {self.max_iter}")
+        _require(self.solver in ("paper", "qp"), f"solver must be 'paper' or 'qp', got {self.solver!r}")
+        _require(
             self.shapes in SHAPE_SETS,
             f"shapes must be one of {', '.join(SHAPE_SETS)}, got {self.shapes!r}",
         )
+
+
+@dataclass(frozen=True)
+class RestGateConfig:
+    """The rest gate (``core.rest_gate``): levels in dB of mean log mel power (a full-scale
+    1 kHz sine is about -37 dB)."""
+
+    enabled: bool = True
+    floor_max_db: float = -52.0
+    open_db: float = 3.0
+    full_db: float = 12.0
+    rise_db_per_s: float = 3.0
+    smoothing_s: float = 0.03
 
 
 @dataclass(frozen=True)
@@ -149,15 +189,15 @@ class ConvertConfig:
     rest_gate: RestGateConfig = field(default_factory=RestGateConfig)
 
     def __post_init__(self) -> None:
-        _check(
+        _require(
             self.method in METHODS,
             f"unknown method {self.method!r}; choose from {', '.join(METHODS)}",
         )
-        _check(
+        _require(
             self.history is None or self.history >= 1,
             f"history (L) must be at least 1, got {self.history}",
         )
-        _check(math.isfinite(self.fps) and self.fps > 0, f"fps must be positive, got {self.fps}")
+        _require(math.isfinite(self.fps) and self.fps > 0, f"fps must be positive, got {self.fps}")
 
 
 @dataclass(frozen=True)
@@ -172,5 +212,5 @@ class RenderConfig:
     background_bottom: tuple[float, float, float] = (0.12, 0.13, 0.15)
 
     def __post_init__(self) -> None:
-        _check(16 <= self.width <= 8192 and 16 <= self.height <= 8192, "size must be 16..8192 pixels")
-        _check(self.samples in (0, 1, 2, 4, 8, 16), "samples must be 0, 1, 2, 4, 8 or 16")
+        _require(16 <= self.width <= 8192 and 16 <= self.height <= 8192, "size must be 16..8192 pixels")
+        _require(self.samples in (0, 1, 2, 4, 8, 16), "samples must be 0, 1, 2, 4, 8 or 16")

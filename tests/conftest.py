@@ -41,7 +41,7 @@ def small_corpus(grid_utts: Path, grid_names: list[str]):  # type: ignore[no-unt
 def small_model(small_corpus):  # type: ignore[no-untyped-def]
     """A model trained on 120 real utterances with few mixtures: enough to test behaviour."""
     from lipsync_studio.config import TrainConfig
-    from lipsync_studio.core.model import train_model
+    from lipsync_studio.core.training import train_model
 
     cfg = TrainConfig(mixtures=4, aux_mixtures=8, history=5, histories=(3, 5), max_iter=30, em_subsample=2)
     return train_model(small_corpus.utterances, small_corpus.kind, train_config=cfg)

@@ -75,7 +75,7 @@ def test_methods_rank_on_held_out_real_data(small_model, grid_utts, grid_names) 
     """On unseen GRID utterances: all beat the training mean; proposed and trajectory are smoother
     than conventional and at least as accurate."""
     from lipsync_studio.core.evaluation import evaluate_predictions
-    from lipsync_studio.core.model import make_segments
+    from lipsync_studio.core.training import make_segments
     from lipsync_studio.data.corpus import read_corpus
 
     test = read_corpus(grid_utts, names=grid_names[-40:])

@@ -15,7 +15,7 @@ from lipsync_studio.pipeline.crossval import CrossvalConfig, fold_names, run_cro
 
 def test_folds_partition_the_utterances() -> None:
     names = [f"u{i}" for i in range(23)]
-    folds = fold_names(names, 5, seed=0)
+    folds = fold_names(names, 5, random_state=0)
     assert sorted(n for f in folds for n in f) == sorted(names)
     assert max(map(len, folds)) - min(map(len, folds)) <= 1
 

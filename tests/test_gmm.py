@@ -39,9 +39,9 @@ def test_single_mixture_is_linear_regression(rng: np.random.Generator) -> None:
     """With M=1, eq. 3 is the least-squares affine regression of y on x (the joint Gaussian)."""
     x = rng.standard_normal((2000, 3))
     y = x @ np.array([[1.0], [-2.0], [0.5]]) + 0.3 + 0.05 * rng.standard_normal((2000, 1))
-    from lipsync_studio.core.gmm import EMSettings
+    from lipsync_studio.config import TrainConfig
 
-    gmm = JointGMM(1, em=EMSettings(reg_covar=1e-9, subsample=1)).fit(x, y)
+    gmm = JointGMM(1, em=TrainConfig(reg_covar=1e-9, em_subsample=1).em_settings()).fit(x, y)
     design = np.hstack([x, np.ones((2000, 1))])
     coef, *_ = np.linalg.lstsq(design, y, rcond=None)
     xt = rng.standard_normal((5, 3))

@@ -88,6 +88,10 @@ def test_landmarks_corpus_end_to_end(grid_utts: Path, grid_names: list[str], tmp
         assert 0 < r["mouth_rmse_iod_pct"] < 5 and r["corr"] > 0.1
     methods = result["methods"]
     assert methods["proposed"]["smoothness_ratio"] < methods["conventional"]["smoothness_ratio"]
+    # Beside the methods, the training-mean baseline that a model which learnt anything beats.
+    baseline = result["baseline"]
+    assert baseline["smoothness_ratio"] == 0.0 and baseline["corr"] == 0.0
+    assert all(r["rmse"] < baseline["rmse"] for r in methods.values())
 
 
 def test_features_corpus_end_to_end(grid_utts: Path, grid_names: list[str], tmp_path: Path) -> None:

@@ -38,7 +38,7 @@ def run(args: argparse.Namespace) -> int:
         pca_dims=args.pca_dims,
         em_subsample=args.em_subsample,
         max_iter=args.max_iter,
-        seed=args.seed,
+        random_state=args.seed,
     )
     cfg = CrossvalConfig(
         mixtures=args.mixtures,

@@ -1,4 +1,5 @@
-"""`lipsync evaluate CORPUS [--model MODEL] [--methods ...] [--json]`."""
+"""`lipsync evaluate CORPUS [--model MODEL] [--methods ...] [--json]`: each method beside the
+training-mean baseline."""
 
 from __future__ import annotations
 
@@ -24,8 +25,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from lipsync_studio.core.evaluation import evaluate_predictions
-    from lipsync_studio.core.model import make_segments
+    from lipsync_studio.core.evaluation import TRAINING_MEAN, evaluate_model
+    from lipsync_studio.core.training import make_segments
     from lipsync_studio.data.corpus import list_utterances, read_corpus
     from lipsync_studio.errors import CorpusError, ParameterError
     from lipsync_studio.io.model_file import load_model
@@ -48,25 +49,20 @@ def run(args: argparse.Namespace) -> int:
             f"{args.corpus} is a {corpus.kind} corpus but the model was trained on a {model.kind} corpus"
         )
     segments = make_segments(corpus.utterances, model.visual_model, model.feature_config)
-    truths = [s.y for s in segments]
+    table = evaluate_model(model, segments, methods, history=args.history)
     result: dict[str, object] = {
         "utterances": len({s.utterance for s in segments}),
         "frames": int(sum(len(s.y) for s in segments)),
-        "methods": {},
+        "methods": {m: table[m] for m in methods},
+        "baseline": table[TRAINING_MEAN],
     }
-    table: dict[str, dict[str, float | None]] = {}
-    for method in methods:
-        preds = [model.convert(s.x, method, args.history) for s in segments]
-        shapes = [s.shapes for s in segments] if model.kind == "landmarks" else None
-        pred_shapes = [model.visual_model.inverse_transform(p) for p in preds] if shapes else None
-        table[method] = evaluate_predictions(preds, truths, pred_shapes, shapes)
-    result["methods"] = table
     if args.json:
         print(json.dumps(result))
-    else:
-        print(f"{result['utterances']} utterances, {result['frames']} frames", file=sys.stderr)
-        print(f"{'method':<14}{'rmse':>8}{'mouth %IOD':>12}{'smooth':>9}{'corr':>7}")
-        for method, r in table.items():
-            mouth = "-" if r["mouth_rmse_iod_pct"] is None else f"{r['mouth_rmse_iod_pct']:.3f}"
-            print(f"{method:<14}{r['rmse']:>8.3f}{mouth:>12}{r['smoothness_ratio']:>9.2f}{r['corr']:>7.3f}")
+        return 0
+    print(f"{result['utterances']} utterances, {result['frames']} frames", file=sys.stderr)
+    print(f"{'method':<15}{'rmse':>8}{'mouth %IOD':>12}{'smooth':>9}{'corr':>7}")
+    for method, r in table.items():
+        mouth = "-" if r["mouth_rmse_iod_pct"] is None else f"{r['mouth_rmse_iod_pct']:.3f}"
+        print(f"{method:<15}{r['rmse']:>8.3f}{mouth:>12}{r['smoothness_ratio']:>9.2f}{r['corr']:>7.3f}")
+    print(f"({TRAINING_MEAN}: every frame predicted as the training mean; a method must beat its rmse)")
     return 0

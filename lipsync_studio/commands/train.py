@@ -43,7 +43,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         default=METHODS,
         help="comma-separated subset of " + ",".join(METHODS),
     )
-    p.add_argument("--seed", type=int, default=d.seed)
+    p.add_argument(
+        "--seed", type=int, default=d.random_state, help="random state of EM and of the hold-out split"
+    )
     p.add_argument("--em-subsample", type=int, default=d.em_subsample, help="EM sees every n-th frame")
     p.add_argument("--max-iter", type=int, default=d.max_iter, help="EM iteration cap")
     p.add_argument(
@@ -59,7 +61,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from lipsync_studio.core.model import train_model
+    from lipsync_studio.core.training import train_model
     from lipsync_studio.data.corpus import list_utterances, read_corpus
     from lipsync_studio.errors import ParameterError
     from lipsync_studio.io.model_file import save_model
@@ -72,7 +74,7 @@ def run(args: argparse.Namespace) -> int:
         pca_dims=args.pca_dims,
         em_subsample=args.em_subsample,
         max_iter=args.max_iter,
-        seed=args.seed,
+        random_state=args.seed,
         methods=tuple(args.methods),
         histories=tuple(args.histories),
     )
@@ -82,7 +84,7 @@ def run(args: argparse.Namespace) -> int:
     held_out: list[str] = []
     if args.hold_out > 0:
         k = int(round(1.0 / args.hold_out))
-        held_out = sorted(fold_names(names, k, cfg.seed)[0])
+        held_out = sorted(fold_names(names, k, cfg.random_state)[0])
         names = [n for n in names if n not in set(held_out)]
     with progress_bar("reading corpus", "utt") as update:
         corpus = read_corpus(args.corpus, names=names, progress=update)
@@ -96,8 +98,8 @@ def run(args: argparse.Namespace) -> int:
             n_jobs=args.jobs,
             progress=lambda stage, done, total: update(done, total, stage),
             corpus_name=Path(args.corpus).resolve().name,
+            held_out=held_out,
         )
-    model.meta["held_out"] = held_out
     model.meta["report"] = corpus.report.summary()
     path = save_model(model, args.output)
     fits = model.meta["fits"]

@@ -1,4 +1,5 @@
-"""Audio-to-visual converters: conventional MMSE, the paper's Markov method, trajectory MLPG.
+"""Audio-to-visual converters: conventional MMSE, the paper's proposed (Markov) method,
+trajectory MLPG.
 
 All three work on standardised features: x_t (T, Dx) MFCCs, y_t (T, Dy) visual PCA coefficients.
 
@@ -25,7 +26,7 @@ import numpy as np
 import scipy.linalg
 import scipy.sparse
 
-from lipsync_studio.core.gmm import JointGMM
+from lipsync_studio.core.gmm import IterationCallback, JointGMM
 from lipsync_studio.errors import ParameterError
 
 
@@ -87,8 +88,21 @@ class ProposedConverter:
         except KeyError:
             raise ParameterError(
                 f"no principal GMM for L={history}; this model has L in {list(self.histories)}. "
-                "Train one with `lipsync train ... --history L`."
+                "Train one with `lipsync train ... --histories L`, or pick L in the app, which trains it."
             ) from None
+
+    def add_principal(self, history: int, gmm: JointGMM) -> None:
+        """Install the principal GMM of L = ``history``.
+
+        The dict is replaced, not changed in place, so a conversion running on another thread
+        keeps a consistent view of the GMMs it started with.
+        """
+        if gmm.dx_ != self.auxiliary_gmm.dx_ + self.auxiliary_gmm.dy_:
+            raise ParameterError(
+                f"a principal GMM for this model takes {self.auxiliary_gmm.dx_ + self.auxiliary_gmm.dy_} "
+                f"inputs [x; y^p], not {gmm.dx_}"
+            )
+        self.principal_gmms = {**self.principal_gmms, history: gmm}
 
     def predict(self, x: np.ndarray, history: int) -> np.ndarray:
         """Convert one utterance, [shape=(T, Dx)] -> [shape=(T, Dy)] (eq. 9 with eq. 11)."""
@@ -102,14 +116,21 @@ def train_principal_gmm(
     auxiliary_gmm: JointGMM,
     history: int,
     gmm: JointGMM,
+    *,
+    on_iteration: IterationCallback | None = None,
 ) -> JointGMM:
     """Train a principal GMM as the paper's "Audio-visual model training" paragraph says.
 
     The auxiliary GMM converts every training frame (eq. 3), y^p_t follows from eq. 11 per
     utterance, and the principal GMM is fitted by EM on {x_t, y^p_t, y_t}.
+
+    Parameters
+    ----------
+    x_utts, y_utts : per-utterance standardised x [shape=(T_i, Dx)] and y [shape=(T_i, Dy)]
+    on_iteration : passed to ``JointGMM.fit`` (progress, cancelling)
     """
     xs = [principal_inputs(x, auxiliary_gmm, history) for x in x_utts]
-    return gmm.fit(np.vstack(xs), np.vstack(y_utts))
+    return gmm.fit(np.vstack(xs), np.vstack(y_utts), on_iteration=on_iteration)
 
 
 # -- trajectory GMM (MLPG) -------------------------------------------------------------------
@@ -209,6 +230,11 @@ class TrajectoryConverter:
         only through the delta window, so its influence across 1 s is negligible, and memory
         stays bounded for hour-long inputs.
         """
+        x = np.atleast_2d(np.asarray(x, dtype=np.float64))
+        if x.ndim != 2 or 2 * x.shape[1] != self.gmm.dx_:
+            raise ParameterError(
+                f"expected source vectors of size {self.gmm.dx_ // 2}, got an array of shape {np.shape(x)}"
+            )
         t = x.shape[0]
         if t == 0:
             return np.zeros((0, self.gmm.dy_ // 2))

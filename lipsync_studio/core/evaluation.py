@@ -5,6 +5,9 @@
   shapes, in percent of the inter-ocular distance (points 36, 45), comparable across shape models.
 - Smoothness ratio: mean squared frame-to-frame change of the prediction over that of the truth.
 - Correlation: Pearson r per PCA dimension over all frames, averaged over dimensions.
+
+``evaluate_model`` runs them for each method of a model over held-out segments, beside the
+training-mean baseline; ``lipsync evaluate`` and the cross-validation sweep both call it.
 """
 
 from __future__ import annotations
@@ -13,7 +16,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from lipsync_studio.core.model import AudioVisualModel
 from lipsync_studio.core.shape_model import MOUTH, interocular_distance
+from lipsync_studio.core.training import Segment
 
 
 def rmse(pred: np.ndarray, truth: np.ndarray) -> float:
@@ -70,4 +75,42 @@ def evaluate_predictions(
         truth_list = [s for s in true_shapes if s is not None]
         if len(truth_list) == len(pred_shapes):
             out["mouth_rmse_iod_pct"] = mouth_rmse_iod_pct(np.vstack(pred_shapes), np.vstack(truth_list))
+    return out
+
+
+TRAINING_MEAN = "training mean"
+"""The baseline row: every frame predicted as the training mean of y (a model that does not listen)."""
+
+
+def evaluate_model(
+    model: AudioVisualModel,
+    segments: Sequence[Segment],
+    methods: Sequence[str],
+    *,
+    history: int | None = None,
+    baseline: bool = True,
+) -> dict[str, dict[str, float | None]]:
+    """Every metric of each method over held-out segments, and of the training-mean baseline.
+
+    Parameters
+    ----------
+    model : the model to evaluate
+    segments : ``core.training.make_segments`` of utterances it was not trained on
+    methods : names from ``config.METHODS`` that the model has
+    history : L for the proposed method (default: the model's)
+    baseline : add a ``TRAINING_MEAN`` row, whose RMSE (eq. 15) any model must beat
+
+    Returns
+    -------
+    dict method -> ``evaluate_predictions`` of that method
+    """
+    truths = [s.y for s in segments]
+    shapes = [s.shapes for s in segments] if model.kind == "landmarks" else None
+    rows = {m: [model.convert(s.x, m, history) for s in segments] for m in methods}
+    if baseline:
+        rows[TRAINING_MEAN] = [np.broadcast_to(model.y_norm.mean, t.shape) for t in truths]
+    out: dict[str, dict[str, float | None]] = {}
+    for method, preds in rows.items():
+        pred_shapes = [model.visual_model.inverse_transform(p) for p in preds] if shapes else None
+        out[method] = evaluate_predictions(preds, truths, pred_shapes, shapes)
     return out

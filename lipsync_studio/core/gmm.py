@@ -11,12 +11,14 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass
+import warnings
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import numpy as np
 import scipy.linalg
 
+from lipsync_studio.config import EMSettings, TrainConfig
 from lipsync_studio.errors import ModelFileError, ParameterError
 
 logger = logging.getLogger(__name__)
@@ -24,66 +26,89 @@ logger = logging.getLogger(__name__)
 _LOG_2PI = float(np.log(2.0 * np.pi))
 _CHUNK = 4096
 
-
-@dataclass(frozen=True)
-class EMSettings:
-    """EM settings for scikit-learn ``GaussianMixture`` (full covariance)."""
-
-    reg_covar: float = 1e-3
-    max_iter: int = 100
-    tol: float = 1e-3
-    subsample: int = 4
-    seed: int = 0
+IterationCallback = Callable[[int, int], None]
+"""on_iteration(iteration, max_iter), called after each EM iteration; raising stops the fit."""
 
 
 class JointGMM:
     """GMM on joint vectors z = [x; y] (eq. 1-2) with MMSE conversion of x to y (eq. 3-5).
 
+    As in scikit-learn, ``__init__`` only stores the settings; ``fit`` validates and trains, and
+    fitted state ends in ``_``.
+
     Parameters
     ----------
     n_components : int
         M, the number of mixtures.
-    em : EMSettings
+    em : EMSettings or None
+        EM settings (default: ``TrainConfig().em_settings()``).
     """
 
     def __init__(self, n_components: int, *, em: EMSettings | None = None) -> None:
-        if n_components < 1:
-            raise ParameterError(f"a GMM needs at least 1 mixture, got {n_components}")
         self.n_components = n_components
-        self.em = em or EMSettings()
+        self.em = em
 
     # -- training -----------------------------------------------------------------------------
-    def fit(self, x: np.ndarray, y: np.ndarray) -> JointGMM:
-        """Fit by EM on every ``em.subsample``-th frame of the joint vectors.
+    def fit(self, x: np.ndarray, y: np.ndarray, *, on_iteration: IterationCallback | None = None) -> JointGMM:
+        """Fit by EM on every ``em.subsample``-th frame of the joint vectors z = [x; y].
+
+        EM is scikit-learn's, run one iteration per call (warm start), which gives the same
+        parameters as one call with ``max_iter`` iterations: each call is one E and one M step.
+        Convergence is judged here as scikit-learn does, by the change of the per-frame lower
+        bound falling below ``em.tol``.
 
         Parameters
         ----------
         x : np.ndarray [shape=(T, Dx)], source (standardised audio features, maybe with y^p)
         y : np.ndarray [shape=(T, Dy)], target (standardised visual features)
+        on_iteration : callable(iteration, max_iter) or None
+            Called after each EM iteration; it may raise (for example ``Cancelled``) to stop.
         """
+        from sklearn.exceptions import ConvergenceWarning
         from sklearn.mixture import GaussianMixture
 
+        if int(self.n_components) < 1:
+            raise ParameterError(f"a GMM needs at least 1 mixture, got {self.n_components}")
+        em = self.em if self.em is not None else TrainConfig().em_settings()
+        x = np.asarray(x, dtype=np.float64)
+        y = np.asarray(y, dtype=np.float64)
+        if x.ndim != 2 or y.ndim != 2 or x.shape[1] == 0 or y.shape[1] == 0:
+            raise ParameterError(f"x and y must be (frames, dims) arrays, got {x.shape} and {y.shape}")
         if x.shape[0] != y.shape[0]:
             raise ParameterError(f"x and y have {x.shape[0]} and {y.shape[0]} frames")
-        z = np.hstack([x, y])[:: self.em.subsample]
+        z = np.hstack([x, y])[:: em.subsample]
         if not np.all(np.isfinite(z)):
             raise ParameterError("training frames hold NaN or inf values")
         if z.shape[0] < 2 * self.n_components:
             raise ParameterError(f"{z.shape[0]} training frames are too few for {self.n_components} mixtures")
-        start = time.perf_counter()
         gm = GaussianMixture(
             n_components=self.n_components,
             covariance_type="full",
-            reg_covar=self.em.reg_covar,
-            max_iter=self.em.max_iter,
-            tol=self.em.tol,
+            reg_covar=em.reg_covar,
+            max_iter=1,
+            tol=em.tol,
             init_params="k-means++",
-            random_state=self.em.seed,
+            random_state=em.random_state,
+            warm_start=True,
         )
-        gm.fit(z)
+        start = time.perf_counter()
+        previous = -np.inf
+        converged = False
+        iterations = 0
+        for iterations in range(1, em.max_iter + 1):
+            with warnings.catch_warnings():
+                # One iteration per call never "converges" by itself; convergence is judged here.
+                warnings.simplefilter("ignore", ConvergenceWarning)
+                gm.fit(z)
+            if on_iteration is not None:
+                on_iteration(iterations, em.max_iter)
+            if abs(gm.lower_bound_ - previous) < em.tol:
+                converged = True
+                break
+            previous = gm.lower_bound_
         self.fit_seconds_ = time.perf_counter() - start
-        self.n_iter_ = int(gm.n_iter_)
-        self.converged_ = bool(gm.converged_)
+        self.n_iter_ = iterations
+        self.converged_ = converged
         self.n_train_frames_ = int(z.shape[0])
         self.weights_ = gm.weights_.astype(np.float64)
         self.means_ = gm.means_.astype(np.float64)
@@ -108,6 +133,8 @@ class JointGMM:
         weights = np.asarray(weights, dtype=np.float64)
         means = np.asarray(means, dtype=np.float64)
         covariances = np.asarray(covariances, dtype=np.float64)
+        if weights.ndim != 1 or weights.shape[0] < 1:
+            raise ModelFileError(f"GMM weights must be a non-empty vector, got shape {weights.shape}")
         m = weights.shape[0]
         if means.ndim != 2 or means.shape[0] != m or covariances.shape != (m, means.shape[1], means.shape[1]):
             raise ModelFileError(
@@ -122,6 +149,40 @@ class JointGMM:
             gmm._prepare()
         except np.linalg.LinAlgError as exc:
             raise ModelFileError("GMM covariances are not positive definite") from exc
+        return gmm
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        """The parameters and fit statistics as plain arrays (what GMM and model files store)."""
+        self._require_fitted()
+        arrays = {
+            "weights": self.weights_,
+            "means": self.means_,
+            "covariances": self.covariances_,
+            "dx": np.array(self.dx_),
+        }
+        if hasattr(self, "n_iter_"):
+            arrays["fit_seconds"] = np.array(float(self.fit_seconds_))
+            arrays["n_iter"] = np.array(int(self.n_iter_))
+            arrays["converged"] = np.array(bool(self.converged_))
+        return arrays
+
+    @classmethod
+    def from_arrays(cls, arrays: Mapping[str, np.ndarray]) -> JointGMM:
+        """Inverse of ``to_arrays``; the fit statistics are optional (older files lack them).
+
+        Raises
+        ------
+        ModelFileError
+            when a parameter is missing or the parameters do not make a GMM.
+        """
+        missing = [k for k in ("weights", "means", "covariances", "dx") if k not in arrays]
+        if missing:
+            raise ModelFileError(f"GMM parameters {', '.join(missing)} are missing")
+        gmm = cls.from_params(arrays["weights"], arrays["means"], arrays["covariances"], int(arrays["dx"]))
+        if "n_iter" in arrays:
+            gmm.fit_seconds_ = float(arrays["fit_seconds"])
+            gmm.n_iter_ = int(arrays["n_iter"])
+            gmm.converged_ = bool(arrays["converged"])
         return gmm
 
     def _prepare(self) -> None:
@@ -149,9 +210,19 @@ class JointGMM:
     def dy_(self) -> int:
         return int(self.means_.shape[1] - self.dx_)
 
-    def _check_fitted(self) -> None:
+    def _require_fitted(self) -> None:
         if not hasattr(self, "weights_"):
             raise ParameterError("this GMM is not fitted yet; call fit() or load a model file")
+
+    def _source_frames(self, x: np.ndarray) -> np.ndarray:
+        """``x`` as float64 (T, Dx), or a ParameterError naming the width expected."""
+        self._require_fitted()
+        x = np.atleast_2d(np.asarray(x, dtype=np.float64))
+        if x.ndim != 2 or x.shape[1] != self.dx_:
+            raise ParameterError(
+                f"expected source vectors of size {self.dx_}, got an array of shape {np.shape(x)}"
+            )
+        return x
 
     def log_posterior(self, x: np.ndarray) -> np.ndarray:
         """log p(m | x_t) for every frame and mixture (eq. 4).
@@ -164,7 +235,9 @@ class JointGMM:
         -------
         np.ndarray [shape=(T, M)]
         """
-        self._check_fitted()
+        return self._log_posterior(self._source_frames(x))
+
+    def _log_posterior(self, x: np.ndarray) -> np.ndarray:
         z = np.matmul(x[None], self._prec_chol.transpose(0, 2, 1)) - self._prec_mu[:, None, :]
         log_joint = self._log_norm[:, None] - 0.5 * np.einsum("mti,mti->mt", z, z)
         # logsumexp over mixtures, written out: scipy's adds ~0.1 ms per call on the live path.
@@ -174,6 +247,9 @@ class JointGMM:
 
     def component_means(self, x: np.ndarray) -> np.ndarray:
         """E_{m,t}^(y) = mu_m^(y) + A_m (x_t - mu_m^(x)) (eq. 5), [shape=(M, T, Dy)]."""
+        return self._component_means(self._source_frames(x))
+
+    def _component_means(self, x: np.ndarray) -> np.ndarray:
         return np.matmul(x[None], self.regression_.transpose(0, 2, 1)) + self.offset_[:, None, :]
 
     def predict(self, x: np.ndarray) -> np.ndarray:
@@ -181,30 +257,17 @@ class JointGMM:
 
         Frames are processed in chunks so long inputs stay within bounded memory.
         """
-        self._check_fitted()
-        x = np.atleast_2d(np.asarray(x, dtype=np.float64))
-        if x.shape[1] != self.dx_:
-            raise ParameterError(f"expected source vectors of size {self.dx_}, got {x.shape[1]}")
+        x = self._source_frames(x)
         out = np.empty((x.shape[0], self.dy_))
         for start in range(0, x.shape[0], _CHUNK):
             xs = x[start : start + _CHUNK]
-            post = np.exp(self.log_posterior(xs))
-            out[start : start + _CHUNK] = np.einsum("tm,mti->ti", post, self.component_means(xs))
+            post = np.exp(self._log_posterior(xs))
+            out[start : start + _CHUNK] = np.einsum("tm,mti->ti", post, self._component_means(xs))
         return out
 
     def predict_frame(self, x: np.ndarray) -> np.ndarray:
         """One frame of eq. 3, [shape=(Dx,)] -> [shape=(Dy,)], by the same kernel as ``predict``."""
         return self.predict(x.reshape(1, -1))[0]
-
-    def params(self) -> dict[str, np.ndarray]:
-        """The parameters a model file stores."""
-        self._check_fitted()
-        return {
-            "weights": self.weights_,
-            "means": self.means_,
-            "covariances": self.covariances_,
-            "dx": np.array(self.dx_),
-        }
 
     def to_sklearn(self) -> Any:
         """The x-marginal as a fitted scikit-learn GaussianMixture (the benchmark's reference)."""

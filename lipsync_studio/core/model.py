@@ -1,159 +1,36 @@
-"""The audio-visual model: everything conversion needs, and how it is trained.
+"""The audio-visual model: everything conversion needs, without its training.
 
 It holds the MFCC settings, the standardisation of x (MFCCs) and y (visual PCA coefficients),
 the visual model (``ShapeModel`` or ``FeatureModel``) with the speaker's neutral, and the GMMs
 of each method: conventional (eq. 1-5), auxiliary + principal per L (eq. 6-11), trajectory.
 GMMs work on standardised x and y; ``convert`` returns unstandardised PCA coefficients.
+Training is in ``core.training``; files are read and written by ``io.model_file``.
 """
 
 from __future__ import annotations
 
 import json
-import logging
-import time
-from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 
-from lipsync_studio.config import METHODS, FeatureConfig, TrainConfig
+from lipsync_studio.config import METHODS, FeatureConfig
 from lipsync_studio.core.conversion import (
     ProposedConverter,
     StreamingConventional,
     StreamingProposed,
     TrajectoryConverter,
-    train_principal_gmm,
-    train_trajectory_gmm,
 )
-from lipsync_studio.core.gmm import EMSettings, JointGMM
-from lipsync_studio.core.shape_model import FeatureModel, ShapeModel, inner_lip_gap
-from lipsync_studio.core.timing import contiguous_runs, interpolate_track, mfcc_frame_times
+from lipsync_studio.core.gmm import JointGMM
+from lipsync_studio.core.shape_model import FeatureModel, ShapeModel
 from lipsync_studio.errors import ModelFileError, ParameterError
-
-logger = logging.getLogger(__name__)
 
 MODEL_FORMAT = "lipsync-studio.model"
 MODEL_VERSION = 1
-# Standardised MFCCs are clipped to the training range widened by this many standard
-# deviations, so unseen recording conditions cannot drive the GMM regressions far outside
-# the data they were fitted on.
-X_CLIP_MARGIN = 0.5
 
 CONVERT_CHUNK = 30000
 """Frames (5 minutes) converted at a time by the causal methods, bounding memory on long inputs."""
-
-StageProgress = Callable[[str, int, int], None]
-
-
-class UtteranceLike(Protocol):
-    """What training needs of an utterance (``lipsync_studio.data.corpus.Utterance``)."""
-
-    @property
-    def name(self) -> str: ...
-    @property
-    def mfcc(self) -> np.ndarray: ...
-    @property
-    def visual(self) -> np.ndarray: ...
-    @property
-    def valid(self) -> np.ndarray: ...
-    @property
-    def fps(self) -> float: ...
-    @property
-    def silent(self) -> np.ndarray: ...
-
-
-@dataclass
-class Segment:
-    """A contiguous run of frames with both audio and visual data.
-
-    Attributes
-    ----------
-    utterance : str
-    x : np.ndarray [shape=(T, 13)], raw MFCCs
-    y : np.ndarray [shape=(T, K)], visual PCA coefficients (unstandardised)
-    shapes : np.ndarray [shape=(T, 68, 2)] or None, aligned tracked shapes (landmarks corpora)
-    silent : np.ndarray [shape=(T,), bool]
-    """
-
-    utterance: str
-    x: np.ndarray
-    y: np.ndarray
-    shapes: np.ndarray | None
-    silent: np.ndarray
-
-
-def fit_visual_model(
-    utterances: Sequence[UtteranceLike], kind: str, n_components: int
-) -> ShapeModel | FeatureModel:
-    """Fit the shape model (landmarks) or feature model (features) on all finite visual frames."""
-    frames = np.concatenate([u.visual[u.valid] for u in utterances])
-    if kind == "landmarks":
-        return ShapeModel(n_components).fit(frames)
-    return FeatureModel(min(n_components, frames.shape[1])).fit(frames)
-
-
-def make_segments(
-    utterances: Sequence[UtteranceLike],
-    visual_model: ShapeModel | FeatureModel,
-    feature_config: FeatureConfig,
-) -> list[Segment]:
-    """Visual tracks through the model's own alignment/PCA, interpolated to MFCC frame times.
-
-    Only frames inside both streams (and between two finite visual frames) are kept; a NaN gap
-    splits an utterance into separate segments.
-    """
-    segments: list[Segment] = []
-    for u in utterances:
-        times = mfcc_frame_times(len(u.mfcc), feature_config)
-        valid_frames = u.visual[u.valid]
-        coeffs = np.full((len(u.visual), visual_model.n_components_), np.nan)
-        coeffs[u.valid] = visual_model.transform(valid_frames)
-        y, mask = interpolate_track(coeffs, u.fps, u.valid, times)
-        shapes = None
-        if isinstance(visual_model, ShapeModel):
-            aligned = np.full((len(u.visual), 136), np.nan)
-            aligned[u.valid] = visual_model.align(valid_frames).reshape(-1, 136)
-            shapes, _ = interpolate_track(aligned, u.fps, u.valid, times)
-        for start, stop in contiguous_runs(mask):
-            if stop - start < 2:
-                continue
-            segments.append(
-                Segment(
-                    utterance=u.name,
-                    x=u.mfcc[start:stop],
-                    y=y[start:stop],
-                    shapes=None if shapes is None else shapes[start:stop].reshape(-1, 68, 2),
-                    silent=u.silent[start:stop],
-                )
-            )
-    return segments
-
-
-def neutral_from_silence(segments: Sequence[Segment], visual_model: ShapeModel | FeatureModel) -> np.ndarray:
-    """The speaker's neutral: a lips-closed rest pose (the paper's "key shape of the neutral face").
-
-    For landmarks corpora, the jaw line and mouth (points 0-16, 48-67) come from silent frames
-    whose inner-lip gap is in the lowest third (median shape); the brows, eyes and nose come from
-    the median of all frames, since outside the mouth the rest pose is the speaker's usual face
-    and silent frames differ from it only by posture. Aligned frame, (68, 2).
-    For features corpora: the median feature vector of silent frames, (D,).
-    """
-    if isinstance(visual_model, ShapeModel):
-        every = np.concatenate([s.shapes for s in segments if s.shapes is not None])
-        silent = np.concatenate([s.shapes[s.silent] for s in segments if s.shapes is not None])
-        if len(silent) == 0:
-            silent = every
-        gap = inner_lip_gap(silent)
-        closed = silent[gap <= np.percentile(gap, 33)]
-        neutral = np.median(every, axis=0)
-        mouth_and_jaw = np.r_[0:17, 48:68]
-        neutral[mouth_and_jaw] = np.median(closed, axis=0)[mouth_and_jaw]
-        return np.asarray(neutral)
-    coeffs = np.concatenate([s.y[s.silent] for s in segments])
-    if len(coeffs) == 0:
-        coeffs = np.concatenate([s.y for s in segments])
-    return np.asarray(visual_model.inverse_transform(np.median(coeffs, axis=0, keepdims=True))[0])
 
 
 @dataclass
@@ -307,7 +184,7 @@ class AudioVisualModel:
         if self.trajectory is not None:
             gmms["trajectory"] = self.trajectory.gmm
         for name, g in gmms.items():
-            for k, v in g.params().items():
+            for k, v in g.to_arrays().items():
                 arrays[f"gmm/{name}/{k}"] = np.asarray(v)
         header = {
             "format": MODEL_FORMAT,
@@ -360,9 +237,7 @@ class AudioVisualModel:
 
             def gmm(name: str) -> JointGMM | None:
                 p = group(f"gmm/{name}/")
-                if not p:
-                    return None
-                return JointGMM.from_params(p["weights"], p["means"], p["covariances"], int(p["dx"]))
+                return JointGMM.from_arrays(p) if p else None
 
             principal = {}
             for name in header["gmms"]:
@@ -413,161 +288,3 @@ class StreamingConverter:
         """[shape=(13,)] raw MFCCs -> [shape=(K,)] PCA coefficients."""
         x = self.model.standardise_x(mfcc_frame.reshape(1, -1))[0]
         return self.model.y_norm.inverse(self.inner.step(x))
-
-
-# -- training ---------------------------------------------------------------------------------
-
-
-def _em(config: TrainConfig, subsample: int | None = None) -> EMSettings:
-    return EMSettings(
-        reg_covar=config.reg_covar,
-        max_iter=config.max_iter,
-        tol=config.tol,
-        subsample=subsample or config.em_subsample,
-        seed=config.seed,
-    )
-
-
-@dataclass
-class TrainingSet:
-    """Standardised per-segment training data."""
-
-    x: list[np.ndarray]
-    y: list[np.ndarray]
-
-
-def prepare(
-    utterances: Sequence[UtteranceLike],
-    kind: str,
-    train_config: TrainConfig,
-    feature_config: FeatureConfig,
-    feature_names: tuple[str, ...] = (),
-) -> tuple[AudioVisualModel, list[Segment], TrainingSet]:
-    """Fit the visual model, standardisations and neutral; the model has no GMMs yet."""
-    visual = fit_visual_model(utterances, kind, train_config.pca_dims)
-    segments = make_segments(utterances, visual, feature_config)
-    if not segments:
-        raise ParameterError("no frames lie inside both the audio and the visual streams")
-    x_all = np.vstack([s.x for s in segments])
-    y_all = np.vstack([s.y for s in segments])
-    x_norm, y_norm = Standardiser.fit(x_all), Standardiser.fit(y_all)
-    xs = x_norm(x_all)
-    clip = (xs.min(axis=0) - X_CLIP_MARGIN, xs.max(axis=0) + X_CLIP_MARGIN)
-    model = AudioVisualModel(
-        feature_config=feature_config,
-        kind=kind,
-        visual_model=visual,
-        x_norm=x_norm,
-        x_clip=clip,
-        y_norm=y_norm,
-        neutral=neutral_from_silence(segments, visual),
-        history=train_config.history,
-        feature_names=feature_names,
-    )
-    data = TrainingSet([np.clip(x_norm(s.x), *clip) for s in segments], [y_norm(s.y) for s in segments])
-    return model, segments, data
-
-
-def fit_gmm_job(
-    kind: str,
-    m: int,
-    em: EMSettings,
-    data: TrainingSet,
-    auxiliary: JointGMM | None = None,
-    history: int = 1,
-) -> JointGMM:
-    """One EM fit: ``kind`` is conventional/auxiliary, principal (needs ``auxiliary``) or trajectory."""
-    gmm = JointGMM(m, em=em)
-    if kind in ("conventional", "auxiliary"):
-        return gmm.fit(np.vstack(data.x), np.vstack(data.y))
-    if kind == "principal":
-        assert auxiliary is not None
-        return train_principal_gmm(data.x, data.y, auxiliary, history, gmm)
-    if kind == "trajectory":
-        return train_trajectory_gmm(data.x, data.y, gmm)
-    raise ParameterError(f"unknown GMM kind {kind!r}")
-
-
-def train_model(
-    utterances: Sequence[UtteranceLike],
-    kind: str,
-    *,
-    train_config: TrainConfig | None = None,
-    feature_config: FeatureConfig | None = None,
-    feature_names: tuple[str, ...] = (),
-    n_jobs: int = 1,
-    progress: StageProgress | None = None,
-    corpus_name: str = "",
-) -> AudioVisualModel:
-    """Train every requested method's GMMs (the paper's "Audio-visual model training").
-
-    The auxiliary GMM comes first; its estimates on all training frames give y^p (eq. 11) for
-    each principal GMM, one per history L in ``train_config.histories`` (plus ``history``).
-    Independent fits run in parallel over ``n_jobs`` processes.
-    """
-    from joblib import Parallel, delayed
-
-    cfg = train_config or TrainConfig()
-    fcfg = feature_config or FeatureConfig()
-    start = time.perf_counter()
-    model, segments, data = prepare(utterances, kind, cfg, fcfg, feature_names)
-    em = _em(cfg)
-    histories = sorted(set(cfg.histories) | {cfg.history})
-    jobs: list[tuple[str, int]] = []
-    if "conventional" in cfg.methods:
-        jobs.append(("conventional", cfg.mixtures))
-    if "proposed" in cfg.methods:
-        jobs.append(("auxiliary", cfg.aux_mixtures))
-    if "trajectory" in cfg.methods:
-        jobs.append(("trajectory", cfg.mixtures))
-    total = len(jobs) + (len(histories) if "proposed" in cfg.methods else 0)
-    done = 0
-    if progress:
-        progress("EM", 0, total)
-    fitted: dict[str, JointGMM] = {}
-    pool = Parallel(n_jobs=n_jobs, return_as="generator")
-    for (name, _), gmm in zip(
-        jobs, pool(delayed(fit_gmm_job)(name, m, em, data) for name, m in jobs), strict=True
-    ):
-        fitted[name] = gmm
-        done += 1
-        if progress:
-            progress("EM", done, total)
-    principal: dict[int, JointGMM] = {}
-    if "proposed" in cfg.methods:
-        aux = fitted["auxiliary"]
-        gen = pool(delayed(fit_gmm_job)("principal", cfg.mixtures, em, data, aux, h) for h in histories)
-        for h, gmm in zip(histories, gen, strict=True):
-            principal[h] = gmm
-            done += 1
-            if progress:
-                progress("EM", done, total)
-        model.proposed = ProposedConverter(aux, principal)
-    model.conventional = fitted.get("conventional")
-    if "trajectory" in fitted:
-        model.trajectory = TrajectoryConverter(fitted["trajectory"])
-    all_gmms = dict(fitted) | {f"principal_L{h}": g for h, g in principal.items()}
-    model.meta = {
-        "corpus": corpus_name,
-        "utterances": len({s.utterance for s in segments}),
-        "segments": len(segments),
-        "frames": int(sum(len(s.x) for s in segments)),
-        "em_frames": int(sum(len(s.x) for s in segments) // cfg.em_subsample),
-        "mixtures": cfg.mixtures,
-        "aux_mixtures": cfg.aux_mixtures,
-        "reg_covar": cfg.reg_covar,
-        "em_subsample": cfg.em_subsample,
-        "max_iter": cfg.max_iter,
-        "seed": cfg.seed,
-        "fits": {
-            name: {
-                "seconds": round(g.fit_seconds_, 2),
-                "iterations": g.n_iter_,
-                "converged": g.converged_,
-            }
-            for name, g in all_gmms.items()
-        },
-        "train_seconds": round(time.perf_counter() - start, 1),
-        "trained_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-    }
-    return model

@@ -15,21 +15,10 @@ starts at ``floor_max_db`` and never exceeds it, so speech from the first frame 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
-
-@dataclass(frozen=True)
-class RestGateConfig:
-    """Levels in dB of mean log mel power (a full-scale 1 kHz sine is about -37 dB)."""
-
-    enabled: bool = True
-    floor_max_db: float = -52.0
-    open_db: float = 3.0
-    full_db: float = 12.0
-    rise_db_per_s: float = 3.0
-    smoothing_s: float = 0.03
+from lipsync_studio.config import RestGateConfig
 
 
 def frame_level_db(c0: np.ndarray, n_mels: int) -> np.ndarray:

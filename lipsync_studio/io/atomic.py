@@ -18,7 +18,7 @@ from contextvars import ContextVar
 from pathlib import Path
 from typing import BinaryIO
 
-from lipsync_studio.errors import ExportError
+from lipsync_studio.errors import ExportError, LipsyncError
 
 logger = logging.getLogger(__name__)
 
@@ -43,13 +43,16 @@ def _reason(err: OSError) -> str:
     return f"{err.strerror or err}"
 
 
-def atomic_write(path: str | Path, produce: Callable[[BinaryIO], None]) -> Path:
-    """Write a file atomically.
+def atomic_write(
+    path: str | Path, produce: Callable[[BinaryIO], None], *, error: type[LipsyncError] = ExportError
+) -> Path:
+    """Write a file atomically: every file the project writes goes through here.
 
     Parameters
     ----------
     path : destination; its folder must exist
     produce : called with a binary file object open on the temporary file; writes the content
+    error : the ``LipsyncError`` subclass raised on failure (``ModelFileError`` for model files)
 
     Returns
     -------
@@ -57,22 +60,22 @@ def atomic_write(path: str | Path, produce: Callable[[BinaryIO], None]) -> Path:
 
     Raises
     ------
-    ExportError
+    ExportError (or ``error``)
         saying which file and why, when the folder is missing or unwritable, the disk is full,
         or ``produce`` failed; the destination is then untouched and no temporary file remains.
     """
     dest = Path(path).expanduser()
     folder = dest.parent if str(dest.parent) else Path(".")
     if not folder.is_dir():
-        raise ExportError(
+        raise error(
             f"cannot write {dest}: the folder {folder} does not exist; create it first"
         )
     if dest.is_dir():
-        raise ExportError(f"cannot write {dest}: it is a folder; give a file name")
+        raise error(f"cannot write {dest}: it is a folder; give a file name")
     try:
         fd, tmp_name = tempfile.mkstemp(dir=folder, prefix=f".{dest.name}.", suffix=".part")
     except OSError as e:
-        raise ExportError(f"cannot write {dest}: {_reason(e)}") from e
+        raise error(f"cannot write {dest}: {_reason(e)}") from e
     tmp = Path(tmp_name)
     try:
         with os.fdopen(fd, "wb") as fh:
@@ -91,12 +94,12 @@ def atomic_write(path: str | Path, produce: Callable[[BinaryIO], None]) -> Path:
             tmp.unlink()
         except FileNotFoundError:
             pass
-        if isinstance(e, ExportError):
+        if isinstance(e, error):
             raise
         if isinstance(e, OSError):
-            raise ExportError(f"cannot write {dest}: {_reason(e)}") from e
+            raise error(f"cannot write {dest}: {_reason(e)}") from e
         if isinstance(e, Exception):
-            raise ExportError(f"cannot write {dest}: {type(e).__name__}: {e}") from e
+            raise error(f"cannot write {dest}: {type(e).__name__}: {e}") from e
         raise
     logger.info("wrote %s (%d bytes)", dest, dest.stat().st_size)
     return dest

@@ -6,8 +6,6 @@ one-line message; nothing in a model file is ever executed.
 
 from __future__ import annotations
 
-import os
-import tempfile
 import zipfile
 from pathlib import Path
 from typing import Any
@@ -16,28 +14,27 @@ import numpy as np
 
 from lipsync_studio.core.model import AudioVisualModel
 from lipsync_studio.errors import ModelFileError
+from lipsync_studio.io.atomic import atomic_write
 
 _ZIP_MAGICS = (b"PK\x03\x04", b"PK\x05\x06")
 """A local file header, or the end record of an empty archive: how every npz begins."""
 
 
 def save_model(model: AudioVisualModel, path: str | Path) -> Path:
-    """Write atomically (a temporary file in the same folder, then a rename)."""
+    """Write ``model`` to ``path`` atomically (see ``io.atomic``), making its folder if needed.
+
+    Raises
+    ------
+    ModelFileError
+        naming the file and the reason, when it cannot be written; nothing is left behind.
+    """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".npz.tmp")
     try:
-        with os.fdopen(fd, "wb") as fh:
-            arrays: dict[str, Any] = dict(model.to_arrays())
-            np.savez_compressed(fh, **arrays)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; a model file is ordinary data
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ModelFileError(f"cannot write {path}: {exc.strerror or exc}") from exc
+    arrays: dict[str, Any] = dict(model.to_arrays())
+    return atomic_write(path, lambda fh: np.savez_compressed(fh, **arrays), error=ModelFileError)
 
 
 def load_model(path: str | Path) -> AudioVisualModel:

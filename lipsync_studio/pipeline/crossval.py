@@ -9,23 +9,27 @@ are trained on the other folds only. Methods: conventional (M), proposed with Ma
 from __future__ import annotations
 
 import csv
+import io
 import json
 import logging
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from lipsync_studio.config import FeatureConfig, TrainConfig
+from lipsync_studio.config import EMSettings, FeatureConfig, TrainConfig
 from lipsync_studio.core.conversion import ProposedConverter, TrajectoryConverter
-from lipsync_studio.core.evaluation import evaluate_predictions
-from lipsync_studio.core.gmm import EMSettings, JointGMM
-from lipsync_studio.core.model import AudioVisualModel, Segment, fit_gmm_job, make_segments, prepare
+from lipsync_studio.core.evaluation import TRAINING_MEAN, evaluate_model
+from lipsync_studio.core.gmm import JointGMM
+from lipsync_studio.core.model import AudioVisualModel
+from lipsync_studio.core.training import Segment, fit_gmm_job, make_segments, prepare
 from lipsync_studio.data.corpus import Corpus
-from lipsync_studio.errors import ParameterError
+from lipsync_studio.errors import ModelFileError, ParameterError
+from lipsync_studio.io.atomic import atomic_write_text
+from lipsync_studio.io.gmm_file import load_gmm, save_gmm
 
 logger = logging.getLogger(__name__)
 
@@ -39,7 +43,7 @@ class CrossvalConfig:
     mixtures: tuple[int, ...] = (1, 2, 4, 8, 16, 32, 64, 128)
     aux_mixtures: tuple[int, ...] = (40, 80)
     folds: int = 5
-    train: TrainConfig = TrainConfig(em_subsample=8, max_iter=25)
+    train: TrainConfig = field(default_factory=lambda: TrainConfig(em_subsample=8, max_iter=25))
     n_jobs: int = 2
 
     def __post_init__(self) -> None:
@@ -49,41 +53,34 @@ class CrossvalConfig:
             raise ParameterError("--mixtures needs positive integers, e.g. 1,2,4,8")
 
 
-def fold_names(names: Sequence[str], folds: int, seed: int) -> list[list[str]]:
-    """Shuffle utterance names with ``seed`` and deal them into ``folds`` partitions."""
+def fold_names(names: Sequence[str], folds: int, random_state: int) -> list[list[str]]:
+    """Shuffle utterance names with ``random_state`` and deal them into ``folds`` partitions."""
     order = list(names)
-    np.random.default_rng(seed).shuffle(order)
+    np.random.default_rng(random_state).shuffle(order)
     return [order[i::folds] for i in range(folds)]
+
+
+FIT_FORMAT = "lipsync-studio.crossval-fit"
 
 
 def _fit_path(out_dir: Path, fold: int, name: str) -> Path:
     return out_dir / "fits" / f"fold{fold}_{name}.npz"
 
 
-def _save_gmm(path: Path, gmm: JointGMM) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp.npz")
-    meta = {"seconds": gmm.fit_seconds_, "iterations": gmm.n_iter_, "converged": gmm.converged_}
-    arrays: dict[str, Any] = dict(gmm.params(), meta=np.array(json.dumps(meta)))
-    np.savez(tmp, **arrays)
-    tmp.replace(path)
+def _fit_header(fold: int, name: str) -> dict[str, Any]:
+    return {"format": FIT_FORMAT, "fold": fold, "name": name}
 
 
-def _load_gmm(path: Path) -> JointGMM | None:
+def _load_fit(path: Path, fold: int, name: str) -> JointGMM | None:
+    """A finished fit saved earlier, or None (none yet, or cut off mid-write: fit it again)."""
     if not path.is_file():
         return None
     try:
-        with np.load(path, allow_pickle=False) as d:
-            gmm = JointGMM.from_params(d["weights"], d["means"], d["covariances"], int(d["dx"]))
-            meta = json.loads(str(d["meta"]))
-    except Exception:  # a fit cut off mid-write is simply redone
+        gmm = load_gmm(path, expect=_fit_header(fold, name))
+    except ModelFileError as exc:
+        logger.info("%s; fitting again", exc)
         return None
-    gmm.fit_seconds_, gmm.n_iter_, gmm.converged_ = (
-        meta["seconds"],
-        meta["iterations"],
-        meta["converged"],
-    )
-    return gmm
+    return gmm if hasattr(gmm, "n_iter_") else None
 
 
 def _variant(
@@ -104,7 +101,7 @@ def _check_settings(out_dir: Path, cfg: CrossvalConfig) -> None:
     t = cfg.train
     settings = {
         "folds": cfg.folds,
-        "seed": t.seed,
+        "seed": t.random_state,
         "history": t.history,
         "pca_dims": t.pca_dims,
         "reg_covar": t.reg_covar,
@@ -122,14 +119,14 @@ def _check_settings(out_dir: Path, cfg: CrossvalConfig) -> None:
             )
     else:
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(settings))
+        atomic_write_text(path, json.dumps(settings))
 
 
 def _run_fit(
     out_dir: Path,
     fold: int,
     name: str,
-    kind: str,
+    role: str,
     m: int,
     em: EMSettings,
     data: Any,
@@ -137,10 +134,10 @@ def _run_fit(
     history: int = 1,
 ) -> tuple[int, str, JointGMM]:
     path = _fit_path(out_dir, fold, name)
-    gmm = _load_gmm(path)
+    gmm = _load_fit(path, fold, name)
     if gmm is None:
-        gmm = fit_gmm_job(kind, m, em, data, auxiliary, history)
-        _save_gmm(path, gmm)
+        gmm = fit_gmm_job(role, m, em, data, auxiliary, history)
+        save_gmm(path, gmm, header=_fit_header(fold, name))
     return fold, name, gmm
 
 
@@ -161,15 +158,9 @@ def run_crossval(
     out.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
     names = [u.name for u in corpus.utterances]
-    parts = fold_names(names, cfg.folds, cfg.train.seed)
+    parts = fold_names(names, cfg.folds, cfg.train.random_state)
     by_name = {u.name: u for u in corpus.utterances}
-    em = EMSettings(
-        cfg.train.reg_covar,
-        cfg.train.max_iter,
-        cfg.train.tol,
-        cfg.train.em_subsample,
-        cfg.train.seed,
-    )
+    em = cfg.train.em_settings()
     history = cfg.train.history
     bases: list[AudioVisualModel] = []
     tests: list[list[Segment]] = []
@@ -194,7 +185,7 @@ def run_crossval(
     fits: dict[tuple[int, str], JointGMM] = {}
     pool = Parallel(n_jobs=cfg.n_jobs, return_as="generator_unordered")
     for fold, name, gmm in pool(
-        delayed(_run_fit)(out, k, name, kind, m, em, datas[k]) for k, name, kind, m in stage_a
+        delayed(_run_fit)(out, k, name, role, m, em, datas[k]) for k, name, role, m in stage_a
     ):
         fits[(fold, name)] = gmm
         done += 1
@@ -222,28 +213,26 @@ def run_crossval(
             progress(done, total, name)
 
     labels = ["conventional", "trajectory"] + [f"proposed_Ma{ma}" for ma in cfg.aux_mixtures]
+    per_label: dict[tuple[str, int], list[dict[str, float | None]]] = {}
+    baseline = []
+    for k in range(cfg.folds):
+        baseline.append(evaluate_model(bases[k], tests[k], [])[TRAINING_MEAN]["rmse"])
+        for m in cfg.mixtures:
+            for label in labels:
+                method = label.split("_")[0]
+                model = _variant(bases[k], fits, k, label, m, history)
+                scores = evaluate_model(model, tests[k], [method], baseline=False)[method]
+                per_label.setdefault((label, m), []).append(scores)
     rows: list[dict[str, Any]] = []
     for m in cfg.mixtures:
         for label in labels:
-            method = label.split("_")[0]
-            per_fold = []
-            for k in range(cfg.folds):
-                model = _variant(bases[k], fits, k, label, m, history)
-                preds = [model.convert(s.x, method) for s in tests[k]]
-                truths = [s.y for s in tests[k]]
-                shapes = [s.shapes for s in tests[k]] if corpus.kind == "landmarks" else None
-                pred_shapes = [model.visual_model.inverse_transform(p) for p in preds] if shapes else None
-                per_fold.append(evaluate_predictions(preds, truths, pred_shapes, shapes))
+            per_fold = per_label[(label, m)]
             row: dict[str, Any] = {"method": label, "mixtures": m}
             for key in per_fold[0]:
                 vals = [float(v) for f in per_fold if (v := f[key]) is not None]
                 row[key] = float(np.mean(vals)) if vals else None
             row["rmse_fold_std"] = float(np.std([float(f["rmse"] or 0.0) for f in per_fold]))
             rows.append(row)
-    baseline = []
-    for k in range(cfg.folds):
-        t = np.vstack([s.y for s in tests[k]])
-        baseline.append(float(np.sqrt(np.mean(np.sum((t - bases[k].y_norm.mean) ** 2, axis=1)))))
     fit_seconds = {f"fold{k}_{n}": round(g.fit_seconds_, 2) for (k, n), g in fits.items()}
     result = {
         "corpus": _corpus_label(corpus.root),
@@ -254,17 +243,18 @@ def run_crossval(
         "max_iter": cfg.train.max_iter,
         "reg_covar": cfg.train.reg_covar,
         "em_frames_per_fold": [int(sum(len(x) for x in d.x) // cfg.train.em_subsample) for d in datas],
-        "baseline_rmse": float(np.mean(baseline)),
+        "baseline_rmse": float(np.mean([b for b in baseline if b is not None])),
         "rows": rows,
         "fit_seconds": fit_seconds,
         "not_converged": sorted(f"fold{k}_{n}" for (k, n), g in fits.items() if not g.converged_),
         "wall_seconds": round(time.perf_counter() - start, 1),
     }
-    (out / "crossval.json").write_text(json.dumps(result, indent=2))
-    with open(out / "crossval.csv", "w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
+    atomic_write_text(out / "crossval.json", json.dumps(result, indent=2))
+    table = io.StringIO(newline="")
+    writer = csv.DictWriter(table, fieldnames=list(rows[0]))
+    writer.writeheader()
+    writer.writerows(rows)
+    atomic_write_text(out / "crossval.csv", table.getvalue())
     plot_crossval(result, out / "crossval.png")
     return result
 

@@ -1,14 +1,14 @@
-"""A principal GMM for a history L the model was not shipped with, trained and cached.
+"""A principal GMM for a history L the model was not shipped with: trained, cached, and run.
 
-The paper's "Audio-visual model training" paragraph: the model's own auxiliary GMM converts
-every training frame (eq. 3), the previous visual state y^p_t is the mean of the last L
-auxiliary estimates (eq. 11), and EM fits the principal GMM on [x_t; y^p_t; y_t] (eq. 6-8).
-Everything else of the model (shape model, standardisation, auxiliary GMM) is reused as is, so
-the new principal GMM plugs into ``ProposedConverter`` beside the shipped ones.
+The training itself is ``core.training.train_principal`` on the model's own training corpus
+(found by ``data.model_corpus``): the model's auxiliary GMM converts every training frame
+(eq. 3), the previous visual state y^p_t is the mean of the last L auxiliary estimates
+(eq. 11), and EM fits the principal GMM on [x_t; y^p_t; y_t] (eq. 6-8). This module runs that
+job: it looks in the user's cache first (keyed by a fingerprint of the model, so the next
+switch to the same L is instant), reports progress per EM iteration, and can be cancelled.
 
-EM runs one iteration at a time (scikit-learn's warm start), so training reports progress per
-iteration and can be cancelled between iterations. The result is cached in the user data
-directory under a fingerprint of the model, so the next switch to the same L is instant.
+Nothing here changes the model: each function returns the GMM, and the caller installs it
+(``ProposedConverter.add_principal``) on the thread that owns the model.
 
 ``ensure_history_in_child`` runs the training in a child process (multiprocessing, spawn), at a
 lower CPU priority, reporting progress over a pipe; the cache file is the hand-off. A GUI needs
@@ -19,21 +19,18 @@ loop blocked it for up to 1.2 s), and a child can be cancelled at any moment by 
 from __future__ import annotations
 
 import hashlib
-import json
 import logging
 import multiprocessing
 import os
-import time
-import warnings
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from lipsync_studio.core.conversion import principal_inputs
-from lipsync_studio.core.gmm import EMSettings, JointGMM
-from lipsync_studio.core.model import AudioVisualModel, make_segments
+from lipsync_studio.core.gmm import JointGMM
+from lipsync_studio.core.model import AudioVisualModel
+from lipsync_studio.core.training import train_principal
 from lipsync_studio.errors import CorpusError, LipsyncError, ModelFileError, ParameterError
 
 logger = logging.getLogger(__name__)
@@ -47,7 +44,7 @@ POLL_SECONDS = 0.1
 """How often the parent checks ``should_stop`` while the child trains."""
 
 RetrainProgress = Callable[[str, int, int], None]
-"""progress(stage, done, total): stage is "reading corpus", "auxiliary estimates" or "EM"."""
+"""progress(stage, done, total): stage is "reading corpus" or "EM"."""
 
 
 class RetrainCancelled(LipsyncError):
@@ -83,125 +80,21 @@ def cache_path(model: AudioVisualModel, history: int, cache_dir: Path | None = N
     return folder / f"{model_fingerprint(model)}_L{history}.npz"
 
 
-def corpus_root(model: AudioVisualModel) -> Path:
-    """The folder of the model's training corpus, found from ``model.meta["corpus"]``.
-
-    Looked for as an absolute path, ``$LIPSYNC_DATA/<corpus>`` or ``$LIPSYNC_DATA/*/<corpus>``
-    (the bundled model records ``"utts"``, found as ``$LIPSYNC_DATA/grid_s1/utts``); the first
-    folder holding the ``.npz`` tracks of every utterance the model lists (``train_utterances``,
-    else ``held_out``) wins, so another speaker's ``utts`` is never taken for it.
-
-    Raises
-    ------
-    CorpusError
-        when the model does not name its corpus or the folder cannot be found.
-    """
-    from lipsync_studio.resources import shared_data_dir
-
-    name = str(model.meta.get("corpus", "") or "")
-    data = shared_data_dir()
-    if not name:
-        raise CorpusError(
-            "this model does not record its training corpus, so no new L can be trained for it; "
-            "pick a shipped L, or retrain the model with `lipsync train CORPUS ... --histories L`"
-        )
-    candidates = [Path(name), data / name, *sorted(data.glob(f"*/{name}"))]
-    # A bare folder name such as "utts" can match several corpora (one per speaker); only a
-    # folder holding the utterances the model lists (trained on or held out) is its corpus.
-    listed = [str(n) for n in (model.meta.get("train_utterances") or model.meta.get("held_out") or [])]
-    rejected = []
-    for path in candidates:
-        if not (path.is_absolute() and path.is_dir() and any(path.glob("*.npz"))):
-            continue
-        if all((path / f"{n}.npz").is_file() for n in listed):
-            return path
-        rejected.append(str(path))
-    if rejected:
-        raise CorpusError(
-            f"no folder named {name!r} under {data} holds this model's utterances (looked in "
-            f"{', '.join(rejected)}); set LIPSYNC_DATA to the data folder it was trained from, or "
-            "pick a shipped L"
-        )
-    raise CorpusError(
-        f"the model's training corpus {name!r} was not found under {data}; set LIPSYNC_DATA to the "
-        "folder holding it, or pick a shipped L"
-    )
+def _cache_header(model: AudioVisualModel, history: int) -> dict[str, Any]:
+    return {
+        "format": CACHE_FORMAT,
+        "version": CACHE_VERSION,
+        "history": int(history),
+        "fingerprint": model_fingerprint(model),
+    }
 
 
-def training_names(model: AudioVisualModel, root: Path) -> list[str]:
-    """The utterances the model was trained on: listed in the model, or the corpus minus held-out."""
-    listed = model.meta.get("train_utterances")
-    if listed:
-        return [str(n) for n in listed]
-    held_out = set(model.meta.get("held_out", []) or [])
-    return sorted(p.stem for p in root.glob("*.wav") if p.stem not in held_out)
-
-
-def _check(should_stop: Callable[[], bool] | None) -> None:
+def _raise_if_cancelled(should_stop: Callable[[], bool] | None) -> None:
     if should_stop is not None and should_stop():
         raise RetrainCancelled("training was cancelled")
 
 
-def fit_em_stepwise(
-    x: np.ndarray,
-    y: np.ndarray,
-    n_components: int,
-    em: EMSettings,
-    *,
-    progress: RetrainProgress | None = None,
-    should_stop: Callable[[], bool] | None = None,
-) -> JointGMM:
-    """EM for a joint GMM on [x; y] (eq. 1-2), one iteration per call, with the settings of
-    ``JointGMM.fit`` (every ``em.subsample``-th frame, k-means++ start, ``em.seed``).
-
-    Parameters
-    ----------
-    x : np.ndarray [shape=(T, Dx)], y : np.ndarray [shape=(T, Dy)]
-    """
-    from sklearn.exceptions import ConvergenceWarning
-    from sklearn.mixture import GaussianMixture
-
-    z = np.hstack([x, y])[:: em.subsample]
-    if not np.all(np.isfinite(z)):
-        raise ParameterError("training frames hold NaN or inf values")
-    if z.shape[0] < 2 * n_components:
-        raise ParameterError(f"{z.shape[0]} training frames are too few for {n_components} mixtures")
-    gm = GaussianMixture(
-        n_components=n_components,
-        covariance_type="full",
-        reg_covar=em.reg_covar,
-        max_iter=1,
-        tol=em.tol,
-        init_params="k-means++",
-        random_state=em.seed,
-        warm_start=True,
-    )
-    start = time.perf_counter()
-    previous = -np.inf
-    converged = False
-    iterations = 0
-    for iterations in range(1, em.max_iter + 1):
-        _check(should_stop)
-        with warnings.catch_warnings():
-            # One iteration per call never "converges" by itself; convergence is judged here.
-            warnings.simplefilter("ignore", ConvergenceWarning)
-            gm.fit(z)
-        if progress:
-            progress("EM", iterations, em.max_iter)
-        if abs(gm.lower_bound_ - previous) < em.tol:
-            converged = True
-            break
-        previous = gm.lower_bound_
-    gmm = JointGMM.from_params(gm.weights_, gm.means_, gm.covariances_, x.shape[1])
-    gmm.em = em
-    gmm.fit_seconds_ = time.perf_counter() - start
-    gmm.n_iter_ = iterations
-    gmm.converged_ = converged
-    gmm.n_train_frames_ = int(z.shape[0])
-    return gmm
-
-
-def train_principal_for_history(
+def train_history(
     model: AudioVisualModel,
     history: int,
     *,
@@ -210,14 +103,14 @@ def train_principal_for_history(
     progress: RetrainProgress | None = None,
     should_stop: Callable[[], bool] | None = None,
 ) -> JointGMM:
-    """Train the principal GMM of L = ``history`` on the model's training corpus.
+    """Read the model's training corpus and train the principal GMM of L = ``history``.
 
     Parameters
     ----------
     model : a model with the proposed method (its auxiliary GMM and standardisation are used)
     history : L >= 1
-    root : corpus folder (default: ``corpus_root(model)``)
-    names : utterances to train on (default: ``training_names(model, root)``)
+    root : corpus folder (default: ``data.model_corpus.corpus_root(model)``)
+    names : utterances to train on (default: the model's training utterances)
     progress : progress(stage, done, total)
     should_stop : polled between utterances and EM iterations; True cancels
 
@@ -225,88 +118,40 @@ def train_principal_for_history(
     ------
     RetrainCancelled, CorpusError, ParameterError
     """
-    from lipsync_studio.data.corpus import read_corpus
+    from lipsync_studio.data.model_corpus import training_segments
 
     if history < 1:
         raise ParameterError(f"L must be at least 1, got {history}")
     if model.proposed is None:
         raise ParameterError("this model has no proposed method, so it has no L to train")
-    root = root if root is not None else corpus_root(model)
-    names = names if names is not None else training_names(model, root)
-    if not names:
-        raise CorpusError(f"{root}: no training utterances left to train L={history} on")
 
     def reading(done: int, total: int) -> None:
-        _check(should_stop)
+        _raise_if_cancelled(should_stop)
         if progress:
             progress("reading corpus", done, total)
 
-    corpus = read_corpus(root, feature_config=model.feature_config, names=names, progress=reading)
-    if corpus.kind != model.kind:
-        raise CorpusError(f"{root}: a {corpus.kind} corpus cannot train this {model.kind} model")
-    segments = make_segments(corpus.utterances, model.visual_model, model.feature_config)
-    xs, ys = [], []
-    aux = model.proposed.auxiliary_gmm
-    for i, s in enumerate(segments):
-        _check(should_stop)
-        x = model.standardise_x(s.x)
-        xs.append(principal_inputs(x, aux, history))
-        ys.append(model.y_norm(s.y))
+    def iteration(done: int, total: int) -> None:
+        _raise_if_cancelled(should_stop)
         if progress:
-            progress("auxiliary estimates", i + 1, len(segments))
-    meta = model.meta
-    shipped = next(iter(model.proposed.principal_gmms.values()))
-    em = EMSettings(
-        reg_covar=float(meta.get("reg_covar", 1e-3)),
-        max_iter=int(meta.get("max_iter", 100)),
-        subsample=int(meta.get("em_subsample", 4)),
-        seed=int(meta.get("seed", 0)),
-    )
-    gmm = fit_em_stepwise(
-        np.vstack(xs), np.vstack(ys), shipped.n_components, em, progress=progress, should_stop=should_stop
-    )
+            progress("EM", done, total)
+
+    segments = training_segments(model, root=root, names=names, progress=reading)
+    gmm = train_principal(model, segments, history, on_iteration=iteration)
     logger.info(
-        "trained principal GMM for L=%d on %d utterances in %.1f s (%d EM iterations)",
+        "trained principal GMM for L=%d on %d segments in %.1f s (%d EM iterations)",
         history,
-        len(corpus.utterances),
+        len(segments),
         gmm.fit_seconds_,
         gmm.n_iter_,
     )
     return gmm
 
 
-def save_principal(gmm: JointGMM, path: Path, *, history: int, fingerprint: str) -> Path:
-    """Write a principal GMM cache file (plain arrays, no pickle), atomically."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    header = {
-        "format": CACHE_FORMAT,
-        "version": CACHE_VERSION,
-        "history": history,
-        "fingerprint": fingerprint,
-        "n_iter": gmm.n_iter_,
-        "converged": gmm.converged_,
-    }
-    tmp = path.with_name(path.name + ".part")
-    with open(tmp, "wb") as f:
-        arrays: dict[str, np.ndarray] = {"header": np.array(json.dumps(header)), **gmm.params()}
-        np.savez(f, **arrays)  # type: ignore[arg-type]
-    tmp.replace(path)
-    return path
+def load_cached(model: AudioVisualModel, history: int, cache_dir: Path | None = None) -> JointGMM:
+    """The cached principal GMM of L = ``history`` for this model (``ModelFileError`` if none)."""
+    from lipsync_studio.io.gmm_file import load_gmm
 
-
-def load_principal(path: Path, *, history: int, fingerprint: str) -> JointGMM:
-    """Read a cache file written by ``save_principal`` for this model and L."""
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            header = json.loads(str(data["header"]))
-            params = {k: data[k] for k in ("weights", "means", "covariances", "dx")}
-    except (OSError, KeyError, ValueError) as exc:
-        raise ModelFileError(f"{path}: unreadable principal GMM cache ({exc}); delete it") from exc
-    if (header.get("format"), header.get("version")) != (CACHE_FORMAT, CACHE_VERSION) or (
-        header.get("history") != history or header.get("fingerprint") != fingerprint
-    ):
-        raise ModelFileError(f"{path}: this cache belongs to another model or L; delete it")
-    return JointGMM.from_params(params["weights"], params["means"], params["covariances"], int(params["dx"]))
+    return load_gmm(cache_path(model, history, cache_dir), expect=_cache_header(model, history))
 
 
 def ensure_history(
@@ -319,33 +164,29 @@ def ensure_history(
     progress: RetrainProgress | None = None,
     should_stop: Callable[[], bool] | None = None,
 ) -> tuple[JointGMM, bool]:
-    """The principal GMM for L = ``history``: the model's, the cached one, or a newly trained one.
-
-    The GMM is added to ``model.proposed.principal_gmms``.
+    """The principal GMM for L = ``history``: the model's, the cached one, or a newly trained
+    one (then cached). The model is not changed.
 
     Returns
     -------
     (gmm, trained) : trained is True when EM ran now
     """
+    from lipsync_studio.io.gmm_file import save_gmm
+
     if model.proposed is None:
         raise ParameterError("this model has no proposed method, so it has no L to train")
     if history in model.proposed.principal_gmms:
         return model.proposed.principal_gmms[history], False
-    fingerprint = model_fingerprint(model)
     path = cache_path(model, history, cache_dir)
     if path.is_file():
         try:
-            gmm = load_principal(path, history=history, fingerprint=fingerprint)
-            model.proposed.principal_gmms[history] = gmm
+            gmm = load_cached(model, history, cache_dir)
             logger.info("loaded principal GMM for L=%d from %s", history, path)
             return gmm, False
         except ModelFileError as exc:
             logger.warning("%s; training again", exc)
-    gmm = train_principal_for_history(
-        model, history, root=root, names=names, progress=progress, should_stop=should_stop
-    )
-    save_principal(gmm, path, history=history, fingerprint=fingerprint)
-    model.proposed.principal_gmms[history] = gmm
+    gmm = train_history(model, history, root=root, names=names, progress=progress, should_stop=should_stop)
+    save_gmm(path, gmm, header=_cache_header(model, history))
     return gmm, True
 
 
@@ -361,6 +202,19 @@ def cached_histories(model: AudioVisualModel, cache_dir: Path | None = None) -> 
         if tail.isdigit():
             out.append(int(tail))
     return tuple(sorted(out))
+
+
+def load_cached_histories(model: AudioVisualModel, cache_dir: Path | None = None) -> dict[int, JointGMM]:
+    """Every cached principal GMM of this model, by L; a bad cache file is logged and skipped."""
+    out: dict[int, JointGMM] = {}
+    for history in cached_histories(model, cache_dir):
+        if model.proposed is not None and history in model.proposed.principal_gmms:
+            continue
+        try:
+            out[history] = load_cached(model, history, cache_dir)
+        except ModelFileError as exc:
+            logger.warning("%s", exc)
+    return out
 
 
 # -- training in a child process ---------------------------------------------------------------
@@ -401,6 +255,8 @@ def ensure_history_in_child(
     if not Path(model_path).is_file():
         raise ModelFileError(f"{model_path}: the model file is gone, so L={history} cannot be trained")
     # Say at once when there is nothing to train on, rather than after starting a process.
+    from lipsync_studio.data.model_corpus import corpus_root
+
     root = root if root is not None else corpus_root(model)
     folder = cache_path(model, history, cache_dir).parent
     spec = {

@@ -1,0 +1,362 @@
+"""Training the audio-visual model (the paper's "Audio-visual model training").
+
+Visual tracks go through the shape model (alignment and PCA) and are interpolated to the MFCC
+frame times; x and y are standardised; then EM fits each method's GMMs: conventional (eq. 1-2),
+auxiliary and one principal GMM per history L (eq. 6-8, with y^p from eq. 11), trajectory.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from lipsync_studio.config import EMSettings, FeatureConfig, TrainConfig
+from lipsync_studio.core.conversion import (
+    ProposedConverter,
+    TrajectoryConverter,
+    train_principal_gmm,
+    train_trajectory_gmm,
+)
+from lipsync_studio.core.gmm import IterationCallback, JointGMM
+from lipsync_studio.core.model import AudioVisualModel, Standardiser
+from lipsync_studio.core.shape_model import FeatureModel, ShapeModel, inner_lip_gap
+from lipsync_studio.core.timing import contiguous_runs, interpolate_track, mfcc_frame_times
+from lipsync_studio.errors import ParameterError
+
+logger = logging.getLogger(__name__)
+
+# Standardised MFCCs are clipped to the training range widened by this many standard
+# deviations, so unseen recording conditions cannot drive the GMM regressions far outside
+# the data they were fitted on.
+X_CLIP_MARGIN = 0.5
+
+StageProgress = Callable[[str, int, int], None]
+"""progress(stage, done, total)."""
+
+
+class UtteranceLike(Protocol):
+    """What training needs of an utterance (``lipsync_studio.data.corpus.Utterance``)."""
+
+    @property
+    def name(self) -> str: ...
+    @property
+    def mfcc(self) -> np.ndarray: ...
+    @property
+    def visual(self) -> np.ndarray: ...
+    @property
+    def valid(self) -> np.ndarray: ...
+    @property
+    def fps(self) -> float: ...
+    @property
+    def silent(self) -> np.ndarray: ...
+
+
+@dataclass
+class Segment:
+    """A contiguous run of frames with both audio and visual data.
+
+    Attributes
+    ----------
+    utterance : str
+    x : np.ndarray [shape=(T, 13)], raw MFCCs
+    y : np.ndarray [shape=(T, K)], visual PCA coefficients (unstandardised)
+    shapes : np.ndarray [shape=(T, 68, 2)] or None, aligned tracked shapes (landmarks corpora)
+    silent : np.ndarray [shape=(T,), bool]
+    """
+
+    utterance: str
+    x: np.ndarray
+    y: np.ndarray
+    shapes: np.ndarray | None
+    silent: np.ndarray
+
+
+def fit_visual_model(
+    utterances: Sequence[UtteranceLike], kind: str, n_components: int
+) -> ShapeModel | FeatureModel:
+    """Fit the shape model (landmarks) or feature model (features) on all finite visual frames."""
+    frames = np.concatenate([u.visual[u.valid] for u in utterances])
+    if kind == "landmarks":
+        return ShapeModel(n_components).fit(frames)
+    return FeatureModel(min(n_components, frames.shape[1])).fit(frames)
+
+
+def make_segments(
+    utterances: Sequence[UtteranceLike],
+    visual_model: ShapeModel | FeatureModel,
+    feature_config: FeatureConfig,
+) -> list[Segment]:
+    """Visual tracks through the model's own alignment/PCA, interpolated to MFCC frame times.
+
+    Only frames inside both streams (and between two finite visual frames) are kept; a NaN gap
+    splits an utterance into separate segments.
+    """
+    segments: list[Segment] = []
+    for u in utterances:
+        times = mfcc_frame_times(len(u.mfcc), feature_config)
+        valid_frames = u.visual[u.valid]
+        coeffs = np.full((len(u.visual), visual_model.n_components_), np.nan)
+        coeffs[u.valid] = visual_model.transform(valid_frames)
+        y, mask = interpolate_track(coeffs, u.fps, u.valid, times)
+        shapes = None
+        if isinstance(visual_model, ShapeModel):
+            aligned = np.full((len(u.visual), 136), np.nan)
+            aligned[u.valid] = visual_model.align(valid_frames).reshape(-1, 136)
+            shapes, _ = interpolate_track(aligned, u.fps, u.valid, times)
+        for start, stop in contiguous_runs(mask):
+            if stop - start < 2:
+                continue
+            segments.append(
+                Segment(
+                    utterance=u.name,
+                    x=u.mfcc[start:stop],
+                    y=y[start:stop],
+                    shapes=None if shapes is None else shapes[start:stop].reshape(-1, 68, 2),
+                    silent=u.silent[start:stop],
+                )
+            )
+    return segments
+
+
+def neutral_from_silence(segments: Sequence[Segment], visual_model: ShapeModel | FeatureModel) -> np.ndarray:
+    """The speaker's neutral: a lips-closed rest pose (the paper's "key shape of the neutral face").
+
+    For landmarks corpora, the jaw line and mouth (points 0-16, 48-67) come from silent frames
+    whose inner-lip gap is in the lowest third (median shape); the brows, eyes and nose come from
+    the median of all frames, since outside the mouth the rest pose is the speaker's usual face
+    and silent frames differ from it only by posture. Aligned frame, (68, 2).
+    For features corpora: the median feature vector of silent frames, (D,).
+    """
+    if isinstance(visual_model, ShapeModel):
+        every = np.concatenate([s.shapes for s in segments if s.shapes is not None])
+        silent = np.concatenate([s.shapes[s.silent] for s in segments if s.shapes is not None])
+        if len(silent) == 0:
+            silent = every
+        gap = inner_lip_gap(silent)
+        closed = silent[gap <= np.percentile(gap, 33)]
+        neutral = np.median(every, axis=0)
+        mouth_and_jaw = np.r_[0:17, 48:68]
+        neutral[mouth_and_jaw] = np.median(closed, axis=0)[mouth_and_jaw]
+        return np.asarray(neutral)
+    coeffs = np.concatenate([s.y[s.silent] for s in segments])
+    if len(coeffs) == 0:
+        coeffs = np.concatenate([s.y for s in segments])
+    return np.asarray(visual_model.inverse_transform(np.median(coeffs, axis=0, keepdims=True))[0])
+
+
+# -- training ---------------------------------------------------------------------------------
+
+
+@dataclass
+class TrainingSet:
+    """Standardised per-segment training data."""
+
+    x: list[np.ndarray]
+    y: list[np.ndarray]
+
+
+def prepare(
+    utterances: Sequence[UtteranceLike],
+    kind: str,
+    train_config: TrainConfig,
+    feature_config: FeatureConfig,
+    feature_names: tuple[str, ...] = (),
+) -> tuple[AudioVisualModel, list[Segment], TrainingSet]:
+    """Fit the visual model, standardisations and neutral; the model has no GMMs yet."""
+    visual = fit_visual_model(utterances, kind, train_config.pca_dims)
+    segments = make_segments(utterances, visual, feature_config)
+    if not segments:
+        raise ParameterError("no frames lie inside both the audio and the visual streams")
+    x_all = np.vstack([s.x for s in segments])
+    y_all = np.vstack([s.y for s in segments])
+    x_norm, y_norm = Standardiser.fit(x_all), Standardiser.fit(y_all)
+    xs = x_norm(x_all)
+    clip = (xs.min(axis=0) - X_CLIP_MARGIN, xs.max(axis=0) + X_CLIP_MARGIN)
+    model = AudioVisualModel(
+        feature_config=feature_config,
+        kind=kind,
+        visual_model=visual,
+        x_norm=x_norm,
+        x_clip=clip,
+        y_norm=y_norm,
+        neutral=neutral_from_silence(segments, visual),
+        history=train_config.history,
+        feature_names=feature_names,
+    )
+    data = TrainingSet([np.clip(x_norm(s.x), *clip) for s in segments], [y_norm(s.y) for s in segments])
+    return model, segments, data
+
+
+GMM_ROLES: tuple[str, ...] = ("conventional", "auxiliary", "principal", "trajectory")
+"""What a GMM is for: conventional (eq. 1-5), auxiliary and principal (eq. 6-11), trajectory."""
+
+
+def fit_gmm_job(
+    role: str,
+    m: int,
+    em: EMSettings,
+    data: TrainingSet,
+    auxiliary: JointGMM | None = None,
+    history: int = 1,
+    *,
+    on_iteration: IterationCallback | None = None,
+) -> JointGMM:
+    """One EM fit of a GMM in ``role`` (see ``GMM_ROLES``); a principal GMM needs ``auxiliary``."""
+    gmm = JointGMM(m, em=em)
+    if role in ("conventional", "auxiliary"):
+        return gmm.fit(np.vstack(data.x), np.vstack(data.y), on_iteration=on_iteration)
+    if role == "principal":
+        if auxiliary is None:
+            raise ParameterError("a principal GMM is trained on the auxiliary GMM's estimates; give it one")
+        return train_principal_gmm(data.x, data.y, auxiliary, history, gmm, on_iteration=on_iteration)
+    if role == "trajectory":
+        return train_trajectory_gmm(data.x, data.y, gmm)
+    raise ParameterError(f"unknown GMM role {role!r}; choose from {', '.join(GMM_ROLES)}")
+
+
+def train_model(
+    utterances: Sequence[UtteranceLike],
+    kind: str,
+    *,
+    train_config: TrainConfig | None = None,
+    feature_config: FeatureConfig | None = None,
+    feature_names: tuple[str, ...] = (),
+    n_jobs: int = 1,
+    progress: StageProgress | None = None,
+    corpus_name: str = "",
+    held_out: Sequence[str] = (),
+) -> AudioVisualModel:
+    """Train every requested method's GMMs (the paper's "Audio-visual model training").
+
+    The auxiliary GMM comes first; its estimates on all training frames give y^p (eq. 11) for
+    each principal GMM, one per history L in ``train_config.histories`` (plus ``history``).
+    Independent fits run in parallel over ``n_jobs`` processes.
+
+    The model records which utterances it was trained on and which were ``held_out`` (kept
+    out of training by the caller), so evaluation and retraining a new L use the same split.
+    """
+    from joblib import Parallel, delayed
+
+    cfg = train_config or TrainConfig()
+    fcfg = feature_config or FeatureConfig()
+    start = time.perf_counter()
+    model, segments, data = prepare(utterances, kind, cfg, fcfg, feature_names)
+    em = cfg.em_settings()
+    histories = sorted(set(cfg.histories) | {cfg.history})
+    jobs: list[tuple[str, int]] = []
+    if "conventional" in cfg.methods:
+        jobs.append(("conventional", cfg.mixtures))
+    if "proposed" in cfg.methods:
+        jobs.append(("auxiliary", cfg.aux_mixtures))
+    if "trajectory" in cfg.methods:
+        jobs.append(("trajectory", cfg.mixtures))
+    total = len(jobs) + (len(histories) if "proposed" in cfg.methods else 0)
+    done = 0
+    if progress:
+        progress("EM", 0, total)
+    fitted: dict[str, JointGMM] = {}
+    pool = Parallel(n_jobs=n_jobs, return_as="generator")
+    for (name, _), gmm in zip(
+        jobs, pool(delayed(fit_gmm_job)(name, m, em, data) for name, m in jobs), strict=True
+    ):
+        fitted[name] = gmm
+        done += 1
+        if progress:
+            progress("EM", done, total)
+    principal: dict[int, JointGMM] = {}
+    if "proposed" in cfg.methods:
+        aux = fitted["auxiliary"]
+        gen = pool(delayed(fit_gmm_job)("principal", cfg.mixtures, em, data, aux, h) for h in histories)
+        for h, gmm in zip(histories, gen, strict=True):
+            principal[h] = gmm
+            done += 1
+            if progress:
+                progress("EM", done, total)
+        model.proposed = ProposedConverter(aux, principal)
+    model.conventional = fitted.get("conventional")
+    if "trajectory" in fitted:
+        model.trajectory = TrajectoryConverter(fitted["trajectory"])
+    all_gmms = dict(fitted) | {f"principal_L{h}": g for h, g in principal.items()}
+    model.meta = {
+        "corpus": corpus_name,
+        "utterances": len({s.utterance for s in segments}),
+        "segments": len(segments),
+        "frames": int(sum(len(s.x) for s in segments)),
+        "em_frames": int(sum(len(s.x) for s in segments) // cfg.em_subsample),
+        "mixtures": cfg.mixtures,
+        "aux_mixtures": cfg.aux_mixtures,
+        "reg_covar": cfg.reg_covar,
+        "em_subsample": cfg.em_subsample,
+        "max_iter": cfg.max_iter,
+        "tol": cfg.tol,
+        "random_state": cfg.random_state,
+        "train_utterances": sorted({u.name for u in utterances}),
+        "held_out": sorted(held_out),
+        "fits": {
+            name: {
+                "seconds": round(g.fit_seconds_, 2),
+                "iterations": g.n_iter_,
+                "converged": g.converged_,
+            }
+            for name, g in all_gmms.items()
+        },
+        "train_seconds": round(time.perf_counter() - start, 1),
+        "trained_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    }
+    return model
+
+
+def model_em_settings(model: AudioVisualModel) -> EMSettings:
+    """The EM settings ``model`` was trained with, as its meta records them.
+
+    What the meta does not record (older model files lack ``tol``) is ``TrainConfig``'s default.
+    """
+    meta = model.meta
+    d = TrainConfig()
+    return EMSettings(
+        reg_covar=float(meta.get("reg_covar", d.reg_covar)),
+        max_iter=int(meta.get("max_iter", d.max_iter)),
+        tol=float(meta.get("tol", d.tol)),
+        subsample=int(meta.get("em_subsample", d.em_subsample)),
+        random_state=int(meta.get("random_state", meta.get("seed", d.random_state))),
+    )
+
+
+def train_principal(
+    model: AudioVisualModel,
+    segments: Sequence[Segment],
+    history: int,
+    *,
+    on_iteration: IterationCallback | None = None,
+) -> JointGMM:
+    """A principal GMM for L = ``history`` beside the model's own, trained as the model's were.
+
+    The model's standardisation and auxiliary GMM are reused as they are: the auxiliary GMM
+    converts every training frame (eq. 3), y^p follows from eq. 11, and EM fits [x; y^p; y]
+    (eq. 6-8) with the model's M and EM settings.
+
+    Parameters
+    ----------
+    model : a model with the proposed method
+    segments : its training segments (``make_segments`` on its training utterances)
+    history : L >= 1
+    on_iteration : passed to ``JointGMM.fit`` (progress; raising cancels)
+    """
+    if history < 1:
+        raise ParameterError(f"L must be at least 1, got {history}")
+    if model.proposed is None:
+        raise ParameterError("this model has no proposed method, so it has no L to train")
+    if not segments:
+        raise ParameterError(f"no training frames to train L={history} on")
+    shipped = next(iter(model.proposed.principal_gmms.values()))
+    gmm = JointGMM(shipped.n_components, em=model_em_settings(model))
+    x_utts = [model.standardise_x(s.x) for s in segments]
+    y_utts = [model.y_norm(s.y) for s in segments]
+    return train_principal_gmm(
+        x_utts, y_utts, model.proposed.auxiliary_gmm, history, gmm, on_iteration=on_iteration
+    )
