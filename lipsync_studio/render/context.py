@@ -2,7 +2,7 @@
 
 The renderer never owns a window. Off-screen work (tests, ``lipsync render``, docs images,
 benchmarks) runs on a standalone EGL context, which needs no display server; the GUI hands the
-renderer its own ``QOpenGLWidget`` framebuffer instead.
+renderer the framebuffer of its ``QOpenGLWindow`` (``ui/head_surface.py``) instead.
 """
 
 from __future__ import annotations
