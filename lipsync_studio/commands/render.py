@@ -12,14 +12,12 @@ import logging
 import re
 from pathlib import Path
 
-from lipsync_studio.config import METHODS, ConvertConfig, RenderConfig
+from lipsync_studio.config import COMPARE_METHODS, METHODS, RenderConfig
 from lipsync_studio.core.head import Head
 from lipsync_studio.core.track import WeightTrack
 from lipsync_studio.errors import ParameterError
 
 log = logging.getLogger(__name__)
-
-COMPARE_METHODS: tuple[str, ...] = ("conventional", "proposed")
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -109,18 +107,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 def _tracks_from_pipeline(args: argparse.Namespace) -> tuple[Head, list[WeightTrack], list[str]]:
     from lipsync_studio.pipeline import Pipeline
+    from lipsync_studio.pipeline.compare import TRUTH, compare_tracks
 
     pipe = Pipeline.load(model=args.model, head=args.head)
     methods = COMPARE_METHODS if args.compare else (args.method,)
-    tracks = [pipe.convert_file(args.audio, ConvertConfig(method=m, fps=args.fps)) for m in methods]
-    labels = list(methods)
-    if args.compare:
-        truth = pipe.truth_track(args.audio, args.fps)
-        if truth is not None:
-            tracks.append(truth)
-            labels.append("truth")
-        else:
-            log.info("no corpus landmark track beside %s; comparing without truth", args.audio)
+    tracks, labels = compare_tracks(pipe, args.audio, fps=args.fps, methods=methods, truth=args.compare)
+    if args.compare and TRUTH not in labels:
+        log.info("no corpus landmark track beside %s; comparing without truth", args.audio)
     if pipe.head is not None:
         return pipe.head, tracks, labels
     # A model whose visual features are the weights themselves carries no head: draw on --head.

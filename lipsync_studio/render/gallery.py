@@ -35,6 +35,8 @@ KEY_POSES: dict[str, dict[str, float]] = {
 """The poses every head is shown in: ARKit names, which both shipped heads use."""
 
 STILL_VIEWS: tuple[str, ...] = ("front", "three_quarter")
+STRIP_FPS = 30.0
+"""Frame rate of the compare strip's tracks, which ``--frames`` counts in."""
 
 
 def write_stills(head: Head, out_dir: str | Path, *, prefix: str | None = None,
@@ -101,7 +103,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--prefix", default=None, help="file name prefix (default: HEAD)")
     parser.add_argument("--compare", type=Path, default=None, metavar="AUDIO",
                         help="also write a compare strip of this corpus utterance")
-    parser.add_argument("--frames", default="15,30,45,60", help="strip frames at 30 fps")
+    parser.add_argument("--frames", default="15,30,45,60", help=f"strip frames at {STRIP_FPS:g} fps")
     args = parser.parse_args(argv)
     head = load_head(args.head)
     prefix = args.prefix or args.head
@@ -109,18 +111,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     write_stills(head, args.out / "stills", prefix=prefix, ctx=ctx)
     contact_sheet(head, path=args.out / f"contact_sheet_{prefix}.png", tile=(220, 220), ctx=ctx)
     if args.compare is not None:
-        from lipsync_studio.config import ConvertConfig
         from lipsync_studio.pipeline import Pipeline
+        from lipsync_studio.pipeline.compare import compare_tracks
 
-        pipe = Pipeline.load(head=head)
-        methods = ("conventional", "proposed")
-        tracks = [pipe.convert_file(args.compare, ConvertConfig(method=m, fps=30.0))
-                  for m in methods]
-        labels = list(methods)
-        truth = pipe.truth_track(args.compare, 30.0)
-        if truth is not None:
-            tracks.append(truth)
-            labels.append("truth")
+        tracks, labels = compare_tracks(Pipeline.load(head=head), args.compare, fps=STRIP_FPS)
         frames = [int(f) for f in args.frames.split(",")]
         compare_strip(head, tracks, labels, frames, args.out / f"compare_strip_{prefix}.png")
     return 0

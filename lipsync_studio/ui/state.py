@@ -7,16 +7,13 @@ frozen configs. Defaults come from ``lipsync_studio.config`` only.
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass, field
 
 import numpy as np
 from PySide6.QtCore import QObject, Signal
 
-from lipsync_studio.config import MOUTH_PREFIXES, ConvertConfig, SolverConfig
+from lipsync_studio.config import COMPARE_METHODS, MOUTH_PREFIXES, ConvertConfig, SolverConfig
 from lipsync_studio.errors import ParameterError
-
-COMPARE_METHODS: tuple[str, ...] = ("conventional", "proposed")
-"""What the Compare toggle puts side by side (plus truth when there is one)."""
+from lipsync_studio.pipeline.compare import ClipResult
 
 DEFAULT_WEIGHTS: tuple[str, ...] = ("jawOpen", "mouthClose", "mouthFunnel", "mouthPucker")
 DEFAULT_PCA: tuple[int, ...] = (0, 1)
@@ -31,35 +28,6 @@ def default_weight_selection(names: tuple[str, ...]) -> list[str]:
     """A few mouth shapes to plot at first: the usual ones, or the first of the mouth group."""
     chosen = [n for n in DEFAULT_WEIGHTS if n in names]
     return chosen or mouth_group(names)[:4] or list(names[:4])
-
-
-@dataclass
-class ClipResult:
-    """What the plots and the head show for one clip.
-
-    Attributes
-    ----------
-    fps : float, of every track below
-    pca : dict method -> np.ndarray [shape=(T, K)] ("truth" when a landmark track exists)
-    weights : dict method -> np.ndarray [shape=(T, J)]
-    metrics : dict method -> {"rmse": float, "smoothness_ratio": float} against truth
-    waveform : (times [shape=(2B,)], values [shape=(2B,)]), the clip's min/max envelope for the
-        waveform plot, made on the worker (``workers.waveform_envelope``)
-    """
-
-    fps: float
-    pca: dict[str, np.ndarray] = field(default_factory=dict)
-    weights: dict[str, np.ndarray] = field(default_factory=dict)
-    metrics: dict[str, dict[str, float]] = field(default_factory=dict)
-    waveform: tuple[np.ndarray, np.ndarray] = field(default_factory=lambda: (np.zeros(0), np.zeros(0)))
-
-    @property
-    def n_frames(self) -> int:
-        return min((len(w) for w in self.weights.values()), default=0)
-
-    @property
-    def has_truth(self) -> bool:
-        return "truth" in self.pca
 
 
 class AppState(QObject):

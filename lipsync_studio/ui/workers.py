@@ -19,13 +19,12 @@ import numpy as np
 from PySide6.QtCore import QObject, QThread, Signal
 
 from lipsync_studio.config import ConvertConfig, SolverConfig
-from lipsync_studio.core.evaluation import rmse, smoothness_ratio
 from lipsync_studio.errors import LipsyncError
 from lipsync_studio.io.audio import Audio, load_audio
 from lipsync_studio.io.audio_device import Recorder
+from lipsync_studio.pipeline.compare import convert_clip
 from lipsync_studio.pipeline.pipeline import Pipeline, StreamingSession
 from lipsync_studio.pipeline.retrain import RetrainCancelled, ensure_history_in_child
-from lipsync_studio.ui.state import COMPARE_METHODS, ClipResult
 
 logger = logging.getLogger(__name__)
 
@@ -43,71 +42,6 @@ def share_gil_with_the_gui() -> None:
     """Shorten the GIL switch interval for this process (see ``GIL_SWITCH_SECONDS``)."""
     if sys.getswitchinterval() > GIL_SWITCH_SECONDS:
         sys.setswitchinterval(GIL_SWITCH_SECONDS)
-
-
-WAVEFORM_BINS = 2000
-"""Min/max pairs drawn for a clip's waveform: one per pixel column of a 2000-pixel-wide plot."""
-
-
-def waveform_envelope(
-    samples: np.ndarray, rate: int, bins: int = WAVEFORM_BINS
-) -> tuple[np.ndarray, np.ndarray]:
-    """Min/max envelope of a clip for drawing: (times [shape=(2B,)], values [shape=(2B,)]).
-
-    Made on the worker: a minute of 16 kHz audio is a million samples, too many to reduce on
-    the GUI thread within its frame budget.
-    """
-    n = len(samples)
-    if n == 0:
-        return np.zeros(0), np.zeros(0)
-    bins = max(1, min(bins, n))
-    edges = np.linspace(0, n, bins + 1).astype(int)
-    lo = np.minimum.reduceat(samples, edges[:-1])
-    hi = np.maximum.reduceat(samples, edges[:-1])
-    t = edges[:-1] / rate
-    return np.repeat(t, 2), np.column_stack([lo, hi]).reshape(-1)
-
-
-def clip_metrics(pca: dict[str, np.ndarray]) -> dict[str, dict[str, float]]:
-    """RMSE (eq. 15) and smoothness ratio of every method's PCA track against the truth."""
-    truth = pca.get("truth")
-    if truth is None:
-        return {}
-    return {
-        m: {"rmse": rmse(p, truth), "smoothness_ratio": smoothness_ratio([p], [truth])}
-        for m, p in pca.items()
-        if m != "truth"
-    }
-
-
-def convert_clip(pipeline: Pipeline, audio: Audio, config: ConvertConfig) -> ClipResult:
-    """Convert a clip with the current method and with both compared methods, plus the truth.
-
-    Computing conventional and proposed every time makes the Compare toggle instant.
-    """
-    methods = [config.method] + [
-        m for m in COMPARE_METHODS if m != config.method and m in pipeline.model.methods
-    ]
-    mfcc = pipeline.mfcc(audio)
-    result = ClipResult(fps=config.fps)
-    for method in methods:
-        conversion = pipeline.convert_mfcc(mfcc, audio.seconds, _with_method(config, method))
-        result.pca[method] = conversion.pca
-        result.weights[method] = conversion.weights
-    times = np.arange(len(result.pca[config.method])) / config.fps
-    truth = pipeline.truth_pca(audio.path, times) if audio.path else None
-    if truth is not None:
-        result.pca["truth"] = truth
-        result.weights["truth"] = pipeline.weights(truth, config.solver)
-    result.metrics = clip_metrics(result.pca)
-    result.waveform = waveform_envelope(audio.samples, audio.sample_rate)
-    return result
-
-
-def _with_method(config: ConvertConfig, method: str) -> ConvertConfig:
-    from dataclasses import replace
-
-    return replace(config, method=method)
 
 
 def resolve_clip(
