@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -127,20 +128,20 @@ def expand_inputs(items: list[str]) -> list[Path]:
     return list(dict.fromkeys(out))
 
 
-def _single_outputs(args: argparse.Namespace) -> dict[str, str | None]:
-    return {"json": args.output, "fbx": args.fbx, "gltf": args.gltf, "csv": args.csv}
+_EXTRA_FORMATS = ("fbx", "gltf", "csv")
+"""The formats written beside the JSON track when their flag (--fbx, --gltf, --csv) is given."""
 
 
-def _batch_outputs(args: argparse.Namespace, audio: Path) -> dict[str, str | None]:
+def _single_outputs(args: argparse.Namespace) -> dict[str, str | Path | None]:
+    return {"json": args.output} | {f: getattr(args, f) for f in _EXTRA_FORMATS}
+
+
+def _batch_outputs(args: argparse.Namespace, audio: Path) -> dict[str, Path]:
     """One set of outputs per input in the -o folder, named after the input."""
-    folder = Path(args.output)
-    stem = audio.stem
-    return {
-        "json": str(folder / f"{stem}.json"),
-        "fbx": str(folder / f"{stem}.fbx") if args.fbx else None,
-        "gltf": str(folder / f"{stem}.glb") if args.gltf else None,
-        "csv": str(folder / f"{stem}.csv") if args.csv else None,
-    }
+    from lipsync_studio.io.export import export_paths
+
+    formats = ["json"] + [f for f in _EXTRA_FORMATS if getattr(args, f)]
+    return export_paths(Path(args.output) / audio.stem, formats)
 
 
 def convert_one(
@@ -148,22 +149,13 @@ def convert_one(
     audio: Path,
     config: ConvertConfig,
     args: argparse.Namespace,
-    outputs: dict[str, str | None],
+    outputs: Mapping[str, str | Path | None],
 ) -> tuple[WeightTrack, list[Path]]:
     """Convert one file and write its exports; returns (track, written paths)."""
-    from lipsync_studio.io.export import write_exports
+    from lipsync_studio.pipeline.export import export_clip
 
     track = pipeline.convert_file(audio, config)
-    written = write_exports(
-        track,
-        pipeline.head,
-        json=outputs["json"],
-        fbx=outputs["fbx"],
-        gltf=outputs["gltf"],
-        csv=outputs["csv"],
-        name_map=args.name_map,
-    )
-    return track, written
+    return track, export_clip(pipeline, track, None, outputs, name_map=args.name_map)
 
 
 def _batch_job(

@@ -77,23 +77,15 @@ def _head_for(track: WeightTrack, spec: str | None, needed: bool) -> Head | None
 
 
 def run(args: argparse.Namespace) -> int:
-    from lipsync_studio.io.export import read_track, write_exports
+    from lipsync_studio.io.export import read_track, write_export_paths
 
     outputs = {"json": args.json, "fbx": args.fbx, "gltf": args.gltf, "csv": args.csv}
     if all(v is None for v in outputs.values()):
         raise ParameterError("nothing to write: give at least one of --fbx, --gltf, --csv, --json")
     track = read_track(args.track)
     head = _head_for(track, args.head, needed=args.fbx is not None or args.gltf is not None)
-    written = write_exports(
-        track,
-        head,
-        json=args.json,
-        fbx=args.fbx,
-        gltf=args.gltf,
-        csv=args.csv,
-        name_map=args.name_map,
-        fps=args.fps,
-    )
+    # Resampled, not converted again: a track file carries no audio to convert.
+    written = write_export_paths(track, head, outputs, name_map=args.name_map, fps=args.fps)
     for path in written:
         logger.info("wrote %s", path)
     return 0

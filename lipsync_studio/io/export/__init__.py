@@ -9,6 +9,7 @@ atomically.
 from __future__ import annotations
 
 import logging
+from collections.abc import Iterable, Mapping
 from dataclasses import replace
 from pathlib import Path
 
@@ -33,9 +34,17 @@ from lipsync_studio.io.export.resample import check_fps, resample_track
 
 logger = logging.getLogger(__name__)
 
+EXPORT_SUFFIX: dict[str, str] = {"json": ".json", "fbx": ".fbx", "gltf": ".glb", "csv": ".csv"}
+"""Each export format's key (the keyword of ``write_exports``) and its file suffix, in order."""
+EXPORT_FORMATS: tuple[str, ...] = tuple(EXPORT_SUFFIX)
+
 __all__ = [
     "ARKIT_52",
+    "EXPORT_FORMATS",
+    "EXPORT_SUFFIX",
     "NameMap",
+    "check_export_formats",
+    "export_paths",
     "prepare_exports",
     "read_csv",
     "read_name_map",
@@ -44,11 +53,35 @@ __all__ = [
     "retarget",
     "to_arkit",
     "write_csv",
+    "write_export_paths",
     "write_exports",
     "write_fbx",
     "write_glb",
     "write_track",
 ]
+
+
+def check_export_formats(formats: Iterable[str]) -> None:
+    """Raise ExportError naming any format that is not one of ``EXPORT_FORMATS``."""
+    unknown = sorted(set(formats) - set(EXPORT_SUFFIX))
+    if unknown:
+        raise ExportError(
+            f"unknown export format(s): {', '.join(unknown)}; choose from {', '.join(EXPORT_FORMATS)}"
+        )
+
+
+def export_paths(stem: str | Path, formats: Iterable[str]) -> dict[str, Path]:
+    """The file of each format beside ``stem``: ``<stem>.json``, ``<stem>.glb`` for gltf ...
+
+    Raises
+    ------
+    ExportError
+        for a format that is not one of ``EXPORT_FORMATS``.
+    """
+    chosen = list(formats)
+    check_export_formats(chosen)
+    base = Path(stem)
+    return {f: base.with_name(base.name + EXPORT_SUFFIX[f]) for f in chosen}
 
 
 def prepare_exports(
@@ -142,3 +175,32 @@ def write_exports(
         if csv is not None:
             written.append(write_csv(out_track, csv))
     return written
+
+
+def write_export_paths(
+    track: WeightTrack,
+    head: Head | None,
+    paths: Mapping[str, str | Path | None],
+    *,
+    name_map: NameMap | str | Path | None = None,
+    fps: float | None = None,
+) -> list[Path]:
+    """``write_exports`` with the destinations as a mapping format -> path (None skips one).
+
+    Raises
+    ------
+    ExportError
+        for a key that is not one of ``EXPORT_FORMATS``, before anything is written; else as
+        ``write_exports``.
+    """
+    check_export_formats(paths)
+    return write_exports(
+        track,
+        head,
+        json=paths.get("json"),
+        fbx=paths.get("fbx"),
+        gltf=paths.get("gltf"),
+        csv=paths.get("csv"),
+        name_map=name_map,
+        fps=fps,
+    )
