@@ -32,6 +32,7 @@ from lipsync_studio.io.export import (
 )
 from lipsync_studio.io.export.csv_arkit import CSV_COLUMNS, timecodes
 from lipsync_studio.io.export.fbx import KTIME_PER_SECOND, encode_fbx, ktimes, time_mode
+from lipsync_studio.io.export.gltf import build_gltf
 from lipsync_studio.io.export.json_track import track_schema, validate_document
 from lipsync_studio.io.export.name_map import arkit_name, read_name_map
 
@@ -448,6 +449,8 @@ def test_fbx_and_gltf_need_the_head_channels(rng: np.random.Generator, tmp_path:
         write_exports(track, None, fbx=tmp_path / "t.fbx")
     with pytest.raises(ExportError, match="retarget"):
         encode_fbx(track, small_head())
+    with pytest.raises(ExportError, match="glTF export: .* retarget"):
+        build_gltf(track, small_head())
     out, head = prepare_exports(track, small_head())
     assert out.names == SMALL_NAMES
     np.testing.assert_allclose(out.weights[:, 0], track.weights[:, 0])

@@ -22,9 +22,9 @@ import pygltflib as gl
 
 from lipsync_studio.core.head import Head
 from lipsync_studio.core.track import WeightTrack
-from lipsync_studio.errors import ExportError
 from lipsync_studio.io.atomic import atomic_write_bytes
 from lipsync_studio.io.export.geometry import moved_vertices, vertex_normals
+from lipsync_studio.io.export.head_channels import check_head_channels
 
 logger = logging.getLogger(__name__)
 
@@ -115,13 +115,7 @@ class _Buffer:
 
 def build_gltf(track: WeightTrack, head: Head) -> gl.GLTF2:
     """The glTF document (with its binary blob set) for ``head`` animated by ``track``."""
-    if tuple(track.names) != tuple(head.blendshape_names):
-        raise ExportError(
-            f"glTF export: the track's {len(track.names)} channels are not the blendshapes of head "
-            f"{head.name!r}; retarget the track onto the head first"
-        )
-    if track.n_frames == 0:
-        raise ExportError("glTF export: the track has no frames")
+    check_head_channels(track, head, format_name="glTF")
     gltf = gl.GLTF2(asset=gl.Asset(version="2.0", generator="lipsync-studio"))
     buf = _Buffer(gltf)
     scale = CENTIMETRES_TO_METRES

@@ -29,7 +29,6 @@ import numpy as np
 
 from lipsync_studio.core.head import Head
 from lipsync_studio.core.track import WeightTrack
-from lipsync_studio.errors import ExportError
 from lipsync_studio.io.export.fbx.records import (
     EPOCH_CREATION_TIME,
     FBX_VERSION,
@@ -52,6 +51,7 @@ from lipsync_studio.io.export.fbx.records import (
     string,
 )
 from lipsync_studio.io.export.geometry import moved_vertices, vertex_normals
+from lipsync_studio.io.export.head_channels import check_head_channels
 
 KTIME_PER_SECOND = 46186158000
 """FBX time units ("ticks") per second for file versions below 7700."""
@@ -145,13 +145,7 @@ def encode_fbx(
     ExportError
         if the track's channels are not the head's blendshapes, or it has no frames.
     """
-    if tuple(track.names) != tuple(head.blendshape_names):
-        raise ExportError(
-            f"FBX export: the track's {len(track.names)} channels are not the blendshapes of head "
-            f"{head.name!r}; retarget the track onto the head first"
-        )
-    if track.n_frames == 0:
-        raise ExportError("FBX export: the track has no frames")
+    check_head_channels(track, head, format_name="FBX")
     fps = float(track.fps)
     times = ktimes(track.n_frames, fps)
     stop = int(times[-1])
