@@ -90,3 +90,18 @@ def test_waveform_envelope_bounds_every_sample(rng: np.random.Generator) -> None
     np.testing.assert_array_equal(lo, [b.min() for b in bins])
     np.testing.assert_array_equal(hi, [b.max() for b in bins])
     np.testing.assert_allclose(times[0::2], np.arange(100) * 0.02)
+
+
+def test_render_compare_draws_the_compare_set(pipeline: Pipeline, wav: Path, tmp_path: Path) -> None:
+    import argparse
+
+    from lipsync_studio.commands import render as render_command
+
+    parser = argparse.ArgumentParser()
+    render_command.add_parser(parser.add_subparsers())
+    args = parser.parse_args(["render", str(wav), "-o", str(tmp_path / "out"), "--compare", "--fps", "25"])
+    head, tracks, labels = render_command._tracks_from_pipeline(args)
+    assert labels == [*COMPARE_METHODS, TRUTH] and head.name == pipeline.head.name  # type: ignore[union-attr]
+    expected, _ = compare_tracks(pipeline, wav, fps=25.0)
+    for track, want in zip(tracks, expected, strict=True):
+        np.testing.assert_array_equal(track.weights, want.weights)
