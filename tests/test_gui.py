@@ -157,9 +157,9 @@ def test_a_new_L_finds_the_corpus_by_name_in_LIPSYNC_DATA_or_says_what_to_do(
 ) -> None:  # type: ignore[no-untyped-def]
     from PySide6.QtCore import QSettings
 
+    from lipsync_studio.data.model_corpus import corpus_root
     from lipsync_studio.errors import CorpusError
     from lipsync_studio.io.model_file import load_model, save_model
-    from lipsync_studio.data.model_corpus import corpus_root
     from lipsync_studio.ui.main_window import MainWindow
 
     # As the bundled model records it: the corpus folder's name only.

@@ -127,7 +127,7 @@ def test_cli_convert_default_model_and_head(tmp_path: Path) -> None:
 
 def test_rest_gate_batch_equals_its_frame_recursion(rng) -> None:  # type: ignore[no-untyped-def]
     from lipsync_studio.config import RestGateConfig
-from lipsync_studio.core.rest_gate import RestGate
+    from lipsync_studio.core.rest_gate import RestGate
 
     gate = RestGate(RestGateConfig(), n_mels=40, frame_rate=100.0)
     c0 = np.concatenate([np.full(300, -440.0), rng.normal(-250.0, 60.0, 2000), np.full(300, -440.0)])
