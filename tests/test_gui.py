@@ -108,6 +108,7 @@ def test_mouth_only_shapes_leave_brows_and_lids_at_rest(qtbot, window, utterance
     assert window.current_track().params["shapes"] == "mouth"
 
 
+@pytest.mark.slow
 def test_shipped_L_switches_at_once_and_a_new_L_trains_and_caches(
     qtbot, window, utterance: Path, tmp_path: Path
 ) -> None:  # type: ignore[no-untyped-def]

@@ -65,6 +65,7 @@ SMALL_TRAINING = (
 """A quick model: enough mixtures and iterations to test the command end to end."""
 
 
+@pytest.mark.slow
 def test_landmarks_corpus_end_to_end(grid_utts: Path, grid_names: list[str], tmp_path: Path) -> None:
     train = _link_corpus(grid_utts, grid_names[:60], tmp_path / "train")
     test = _link_corpus(grid_utts, grid_names[-20:], tmp_path / "test")
@@ -94,6 +95,7 @@ def test_landmarks_corpus_end_to_end(grid_utts: Path, grid_names: list[str], tmp
     assert all(r["rmse"] < baseline["rmse"] for r in methods.values())
 
 
+@pytest.mark.slow
 def test_features_corpus_end_to_end(grid_utts: Path, grid_names: list[str], tmp_path: Path) -> None:
     train = _features_corpus(grid_utts, grid_names[:60], tmp_path / "train")
     test = _features_corpus(grid_utts, grid_names[-15:], tmp_path / "test")
