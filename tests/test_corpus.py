@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from lipsync_studio.config import FeatureConfig
-from lipsync_studio.core.training import make_segments
 from lipsync_studio.core.shape_model import ShapeModel
 from lipsync_studio.core.timing import interpolate_track
+from lipsync_studio.core.training import make_segments
 from lipsync_studio.data.corpus import read_corpus
 from lipsync_studio.errors import CorpusError
 

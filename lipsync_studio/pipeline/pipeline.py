@@ -17,13 +17,12 @@ from typing import Any
 
 import numpy as np
 
-from lipsync_studio.config import MOUTH_PREFIXES, ConvertConfig, SolverConfig
+from lipsync_studio.config import MOUTH_PREFIXES, ConvertConfig, RestGateConfig, SolverConfig
 from lipsync_studio.core.blendshape_solver import BlendshapeSolver
 from lipsync_studio.core.features import MFCCExtractor, StreamingMFCC
 from lipsync_studio.core.head import Head
 from lipsync_studio.core.key_shapes import KeyShapes, key_shapes
 from lipsync_studio.core.model import AudioVisualModel, StreamingConverter
-from lipsync_studio.config import RestGateConfig
 from lipsync_studio.core.rest_gate import RestGate
 from lipsync_studio.core.shape_model import ShapeModel
 from lipsync_studio.core.timing import interpolate_track, mfcc_frame_times
