@@ -10,7 +10,7 @@ from __future__ import annotations
 import moderngl
 
 from lipsync_studio.errors import RenderError
-from lipsync_studio.render.renderer import shader_source
+from lipsync_studio.render.shading import shader_source
 
 
 class EdgeFilter:
