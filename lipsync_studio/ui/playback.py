@@ -11,6 +11,7 @@ from PySide6.QtCore import QObject
 
 from lipsync_studio.errors import AudioDeviceError, LipsyncError
 from lipsync_studio.io.audio_device import Player, list_devices, rescan_devices
+from lipsync_studio.ui.toggles import show_toggle
 
 if TYPE_CHECKING:
     from lipsync_studio.ui.main_window import MainWindow
@@ -132,11 +133,7 @@ class PlaybackController(QObject):
             self.forget_player()
 
     def _set_play_button(self, on: bool) -> None:
-        button = self.window.controls.play_button
-        button.blockSignals(True)
-        button.setChecked(on)
-        button.setText("Pause" if on else "Play")
-        button.blockSignals(False)
+        show_toggle(self.window.controls.play_button, on=on, on_text="Pause", off_text="Play")
 
     def seek(self, seconds: float) -> None:
         audio = self.window.audio

@@ -12,6 +12,7 @@ from PySide6.QtCore import QObject
 from lipsync_studio.errors import AudioDeviceError, LipsyncError
 from lipsync_studio.io.audio_device import Recorder, RecordingStats, recording_path
 from lipsync_studio.io.latency import LiveLatency
+from lipsync_studio.ui.toggles import show_toggle
 from lipsync_studio.ui.workers import LiveWorker
 
 if TYPE_CHECKING:
@@ -139,8 +140,4 @@ class RecordingController(QObject):
         return stats.path
 
     def _set_record_button(self, on: bool) -> None:
-        button = self.window.controls.record_button
-        button.blockSignals(True)
-        button.setChecked(on)
-        button.setText("Stop recording" if on else "Record")
-        button.blockSignals(False)
+        show_toggle(self.window.controls.record_button, on=on, on_text="Stop recording", off_text="Record")
