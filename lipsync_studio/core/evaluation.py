@@ -12,7 +12,7 @@ training-mean baseline; ``lipsync evaluate`` and the cross-validation sweep both
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
@@ -89,6 +89,7 @@ def evaluate_model(
     *,
     history: int | None = None,
     baseline: bool = True,
+    predictions: Mapping[str, Sequence[np.ndarray]] | None = None,
 ) -> dict[str, dict[str, float | None]]:
     """Every metric of each method over held-out segments, and of the training-mean baseline.
 
@@ -99,6 +100,8 @@ def evaluate_model(
     methods : names from ``config.METHODS`` that the model has
     history : L for the proposed method (default: the model's)
     baseline : add a ``TRAINING_MEAN`` row, whose RMSE (eq. 15) any model must beat
+    predictions : per-segment predictions [shape=(T, K)] already made for some methods, so a
+        caller that needs them too converts once (the others are converted here)
 
     Returns
     -------
@@ -106,7 +109,11 @@ def evaluate_model(
     """
     truths = [s.y for s in segments]
     shapes = [s.shapes for s in segments] if model.kind == "landmarks" else None
-    rows = {m: [model.convert(s.x, m, history) for s in segments] for m in methods}
+    given = predictions or {}
+    rows = {
+        m: list(given[m]) if m in given else [model.convert(s.x, m, history) for s in segments]
+        for m in methods
+    }
     if baseline:
         rows[TRAINING_MEAN] = [np.broadcast_to(model.y_norm.mean, t.shape) for t in truths]
     out: dict[str, dict[str, float | None]] = {}
