@@ -1,4 +1,5 @@
-"""`lipsync bench [--json] [--render] [--export] [--gui] [--batch]`: speed figures measured in one run."""
+"""`lipsync bench [--json] [--render] [--export] [--gui] [--batch] [--robustness]`: speed figures
+measured in one run, and with `--robustness` the perturbed held-out benchmark."""
 
 from __future__ import annotations
 
@@ -33,6 +34,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         metavar="N",
         help=f"also measure `lipsync convert` on N short files at once (default N: {BATCH_FILES})",
     )
+    p.add_argument(
+        "--robustness",
+        action="store_true",
+        help="also run the perturbed held-out benchmark (every condition and method, 40 utterances "
+        "of the model's training corpus)",
+    )
     p.set_defaults(run=run)
 
 
@@ -61,6 +68,10 @@ def run(args: argparse.Namespace) -> int:
         figures.update(gui_bench())
     if args.batch:
         figures.update(batch_figures(pipeline, args.batch))
+    if args.robustness:
+        from lipsync_studio.pipeline.robustness import robustness_bench
+
+        figures.update(robustness_bench(pipeline.model))
     if args.json:
         print(json.dumps(figures, indent=1))
     else:
