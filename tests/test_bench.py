@@ -50,7 +50,19 @@ def test_bench_reports_conversion_and_batch_figures() -> None:
     assert figures["conventional_vs_sklearn_predict_proba"] == pytest.approx(
         figures["conventional_frames_per_s"] / figures["sklearn_predict_proba_frames_per_s"]
     )
-    _finite_positive(figures["solve_frames_per_s"], "qp", "paper")
+    solver = figures["solver"]
+    _finite_positive(solver["solve_frames_per_s"], "qp", "paper")
+    assert solver["frames"] == 3000  # the first 30 s of the 60 s clip, at 100 fps
+    _finite_positive(solver, "stream_step_ms_median", "stream_step_ms_p95", "paper_iterations_mean")
+    assert solver["stream_step_ms_p95"] >= solver["stream_step_ms_median"]
+    side_by_side = solver["scipy"]
+    assert side_by_side["frames"] == 100
+    _finite_positive(side_by_side, "paper_step_ms_median", "scipy_step_ms_median", "scipy_vs_paper_step_time")
+    assert side_by_side["scipy_vs_paper_step_time"] == pytest.approx(
+        side_by_side["scipy_step_ms_median"] / side_by_side["paper_step_ms_median"]
+    )
+    for key in ("paper_vs_qp_max_abs", "scipy_vs_qp_max_abs"):
+        assert 0.0 <= side_by_side[key] <= 1.0, key  # weights are in [0, 1]
 
     batch = figures["batch"]
     assert batch["files"] == 6 and batch["outputs_written"] == 6 and batch["exit_code"] == 0

@@ -4,7 +4,9 @@
 - stream_frame_ms: median cost of one 10 ms frame of streaming MFCC + proposed conversion.
 - stream_frame_ms_with_solve: the same plus the paper solver (eq. 13-14) for the frame.
 - <method>_frames_per_s beside sklearn_predict_proba_frames_per_s on the same GMM.
-- solve_frames_per_s: batch box-QP and per-frame paper solver.
+- solver: the blendshape solvers on 30 s of proposed shapes (core/solver_bench.py): batch box-QP
+  and per-frame paper solver rates, the streaming step, the gap to the exact minimiser, and the
+  paper solver beside scipy's L-BFGS-B on the same frames.
 """
 
 from __future__ import annotations
@@ -16,7 +18,8 @@ from typing import Any
 
 import numpy as np
 
-from lipsync_studio.config import ConvertConfig, SolverConfig
+from lipsync_studio.config import ConvertConfig
+from lipsync_studio.core.solver_bench import solver_bench
 from lipsync_studio.io.audio import load_audio
 from lipsync_studio.pipeline.pipeline import Pipeline
 
@@ -70,16 +73,10 @@ def conversion_bench(pipeline: Pipeline, audio_path: str | Path, *, seconds: flo
             out["conventional_frames_per_s"] / out["sklearn_predict_proba_frames_per_s"]
         )
     out.update(stream_bench(pipeline, y[: 10 * rate]))
-    solver = pipeline.solver
-    if solver is not None:
+    if pipeline.solver is not None:
+        # 30 s of the proposed method's shapes: the deltas the solver meets in use.
         shapes = model.visual_model.inverse_transform(model.convert(mfcc[:3000], "proposed"))
-        deltas = shapes - pipeline.neutral_shape
-        qp = SolverConfig(solver="qp")
-        paper = SolverConfig(solver="paper")
-        out["solve_frames_per_s"] = {
-            "qp": len(deltas) / _best_of(lambda: solver.solve(deltas, qp)),
-            "paper": len(deltas) / _best_of(lambda: solver.solve(deltas, paper), 1),
-        }
+        out["solver"] = solver_bench(pipeline.solver, shapes - pipeline.neutral_shape)
     return out
 
 
