@@ -20,10 +20,12 @@ loud_20db      20 dB louder, clipped at full scale as a device's converter would
 =============  =====================================================================================
 
 SNR is taken over the whole utterance: the mean power of the speech over the mean power of the
-added signal. GRID utterances have about 0.5 s of silence at each end, so the SNR over the
-speech alone is about 1-2 dB higher. Additive conditions are not clipped (a device's gain would
-be set for the mixture); only ``loud_20db`` is. Every condition returns exactly as many samples
-as it was given.
+added signal. GRID utterances have about 0.5 s of silence at each end, so over the words alone
+(its alignments) ``white_10db`` is 12.8 dB on average (9.9 to 13.8) on 40 held-out utterances.
+Additive conditions are not clipped (a device's gain would be set for the mixture); only
+``loud_20db`` is, and as GRID is peak-normalised that clips 18 % of the samples on average
+(10 to 43 %): it measures a too-hot input level, distortion included. Every condition returns
+exactly as many samples as it was given.
 """
 
 from __future__ import annotations
