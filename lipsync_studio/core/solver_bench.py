@@ -9,7 +9,6 @@ the two on the same machine at the same moment.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -24,18 +23,10 @@ from lipsync_studio.core.blendshape_solver import (
     paper_gradient,
     sigmoid_weights,
 )
+from lipsync_studio.core.stopwatch import best_of
 
 SCIPY_FRAMES = 100
 """Frames solved by scipy as well (it is slow enough that a whole clip would dominate the bench)."""
-
-
-def _best_seconds(fn: Callable[[], object], repeats: int) -> float:
-    best = np.inf
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - start)
-    return float(best)
 
 
 class _ScipyStream:
@@ -108,8 +99,8 @@ def solver_bench(
     qp = solver.solve(deltas, qp_cfg)  # also checks the deltas
     d = np.asarray(deltas, dtype=np.float64).reshape(qp.shape[0], -1)
     n = d.shape[0]
-    qp_seconds = _best_seconds(lambda: solver.solve(d, qp_cfg), 3)
-    paper_seconds = _best_seconds(lambda: solver.solve(d, paper_cfg), 1)
+    qp_seconds = best_of(lambda: solver.solve(d, qp_cfg), 3)
+    paper_seconds = best_of(lambda: solver.solve(d, paper_cfg), 1)
 
     stream = solver.stream(paper_cfg)
     scipy_stream = _ScipyStream(solver, paper_cfg)

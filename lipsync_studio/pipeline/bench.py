@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import tempfile
 import time
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -20,17 +21,9 @@ import numpy as np
 
 from lipsync_studio.config import ConvertConfig
 from lipsync_studio.core.solver_bench import solver_bench
+from lipsync_studio.core.stopwatch import best_of
 from lipsync_studio.io.audio import load_audio
 from lipsync_studio.pipeline.pipeline import Pipeline
-
-
-def _best_of(fn: Any, repeats: int = 3) -> float:
-    best = np.inf
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - start)
-    return float(best)
 
 
 def long_audio(samples: np.ndarray, seconds: float, rate: int) -> np.ndarray:
@@ -57,18 +50,18 @@ def conversion_bench(pipeline: Pipeline, audio_path: str | Path, *, seconds: flo
             audio = load_audio(wav, rate)
             model.convert(pipeline.mfcc(audio), "proposed")
 
-        out["realtime_factor"] = seconds / _best_of(file_to_pca)
+        out["realtime_factor"] = seconds / best_of(file_to_pca)
     mfcc = pipeline.extractor(y)
     x = model.standardise_x(mfcc)
     frames = len(x)
     for method in model.methods:
-        out[f"{method}_frames_per_s"] = frames / _best_of(lambda m=method: model.convert(mfcc, m), 2)
+        out[f"{method}_frames_per_s"] = frames / best_of(partial(model.convert, mfcc, method), 2)
     conventional = model.conventional
     if conventional is not None:
         gm = conventional.to_sklearn()
         xs = x[:, : conventional.dx_]
-        out["sklearn_predict_proba_frames_per_s"] = frames / _best_of(lambda: gm.predict_proba(xs))
-        out["our_posterior_frames_per_s"] = frames / _best_of(lambda: conventional.log_posterior(xs))
+        out["sklearn_predict_proba_frames_per_s"] = frames / best_of(lambda: gm.predict_proba(xs))
+        out["our_posterior_frames_per_s"] = frames / best_of(lambda: conventional.log_posterior(xs))
         out["conventional_vs_sklearn_predict_proba"] = (
             out["conventional_frames_per_s"] / out["sklearn_predict_proba_frames_per_s"]
         )
