@@ -31,11 +31,25 @@ def _require(ok: bool, message: str) -> None:
         raise ParameterError(message)
 
 
+NORMALISATIONS: tuple[str, ...] = ("running_cmvn", "none")
+"""Feature normalisations (``FeatureConfig.normalisation``)."""
+
+
 @dataclass(frozen=True)
 class FeatureConfig:
     """MFCC front end: 13 coefficients including c0, 20 ms window, 10 ms hop, causal framing.
 
     Frame k covers samples ``[k * hop_length, k * hop_length + win_length)`` at ``sample_rate``.
+
+    ``normalisation`` is what the model does to the MFCCs before its GMMs see them:
+    ``"running_cmvn"`` (the default) a causal running cepstral mean and variance normalisation
+    over the last ``cmvn_window`` seconds (``core.features.RunningCMVN``), which makes the
+    features independent of the input level and of a fixed channel; ``"none"`` the paper's
+    absolute MFCCs, kept so its Fig. 5 can be reproduced.
+
+    ``power_floor`` is added to every mel band's power before the log: about -100 dB below a
+    full-scale sine, under a studio's silence even 20 dB quieter, so a quieter input keeps its
+    shape instead of sinking into the floor. (Models from before this setting used 1e-7.)
     """
 
     sample_rate: int = SAMPLE_RATE
@@ -48,6 +62,10 @@ class FeatureConfig:
     fmax: float = 7600.0
     preemphasis: float = 0.97
     log_floor: float = 1e-10
+    power_floor: float = 1e-10
+    normalisation: str = "running_cmvn"
+    cmvn_window: float = 3.0
+    cmvn_prior_frames: int = 30
 
     def __post_init__(self) -> None:
         _require(
@@ -57,6 +75,13 @@ class FeatureConfig:
         _require(1 <= self.n_mfcc <= self.n_mels, "n_mfcc must be between 1 and n_mels")
         _require(0 < self.hop_length <= self.win_length <= self.n_fft, "need hop <= window <= n_fft")
         _require(0.0 <= self.preemphasis < 1.0, "preemphasis must be in [0, 1)")
+        _require(self.power_floor > 0, f"power_floor must be positive, got {self.power_floor}")
+        _require(
+            self.normalisation in NORMALISATIONS,
+            f"normalisation must be one of {', '.join(NORMALISATIONS)}, got {self.normalisation!r}",
+        )
+        _require(self.cmvn_window * self.frame_rate >= 1, "cmvn_window must cover at least one frame")
+        _require(self.cmvn_prior_frames >= 1, "cmvn_prior_frames must be at least 1")
 
     @property
     def frame_rate(self) -> float:
@@ -85,7 +110,9 @@ class TrainConfig:
     ``reg_covar`` is added to the diagonal of every covariance, on standardised features.
     EM sees every ``em_subsample``-th training frame; conversion of training data for the
     principal GMM (paper, "Audio-visual model training") uses all frames. ``random_state``
-    seeds EM's k-means++ start and the split into held-out or cross-validation folds.
+    seeds EM's k-means++ start, the split into held-out or cross-validation folds, and the
+    draws of the ``augment_copies`` multi-condition copies of each training utterance
+    (``core.augment``; read by ``data.corpus.read_corpus``).
     """
 
     mixtures: int = 32
@@ -97,6 +124,7 @@ class TrainConfig:
     max_iter: int = 100
     tol: float = 1e-3
     random_state: int = 0
+    augment_copies: int = 0
     methods: tuple[str, ...] = METHODS
     histories: tuple[int, ...] = SHIPPED_HISTORIES
 
@@ -109,6 +137,7 @@ class TrainConfig:
         _require(self.em_subsample >= 1, "em_subsample must be at least 1")
         _require(self.max_iter >= 1, "max_iter must be at least 1")
         _require(self.tol > 0, "tol must be positive")
+        _require(self.augment_copies >= 0, f"--augment must be 0 or more, got {self.augment_copies}")
         for m in self.methods:
             _require(m in METHODS, f"unknown method {m!r}; choose from {', '.join(METHODS)}")
         for h in self.histories:
@@ -180,10 +209,16 @@ class RestGateConfig:
 
 @dataclass(frozen=True)
 class ConvertConfig:
-    """What ``lipsync convert`` and the GUI run: method, L, solver and output rate."""
+    """What ``lipsync convert`` and the GUI run: method, L, articulation, solver and output rate.
+
+    ``articulation`` (0 to 1) scales the conversion's variance towards the truth's, per PCA
+    coefficient (``AudioVisualModel.articulation_gain``): GMM conversion under-opens the mouth,
+    and 1 restores the training truth's variance at a small cost in RMSE.
+    """
 
     method: str = "proposed"
     history: int | None = None
+    articulation: float = 0.0
     fps: float = 100.0
     solver: SolverConfig = field(default_factory=SolverConfig)
     rest_gate: RestGateConfig = field(default_factory=RestGateConfig)
@@ -198,6 +233,9 @@ class ConvertConfig:
             f"history (L) must be at least 1, got {self.history}",
         )
         _require(math.isfinite(self.fps) and self.fps > 0, f"fps must be positive, got {self.fps}")
+        _require(
+            0.0 <= self.articulation <= 1.0, f"articulation must be between 0 and 1, got {self.articulation}"
+        )
 
 
 @dataclass(frozen=True)

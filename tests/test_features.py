@@ -94,8 +94,7 @@ def _librosa_mfcc(
         sr=c.sample_rate, n_fft=c.n_fft, n_mels=c.n_mels, fmin=c.fmin, fmax=c.fmax, htk=htk, norm="slaney"
     )
     mel = basis.astype(np.float64) @ (np.abs(spectrum) ** 2)
-    power_floor = 1e-7  # the kernel's documented floor on every mel band
-    log_mel = np.log(np.maximum(mel + power_floor, c.log_floor))
+    log_mel = np.log(np.maximum(mel + c.power_floor, c.log_floor))
     return np.asarray(librosa.feature.mfcc(S=log_mel, n_mfcc=c.n_mfcc, dct_type=2, norm="ortho")).T
 
 

@@ -46,6 +46,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--seed", type=int, default=d.random_state, help="random state of EM and of the hold-out split"
     )
+    p.add_argument(
+        "--augment",
+        type=int,
+        default=d.augment_copies,
+        metavar="K",
+        help="K multi-condition copies of each training utterance (random voice, room, band, noise, level)",
+    )
     p.add_argument("--em-subsample", type=int, default=d.em_subsample, help="EM sees every n-th frame")
     p.add_argument("--max-iter", type=int, default=d.max_iter, help="EM iteration cap")
     p.add_argument(
@@ -75,6 +82,7 @@ def run(args: argparse.Namespace) -> int:
         em_subsample=args.em_subsample,
         max_iter=args.max_iter,
         random_state=args.seed,
+        augment_copies=args.augment,
         methods=tuple(args.methods),
         histories=tuple(args.histories),
     )
@@ -87,7 +95,13 @@ def run(args: argparse.Namespace) -> int:
         held_out = sorted(fold_names(names, k, cfg.random_state)[0])
         names = [n for n in names if n not in set(held_out)]
     with progress_bar("reading corpus", "utt") as update:
-        corpus = read_corpus(args.corpus, names=names, progress=update)
+        corpus = read_corpus(
+            args.corpus,
+            names=names,
+            progress=update,
+            augment_copies=cfg.augment_copies,
+            random_state=cfg.random_state,
+        )
     print(corpus.report.summary(), file=sys.stderr)
     with progress_bar("EM fits", "fit") as update:
         model = train_model(

@@ -15,10 +15,6 @@ import scipy.fft
 from lipsync_studio.config import FeatureConfig
 from lipsync_studio.errors import ParameterError
 
-# Power floor added to every mel band: about -90 dB below a full-scale sine, so digital
-# silence maps to the same place as a very quiet room instead of log(0).
-_POWER_FLOOR = 1e-7
-
 
 @lru_cache(maxsize=8)
 def _mel_basis(config: FeatureConfig) -> np.ndarray:
@@ -90,7 +86,8 @@ class MFCCExtractor:
         c = self.config
         spectrum = np.fft.rfft(frames * self.window, n=c.n_fft, axis=1)
         power = spectrum.real**2 + spectrum.imag**2
-        mel = power @ self.mel_basis + _POWER_FLOOR
+        # The floor maps digital silence to a very quiet room instead of log(0).
+        mel = power @ self.mel_basis + c.power_floor
         log_mel = np.log(np.maximum(mel, c.log_floor))
         # Copy the kept columns, so the (T, n_mels) DCT output is not held alive by a view.
         return scipy.fft.dct(log_mel, type=2, norm="ortho", axis=1)[:, : c.n_mfcc].copy()
@@ -152,3 +149,92 @@ class StreamingMFCC:
         self._buffer = self._buffer[t * c.hop_length :]
         self.frames_emitted += t
         return out
+
+
+class RunningCMVN:
+    """Causal running cepstral mean and variance normalisation of MFCC frames.
+
+    For each coefficient, with n_t = min(t + 1, W) frames of memory (W = ``cmvn_window`` s):
+
+        m_t = m_{t-1} + (x_t - m_{t-1}) / n_t          running mean (m_0 = x_0)
+        q_t = q_{t-1} + (x_t^2 - q_{t-1}) / n_t        running mean of squares
+        v_t = (N0 v0 + n_t (q_t - m_t^2)) / (N0 + n_t)  variance, with a prior of N0 frames
+        z_t = (x_t - m_t) / sqrt(v_t)
+
+    so the memory grows from the first frame to W frames and then forgets exponentially.
+    The mean has no prior, which makes z exactly invariant to a gain (a constant added to c0)
+    and to a fixed channel (a constant added to every coefficient) from the first frame; the
+    variance's prior ``v0`` (the training corpus's within-utterance variance) keeps the first
+    frames finite. ``__call__`` (a whole sequence, vectorised) and ``step`` (one frame, the
+    live path) give the same numbers.
+
+    Parameters
+    ----------
+    config : FeatureConfig, for ``cmvn_window``, ``cmvn_prior_frames`` and the frame rate
+    prior_variance : np.ndarray [shape=(n_mfcc,)], v0
+    """
+
+    def __init__(self, config: FeatureConfig, prior_variance: np.ndarray) -> None:
+        self.window = max(int(round(config.cmvn_window * config.frame_rate)), 1)
+        self.prior_frames = float(config.cmvn_prior_frames)
+        self.prior_variance = np.asarray(prior_variance, dtype=np.float64)
+        if self.prior_variance.shape != (config.n_mfcc,) or not np.all(self.prior_variance > 0):
+            raise ParameterError(
+                f"the CMVN prior variance must be {config.n_mfcc} positive values, got {self.prior_variance}"
+            )
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the past: the next frame starts a new utterance."""
+        self._n = 0
+        self._mean = np.zeros_like(self.prior_variance)
+        self._square = np.zeros_like(self.prior_variance)
+
+    def _normalise(
+        self, x: np.ndarray, mean: np.ndarray, square: np.ndarray, n: np.ndarray | float
+    ) -> np.ndarray:
+        variance = np.maximum(square - mean**2, 0.0)
+        pooled = (self.prior_frames * self.prior_variance + n * variance) / (self.prior_frames + n)
+        return (x - mean) / np.sqrt(pooled)
+
+    def step(self, frame: np.ndarray) -> np.ndarray:
+        """One frame [shape=(n_mfcc,)] -> normalised [shape=(n_mfcc,)]."""
+        x = np.asarray(frame, dtype=np.float64)
+        self._n = min(self._n + 1, self.window)
+        self._mean = self._mean + (x - self._mean) / self._n
+        self._square = self._square + (x * x - self._square) / self._n
+        return self._normalise(x, self._mean, self._square, float(self._n))
+
+    def __call__(self, mfcc: np.ndarray) -> np.ndarray:
+        """A whole sequence from a fresh state: [shape=(T, n_mfcc)] -> [shape=(T, n_mfcc)].
+
+        The state is left as after the last frame, so ``step`` can carry on from it.
+        """
+        x = np.asarray(mfcc, dtype=np.float64)
+        t = x.shape[0]
+        self.reset()
+        if t == 0:
+            return np.zeros_like(x)
+        mean, square = self._running(x), self._running(x * x)
+        n = np.minimum(np.arange(1, t + 1), self.window).astype(np.float64)[:, None]
+        self._n, self._mean, self._square = int(n[-1, 0]), mean[-1].copy(), square[-1].copy()
+        return self._normalise(x, mean, square, n)
+
+    def _running(self, x: np.ndarray) -> np.ndarray:
+        """The recursion a_t = a_{t-1} + (x_t - a_{t-1}) / n_t over frames, vectorised:
+        growing memory as cumulative sums, then exponential forgetting as a first-order filter."""
+        import scipy.signal
+
+        w = self.window
+        out = np.empty_like(x)
+        head = min(len(x), w)
+        # a_t = (x_0 + ... + x_t) / (t + 1) while the memory grows: the recursion, summed up.
+        out[:head] = np.cumsum(x[:head], axis=0) / np.arange(1, head + 1)[:, None]
+        if len(x) > w:
+            keep = 1.0 - 1.0 / w
+            tail, _ = scipy.signal.lfilter(
+                [1.0 / w], [1.0, -keep], x[w:], axis=0, zi=(keep * out[w - 1])[None, :]
+            )
+            out[w:] = tail
+        return out
+

@@ -9,6 +9,7 @@ Training is in ``core.training``; files are read and written by ``io.model_file`
 
 from __future__ import annotations
 
+import hashlib
 import json
 from dataclasses import dataclass, field
 from typing import Any
@@ -22,12 +23,19 @@ from lipsync_studio.core.conversion import (
     StreamingProposed,
     TrajectoryConverter,
 )
+from lipsync_studio.core.features import RunningCMVN
 from lipsync_studio.core.gmm import JointGMM
 from lipsync_studio.core.shape_model import FeatureModel, ShapeModel
 from lipsync_studio.errors import ModelFileError, ParameterError
 
 MODEL_FORMAT = "lipsync-studio.model"
 MODEL_VERSION = 1
+
+
+def variance_scale_key(method: str, history: int) -> str:
+    """Which ``variance_scales`` entry a method uses: one per L for the proposed method."""
+    return f"proposed_L{history}" if method == "proposed" else method
+
 
 CONVERT_CHUNK = 30000
 """Frames (5 minutes) converted at a time by the causal methods, bounding memory on long inputs."""
@@ -67,6 +75,8 @@ class AudioVisualModel:
     conventional: JointGMM | None = None
     proposed: ProposedConverter | None = None
     trajectory: TrajectoryConverter | None = None
+    cmvn_prior_variance: np.ndarray | None = None
+    variance_scales: dict[str, np.ndarray] = field(default_factory=dict)
     feature_names: tuple[str, ...] = ()
     meta: dict[str, Any] = field(default_factory=dict)
 
@@ -83,10 +93,25 @@ class AudioVisualModel:
     def histories(self) -> tuple[int, ...]:
         return self.proposed.histories if self.proposed else ()
 
-    def standardise_x(self, mfcc: np.ndarray) -> np.ndarray:
-        """Standardised, range-clipped MFCCs, [shape=(T, 13)]."""
+    def standardise_x(self, features: np.ndarray) -> np.ndarray:
+        """Standardised, range-clipped (normalised) MFCCs, frame by frame, [shape=(T, 13)]."""
         lo, hi = self.x_clip
-        return np.clip(self.x_norm(np.asarray(mfcc, dtype=np.float64)), lo, hi)
+        return np.clip(self.x_norm(np.asarray(features, dtype=np.float64)), lo, hi)
+
+    def normaliser(self) -> RunningCMVN | None:
+        """A fresh causal feature normaliser of this model's front end, or None (the paper's)."""
+        if self.feature_config.normalisation == "none":
+            return None
+        if self.cmvn_prior_variance is None:
+            raise ModelFileError("this model's front end normalises features but holds no prior variance")
+        return RunningCMVN(self.feature_config, self.cmvn_prior_variance)
+
+    def source_features(self, mfcc: np.ndarray) -> np.ndarray:
+        """x_t as the GMMs see it: one sequence of raw MFCCs [shape=(T, 13)], normalised by the
+        front end from its first frame, then standardised and clipped, [shape=(T, 13)]."""
+        x = np.asarray(mfcc, dtype=np.float64)
+        normaliser = self.normaliser()
+        return self.standardise_x(normaliser(x) if normaliser is not None else x)
 
     def _require(self, method: str) -> None:
         if method not in METHODS:
@@ -97,7 +122,36 @@ class AudioVisualModel:
                 f"train one with `lipsync train ... --methods {method}`"
             )
 
-    def convert(self, mfcc: np.ndarray, method: str = "proposed", history: int | None = None) -> np.ndarray:
+    def articulation_gain(self, method: str, history: int | None, amount: float) -> np.ndarray | None:
+        """g_d = 1 + amount (a_d - 1) of the articulation post-filter, [shape=(K,)], or None at 0.
+
+        a_d (``variance_scales``) is sqrt(var of the truth / var of the conversion), per PCA
+        coefficient, measured on the training utterances for each method (and L); ``amount``
+        0 leaves the conversion as it is, 1 gives it the truth's variance.
+        """
+        if not 0.0 <= amount <= 1.0:
+            raise ParameterError(f"articulation must be between 0 and 1, got {amount}")
+        if amount == 0.0:
+            return None
+        key = variance_scale_key(method, history or self.history)
+        scales = self.variance_scales.get(key)
+        if scales is None and method == "proposed":
+            scales = self.variance_scales.get(variance_scale_key(method, self.history))
+        if scales is None:
+            raise ParameterError(
+                f"this model has no articulation scales for {key} (it was trained before they "
+                "existed); retrain it with `lipsync train`, or set articulation to 0"
+            )
+        return np.asarray(1.0 + amount * (scales - 1.0))
+
+    def convert(
+        self,
+        mfcc: np.ndarray,
+        method: str = "proposed",
+        history: int | None = None,
+        *,
+        articulation: float = 0.0,
+    ) -> np.ndarray:
         """Convert one utterance's MFCCs to visual PCA coefficients.
 
         Parameters
@@ -105,18 +159,23 @@ class AudioVisualModel:
         mfcc : np.ndarray [shape=(T, 13)], raw MFCCs from ``MFCCExtractor``
         method : "conventional" (eq. 3), "proposed" (eq. 9, 11) or "trajectory" (MLPG)
         history : L for the proposed method (default: the model's)
+        articulation : 0..1, the variance-scaling post-filter y' = mu + g (y - mu) with
+            g from ``articulation_gain`` and mu the training mean (frame by frame: causal)
 
         Returns
         -------
         np.ndarray [shape=(T, K)]
         """
         self._require(method)
-        x = self.standardise_x(mfcc)
+        gain = self.articulation_gain(method, history, articulation)
+        x = self.source_features(mfcc)
         if x.shape[0] == 0:
             return np.zeros((0, self.visual_model.n_components_))
         if method != "trajectory" and x.shape[0] > CONVERT_CHUNK:
-            return self._convert_in_chunks(x, method, history or self.history)
-        return self.y_norm.inverse(self._convert_standardised(x, method, history))
+            y = self._convert_in_chunks(x, method, history or self.history)
+        else:
+            y = self.y_norm.inverse(self._convert_standardised(x, method, history))
+        return y if gain is None else self.y_norm.mean + gain * (y - self.y_norm.mean)
 
     def _convert_in_chunks(self, x: np.ndarray, method: str, history: int) -> np.ndarray:
         """The causal methods over a long input in chunks, with the same numbers as in one piece.
@@ -144,9 +203,12 @@ class AudioVisualModel:
             y = self.trajectory.predict(x)
         return y
 
-    def streaming(self, method: str = "proposed", history: int | None = None) -> StreamingConverter:
-        """A causal frame-by-frame converter (conventional or proposed)."""
+    def streaming(
+        self, method: str = "proposed", history: int | None = None, *, articulation: float = 0.0
+    ) -> StreamingConverter:
+        """A causal frame-by-frame converter (conventional or proposed), as ``convert`` gives."""
         self._require(method)
+        gain = self.articulation_gain(method, history, articulation)
         if method == "trajectory":
             raise ParameterError("the trajectory method needs the whole utterance; it cannot stream")
         if method == "conventional":
@@ -155,7 +217,7 @@ class AudioVisualModel:
         else:
             assert self.proposed is not None
             inner = StreamingProposed(self.proposed, history or self.history)
-        return StreamingConverter(self, inner)
+        return StreamingConverter(self, inner, gain)
 
     @property
     def neutral_coefficients(self) -> np.ndarray:
@@ -163,6 +225,32 @@ class AudioVisualModel:
         if isinstance(self.visual_model, ShapeModel):
             return self.visual_model._project(self.neutral.reshape(1, -1))[0]
         return self.visual_model.transform(self.neutral.reshape(1, -1))[0]
+
+    def gmms(self) -> dict[str, JointGMM]:
+        """Every GMM by its file name: conventional, auxiliary, principal_L<L>, trajectory."""
+        gmms: dict[str, JointGMM] = {}
+        if self.conventional is not None:
+            gmms["conventional"] = self.conventional
+        if self.proposed is not None:
+            gmms["auxiliary"] = self.proposed.auxiliary_gmm
+            for hist, g in self.proposed.principal_gmms.items():
+                gmms[f"principal_L{hist}"] = g
+        if self.trajectory is not None:
+            gmms["trajectory"] = self.trajectory.gmm
+        return gmms
+
+    def fingerprint(self) -> str:
+        """A short hash of the front end, the standardisation and the GMMs every L builds on
+        (conventional, auxiliary, trajectory): principal GMMs trained later for a new L keep it."""
+        h = hashlib.sha256(repr(sorted(vars(self.feature_config).items())).encode())
+        arrays = [self.x_norm.mean, self.x_norm.scale, self.x_clip[0], self.x_clip[1]]
+        arrays += [self.y_norm.mean, self.y_norm.scale]
+        for name, g in sorted(self.gmms().items()):
+            if not name.startswith("principal_L"):
+                arrays += [g.weights_, g.means_, g.covariances_]
+        for array in arrays:
+            h.update(np.ascontiguousarray(array, dtype=np.float64).tobytes())
+        return h.hexdigest()[:16]
 
     # -- serialisation (no file I/O here; see lipsync_studio.io.model_file) --------------------
     def to_arrays(self) -> dict[str, np.ndarray]:
@@ -174,15 +262,11 @@ class AudioVisualModel:
         arrays["x_clip/lo"], arrays["x_clip/hi"] = self.x_clip
         arrays["y_norm/mean"], arrays["y_norm/scale"] = self.y_norm.mean, self.y_norm.scale
         arrays["neutral"] = self.neutral
-        gmms: dict[str, JointGMM] = {}
-        if self.conventional is not None:
-            gmms["conventional"] = self.conventional
-        if self.proposed is not None:
-            gmms["auxiliary"] = self.proposed.auxiliary_gmm
-            for hist, g in self.proposed.principal_gmms.items():
-                gmms[f"principal_L{hist}"] = g
-        if self.trajectory is not None:
-            gmms["trajectory"] = self.trajectory.gmm
+        if self.cmvn_prior_variance is not None:
+            arrays["front_end/cmvn_prior_variance"] = self.cmvn_prior_variance
+        for key, scales in self.variance_scales.items():
+            arrays[f"variance_scale/{key}"] = np.asarray(scales, dtype=np.float64)
+        gmms = self.gmms()
         for name, g in gmms.items():
             for k, v in g.to_arrays().items():
                 arrays[f"gmm/{name}/{k}"] = np.asarray(v)
@@ -248,7 +332,10 @@ class AudioVisualModel:
             aux = gmm("auxiliary")
             traj = gmm("trajectory")
             model = cls(
-                feature_config=FeatureConfig(**header["feature_config"]),
+                # Files from before these settings existed hold the paper's front end.
+                feature_config=FeatureConfig(
+                    **{"normalisation": "none", "power_floor": 1e-7, **header["feature_config"]}
+                ),
                 kind=kind,
                 visual_model=visual,
                 x_norm=Standardiser(arrays["x_norm/mean"], arrays["x_norm/scale"]),
@@ -259,6 +346,8 @@ class AudioVisualModel:
                 conventional=gmm("conventional"),
                 proposed=ProposedConverter(aux, principal) if aux is not None and principal else None,
                 trajectory=TrajectoryConverter(traj) if traj is not None else None,
+                cmvn_prior_variance=arrays.get("front_end/cmvn_prior_variance"),
+                variance_scales={k: np.asarray(v) for k, v in group("variance_scale/").items()},
                 feature_names=tuple(header.get("feature_names", ())),
                 meta=header.get("meta", {}),
             )
@@ -266,6 +355,11 @@ class AudioVisualModel:
             raise
         except (KeyError, ValueError, TypeError, AssertionError, np.linalg.LinAlgError) as exc:
             raise ModelFileError(f"{source}: the model file is incomplete or inconsistent ({exc})") from exc
+        if model.feature_config.normalisation != "none":
+            try:
+                model.normaliser()
+            except (ModelFileError, ParameterError) as exc:
+                raise ModelFileError(f"{source}: {exc}; retrain the model") from exc
         dx = model.x_norm.mean.shape[0]
         if model.conventional is not None and model.conventional.dx_ != dx:
             raise ModelFileError(
@@ -277,14 +371,31 @@ class AudioVisualModel:
 class StreamingConverter:
     """Causal conversion of raw MFCC frames to PCA coefficients, one frame at a time."""
 
-    def __init__(self, model: AudioVisualModel, inner: StreamingConventional | StreamingProposed) -> None:
+    def __init__(
+        self,
+        model: AudioVisualModel,
+        inner: StreamingConventional | StreamingProposed,
+        gain: np.ndarray | None = None,
+    ) -> None:
         self.model = model
         self.inner = inner
+        self.gain = gain
+        self.normaliser = model.normaliser()
 
     def reset(self) -> None:
         self.inner.reset()
+        if self.normaliser is not None:
+            self.normaliser.reset()
 
     def step(self, mfcc_frame: np.ndarray) -> np.ndarray:
-        """[shape=(13,)] raw MFCCs -> [shape=(K,)] PCA coefficients."""
-        x = self.model.standardise_x(mfcc_frame.reshape(1, -1))[0]
-        return self.model.y_norm.inverse(self.inner.step(x))
+        """[shape=(13,)] raw MFCCs -> [shape=(K,)] PCA coefficients (as ``convert`` gives them
+        for the whole sequence so far)."""
+        x = np.asarray(mfcc_frame, dtype=np.float64).reshape(-1)
+        if self.normaliser is not None:
+            x = self.normaliser.step(x)
+        x = self.model.standardise_x(x[None])[0]
+        y = self.model.y_norm.inverse(self.inner.step(x))
+        if self.gain is None:
+            return y
+        mean = self.model.y_norm.mean
+        return np.asarray(mean + self.gain * (y - mean))

@@ -22,8 +22,9 @@ from lipsync_studio.core.conversion import (
     train_principal_gmm,
     train_trajectory_gmm,
 )
+from lipsync_studio.core.features import RunningCMVN
 from lipsync_studio.core.gmm import IterationCallback, JointGMM
-from lipsync_studio.core.model import AudioVisualModel, Standardiser
+from lipsync_studio.core.model import AudioVisualModel, Standardiser, variance_scale_key
 from lipsync_studio.core.shape_model import FeatureModel, ShapeModel, inner_lip_gap
 from lipsync_studio.core.timing import contiguous_runs, interpolate_track, mfcc_frame_times
 from lipsync_studio.errors import ParameterError
@@ -152,6 +153,14 @@ def neutral_from_silence(segments: Sequence[Segment], visual_model: ShapeModel |
 # -- training ---------------------------------------------------------------------------------
 
 
+def cmvn_prior_variance(segments: Sequence[Segment]) -> np.ndarray:
+    """v0 of ``RunningCMVN``: the mean within-segment variance of the raw MFCCs, [shape=(13,)]."""
+    frames = np.array([len(s.x) for s in segments], dtype=np.float64)
+    variances = np.stack([s.x.var(axis=0) for s in segments])
+    prior = (frames[:, None] * variances).sum(axis=0) / frames.sum()
+    return np.asarray(np.maximum(prior, 1e-6))
+
+
 @dataclass
 class TrainingSet:
     """Standardised per-segment training data."""
@@ -172,7 +181,11 @@ def prepare(
     segments = make_segments(utterances, visual, feature_config)
     if not segments:
         raise ParameterError("no frames lie inside both the audio and the visual streams")
-    x_all = np.vstack([s.x for s in segments])
+    prior = cmvn_prior_variance(segments) if feature_config.normalisation != "none" else None
+    if prior is not None:
+        x_all = np.vstack([RunningCMVN(feature_config, prior)(s.x) for s in segments])
+    else:
+        x_all = np.vstack([s.x for s in segments])
     y_all = np.vstack([s.y for s in segments])
     x_norm, y_norm = Standardiser.fit(x_all), Standardiser.fit(y_all)
     xs = x_norm(x_all)
@@ -186,9 +199,10 @@ def prepare(
         y_norm=y_norm,
         neutral=neutral_from_silence(segments, visual),
         history=train_config.history,
+        cmvn_prior_variance=prior,
         feature_names=feature_names,
     )
-    data = TrainingSet([np.clip(x_norm(s.x), *clip) for s in segments], [y_norm(s.y) for s in segments])
+    data = TrainingSet([model.source_features(s.x) for s in segments], [y_norm(s.y) for s in segments])
     return model, segments, data
 
 
@@ -281,10 +295,14 @@ def train_model(
     model.conventional = fitted.get("conventional")
     if "trajectory" in fitted:
         model.trajectory = TrajectoryConverter(fitted["trajectory"])
+    if progress:
+        progress("articulation", 0, 1)
+    model.variance_scales = fit_variance_scales(model, segments)
     all_gmms = dict(fitted) | {f"principal_L{h}": g for h, g in principal.items()}
     model.meta = {
         "corpus": corpus_name,
         "utterances": len({s.utterance for s in segments}),
+        "multi_condition_copies": sum(1 for u in utterances if getattr(u, "condition", "")),
         "segments": len(segments),
         "frames": int(sum(len(s.x) for s in segments)),
         "em_frames": int(sum(len(s.x) for s in segments) // cfg.em_subsample),
@@ -295,6 +313,7 @@ def train_model(
         "max_iter": cfg.max_iter,
         "tol": cfg.tol,
         "random_state": cfg.random_state,
+        "augment_copies": cfg.augment_copies,
         "train_utterances": sorted({u.name for u in utterances}),
         "held_out": sorted(held_out),
         "fits": {
@@ -355,8 +374,39 @@ def train_principal(
         raise ParameterError(f"no training frames to train L={history} on")
     shipped = next(iter(model.proposed.principal_gmms.values()))
     gmm = JointGMM(shipped.n_components, em=model_em_settings(model))
-    x_utts = [model.standardise_x(s.x) for s in segments]
+    x_utts = [model.source_features(s.x) for s in segments]
     y_utts = [model.y_norm(s.y) for s in segments]
     return train_principal_gmm(
         x_utts, y_utts, model.proposed.auxiliary_gmm, history, gmm, on_iteration=on_iteration
     )
+
+
+VARIANCE_SEGMENTS = 400
+"""Training segments (spread over the corpus) on which the articulation scales are measured."""
+
+
+def fit_variance_scales(model: AudioVisualModel, segments: Sequence[Segment]) -> dict[str, np.ndarray]:
+    """a_d = sqrt(mean_u var_u(y_d) / mean_u var_u(y_hat_d)) for each method (and L) of ``model``.
+
+    The per-utterance variances of the truth and of the conversion, averaged over training
+    segments (Toda's global variance, made a causal post-filter by ``AudioVisualModel.convert``):
+    conversion by a GMM is over-smooth, and a_d says by how much, per PCA coefficient.
+
+    Returns
+    -------
+    dict ``variance_scale_key`` -> np.ndarray [shape=(K,)]
+    """
+    step = max(len(segments) // VARIANCE_SEGMENTS, 1)
+    chosen = [s for s in segments[::step] if len(s.y) > 2]
+    if not chosen:
+        return {}
+    truth = np.mean([s.y.var(axis=0) for s in chosen], axis=0)
+    keyed: list[tuple[str, str, int]] = []
+    for method in model.methods:
+        histories = model.histories if method == "proposed" else (model.history,)
+        keyed += [(variance_scale_key(method, h), method, h) for h in histories]
+    scales = {}
+    for key, method, history in keyed:
+        converted = np.mean([model.convert(s.x, method, history).var(axis=0) for s in chosen], axis=0)
+        scales[key] = np.sqrt(truth / np.maximum(converted, 1e-12 * truth.max()))
+    return scales

@@ -8,7 +8,9 @@ marks silent segments (``sil``), which give the speaker's neutral rest shape.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
+import zlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -16,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from lipsync_studio.config import FeatureConfig
+from lipsync_studio.core.augment import augment
 from lipsync_studio.core.features import MFCCExtractor
 from lipsync_studio.core.timing import mfcc_frame_times
 from lipsync_studio.errors import AudioFileError, CorpusError
@@ -25,6 +28,8 @@ logger = logging.getLogger(__name__)
 
 ALIGN_UNITS_PER_SECOND = 25000.0
 MAX_DURATION_MISMATCH = 0.25
+AUGMENT_TALKERS = 12
+"""How many earlier utterances make the other-speech pool of multi-condition copies."""
 
 Progress = Callable[[int, int], None]
 
@@ -42,6 +47,8 @@ class Utterance:
     valid : np.ndarray [shape=(Tv,), bool], finite visual frames
     fps : float, of ``visual``
     silent : np.ndarray [shape=(Ta,), bool], audio frames in silence
+    condition : str, "" as recorded, else which multi-condition copy this is (its MFCCs are of
+        altered audio; its visual track is the recording's)
     """
 
     name: str
@@ -51,6 +58,7 @@ class Utterance:
     valid: np.ndarray
     fps: float
     silent: np.ndarray
+    condition: str = ""
 
 
 @dataclass
@@ -180,6 +188,8 @@ def read_corpus(
     feature_config: FeatureConfig | None = None,
     names: list[str] | None = None,
     progress: Progress | None = None,
+    augment_copies: int = 0,
+    random_state: int = 0,
 ) -> Corpus:
     """Read a corpus folder: audio to MFCCs, the visual track, and silence marks.
 
@@ -188,7 +198,13 @@ def read_corpus(
     root : folder of ``<utt>.wav`` + ``<utt>.npz``
     names : only these utterance names (e.g. a cross-validation fold), in this order
     progress : called as progress(done, total)
+    augment_copies : after each utterance, this many multi-condition copies
+        (``core.augment.augment``), each with its own random voice and channel and the
+        utterance's own visual track; the draws depend only on ``random_state``, the
+        utterance's name and the copy's number, so a second read gives the same copies
     """
+    if augment_copies < 0:
+        raise CorpusError(f"augment_copies must be 0 or more, got {augment_copies}")
     root = Path(root)
     cfg = feature_config or FeatureConfig()
     pairs = list_utterances(root)
@@ -199,6 +215,7 @@ def read_corpus(
             raise CorpusError(f"{root}: no utterance named {missing[0]}")
         pairs = [by_name[n] for n in names]
     extractor = MFCCExtractor(cfg)
+    talkers: list[np.ndarray] = []
     report = CorpusReport()
     utterances: list[Utterance] = []
     kind: str | None = None
@@ -231,21 +248,29 @@ def read_corpus(
             continue
         times = mfcc_frame_times(len(mfcc), cfg)
         silent = _read_align(wav.with_suffix(".align"), times)
-        utterances.append(
-            Utterance(
-                name=wav.stem,
-                audio_path=wav,
-                mfcc=mfcc,
-                visual=track,
-                valid=valid,
-                fps=fps,
-                silent=silent if silent is not None else _low_energy(mfcc),
-            )
+        recorded = Utterance(
+            name=wav.stem,
+            audio_path=wav,
+            mfcc=mfcc,
+            visual=track,
+            valid=valid,
+            fps=fps,
+            silent=silent if silent is not None else _low_energy(mfcc),
         )
+        utterances.append(recorded)
         report.audio_frames += int(len(mfcc))
+        for k in range(augment_copies):
+            rng = np.random.default_rng([random_state, zlib.crc32(wav.stem.encode()), k])
+            altered = augment(audio.samples, sample_rate=cfg.sample_rate, rng=rng, talkers=talkers)
+            utterances.append(
+                dataclasses.replace(recorded, mfcc=extractor(altered), condition=f"augmented {k + 1}")
+            )
+        if augment_copies:
+            # The pool of other speech for the next utterances' copies: the last few read.
+            talkers = [*talkers[-(AUGMENT_TALKERS - 1) :], np.asarray(audio.samples, dtype=np.float64)]
         if progress:
             progress(i + 1, len(pairs))
-    report.utterances = len(utterances)
+    report.utterances = sum(1 for u in utterances if not u.condition)
     if not utterances or kind is None:
         raise CorpusError(f"{root}: no usable utterances ({report.summary()})")
     logger.info("read corpus %s: %s", root, report.summary())

@@ -77,7 +77,8 @@ def training_segments(
     names: list[str] | None = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> list[Segment]:
-    """The model's training utterances as segments through its own shape model.
+    """The model's training utterances as segments through its own shape model, with the
+    multi-condition copies it was trained with (the same draws: see ``read_corpus``).
 
     Parameters
     ----------
@@ -96,7 +97,14 @@ def training_segments(
     names = names if names is not None else training_names(model, root)
     if not names:
         raise CorpusError(f"{root}: no training utterances left to train on")
-    corpus = read_corpus(root, feature_config=model.feature_config, names=names, progress=progress)
+    corpus = read_corpus(
+        root,
+        feature_config=model.feature_config,
+        names=names,
+        progress=progress,
+        augment_copies=int(model.meta.get("augment_copies", 0)),
+        random_state=int(model.meta.get("random_state", model.meta.get("seed", 0))),
+    )
     if corpus.kind != model.kind:
         raise CorpusError(f"{root}: a {corpus.kind} corpus cannot train this {model.kind} model")
     return make_segments(corpus.utterances, model.visual_model, model.feature_config)

@@ -52,7 +52,7 @@ def conversion_bench(pipeline: Pipeline, audio_path: str | Path, *, seconds: flo
 
         out["realtime_factor"] = seconds / best_of(file_to_pca)
     mfcc = pipeline.extractor(y)
-    x = model.standardise_x(mfcc)
+    x = model.source_features(mfcc)
     frames = len(x)
     for method in model.methods:
         out[f"{method}_frames_per_s"] = frames / best_of(partial(model.convert, mfcc, method), 2)

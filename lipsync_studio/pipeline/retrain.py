@@ -18,15 +18,12 @@ loop blocked it for up to 1.2 s), and a child can be cancelled at any moment by 
 
 from __future__ import annotations
 
-import hashlib
 import logging
 import multiprocessing
 import os
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
-
-import numpy as np
 
 from lipsync_studio.core.gmm import JointGMM
 from lipsync_studio.core.model import AudioVisualModel
@@ -51,33 +48,14 @@ class RetrainCancelled(LipsyncError):
     """Training of a principal GMM was cancelled by the user."""
 
 
-def model_fingerprint(model: AudioVisualModel) -> str:
-    """A short hash of what a principal GMM depends on: standardisation and auxiliary GMM."""
-    if model.proposed is None:
-        raise ParameterError("this model has no proposed method, so it has no L to train")
-    h = hashlib.sha256()
-    aux = model.proposed.auxiliary_gmm
-    for array in (
-        model.x_norm.mean,
-        model.x_norm.scale,
-        model.x_clip[0],
-        model.x_clip[1],
-        model.y_norm.mean,
-        model.y_norm.scale,
-        aux.weights_,
-        aux.means_,
-        aux.covariances_,
-    ):
-        h.update(np.ascontiguousarray(array, dtype=np.float64).tobytes())
-    return h.hexdigest()[:16]
-
-
 def cache_path(model: AudioVisualModel, history: int, cache_dir: Path | None = None) -> Path:
     """Where the principal GMM for ``history`` of this model is cached."""
     from lipsync_studio.resources import user_data_dir
 
+    if model.proposed is None:
+        raise ParameterError("this model has no proposed method, so it has no L to train")
     folder = cache_dir if cache_dir is not None else user_data_dir() / "principal_gmms"
-    return folder / f"{model_fingerprint(model)}_L{history}.npz"
+    return folder / f"{model.fingerprint()}_L{history}.npz"
 
 
 def _cache_header(model: AudioVisualModel, history: int) -> dict[str, Any]:
@@ -85,7 +63,7 @@ def _cache_header(model: AudioVisualModel, history: int) -> dict[str, Any]:
         "format": CACHE_FORMAT,
         "version": CACHE_VERSION,
         "history": int(history),
-        "fingerprint": model_fingerprint(model),
+        "fingerprint": model.fingerprint(),
     }
 
 
@@ -195,7 +173,7 @@ def cached_histories(model: AudioVisualModel, cache_dir: Path | None = None) -> 
     if model.proposed is None:
         return ()
     folder = cache_path(model, 1, cache_dir).parent
-    prefix = f"{model_fingerprint(model)}_L"
+    prefix = f"{model.fingerprint()}_L"
     out = []
     for p in folder.glob(f"{prefix}*.npz"):
         tail = p.stem[len(prefix) :]
@@ -237,7 +215,8 @@ def ensure_history_in_child(
     """``ensure_history``, with any training done by a child process on ``model_path``.
 
     ``model`` must be the model read from ``model_path`` (the child reads the file; the cache
-    file it writes is keyed by the model's fingerprint and is loaded into ``model`` here).
+    file it writes is keyed by the model's fingerprint and is read back here; ``model`` is
+    not changed).
     Cancelling (``should_stop`` turning True, polled every ``POLL_SECONDS``) terminates the
     child at once and raises ``RetrainCancelled``; errors in the child are raised here as the
     same ``LipsyncError`` subclass with its message.

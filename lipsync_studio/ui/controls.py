@@ -105,6 +105,22 @@ class LogSlider(QWidget):
             w.blockSignals(False)
 
 
+class UnitSlider(LogSlider):
+    """A ``LogSlider`` on a linear scale from 0 to 1."""
+
+    def __init__(self, decimals: int = 2, parent: QWidget | None = None) -> None:
+        super().__init__(0.01, 1.0, decimals, parent, minimum=0.0)
+
+    def _to_slider(self, value: float) -> int:
+        return int(round(min(max(value, 0.0), 1.0) * SLIDER_STEPS))
+
+    def _from_slider(self, position: int) -> None:
+        self.box.blockSignals(True)
+        self.box.setValue(position / SLIDER_STEPS)
+        self.box.blockSignals(False)
+        self.valueChanged.emit(float(self.box.value()))
+
+
 def _form(title: str) -> tuple[QGroupBox, QFormLayout]:
     box = QGroupBox(title)
     form = QFormLayout(box)
@@ -144,6 +160,11 @@ class ControlsPanel(QWidget):
         self.train_row = train_row
         train_row.setVisible(False)
         self.compare = QCheckBox("Compare conventional | proposed (| truth)")
+        self.articulation = UnitSlider()
+        self.articulation.setToolTip(
+            "0: the conversion as it is; 1: the mouth moves with the training truth's variance "
+            "(GMM conversion under-opens the mouth; 1 costs a little RMSE)"
+        )
         self.beta = LogSlider(0.01, 1000.0, 2, minimum=0.0)
         self.r = LogSlider(0.01, 10.0, 3)
         self.r.setToolTip("Sigmoid slope of eq. 13, b = 1 / (1 + exp(-r theta)); see docs/solver.md")
@@ -161,6 +182,7 @@ class ControlsPanel(QWidget):
         form.addRow("Method", self.method)
         form.addRow("L (history)", self.history)
         form.addRow("", train_row)
+        form.addRow("Articulation", self.articulation)
         form.addRow("beta", self.beta)
         form.addRow("Iterations", self.max_iter)
         form.addRow("Solver", self.solver)
@@ -233,6 +255,9 @@ class ControlsPanel(QWidget):
         layout.addStretch(1)
 
         self.method.currentTextChanged.connect(self._method)
+        self.articulation.valueChanged.connect(
+            lambda v: self._guard(lambda: self.state.set_articulation(v))
+        )
         self.beta.valueChanged.connect(lambda v: self._solver(beta=v))
         self.r.valueChanged.connect(lambda v: self._solver(r=v))
         self.max_iter.valueChanged.connect(lambda v: self._solver(max_iter=v))
@@ -293,6 +318,7 @@ class ControlsPanel(QWidget):
         self.history.addItems([str(h) for h in s.histories])
         self.history.setCurrentText(str(s.history or ""))
         self.history.setEnabled(s.method == "proposed")
+        self.articulation.set_value(s.convert_config.articulation)
         self.beta.set_value(s.solver.beta)
         self.r.set_value(s.solver.r)
         self.max_iter.setValue(s.solver.max_iter)

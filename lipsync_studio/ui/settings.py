@@ -58,6 +58,7 @@ class Settings:
         for key, value in (
             ("method", state.method),
             ("history", state.history or 0),
+            ("articulation", state.convert_config.articulation),
             ("beta", s.beta),
             ("r", s.r),
             ("max_iter", s.max_iter),
@@ -91,6 +92,10 @@ class Settings:
                 state.set_method(method)
         except ParameterError as exc:
             refused.append(f"saved method ignored: {exc}")
+        try:
+            state.set_articulation(float(q.value("parameters/articulation", 0.0) or 0.0))
+        except (ParameterError, TypeError, ValueError) as exc:
+            refused.append(f"saved articulation ignored: {exc}")
         history = int(q.value("parameters/history", 0) or 0)
         if history in state.histories:
             state.set_history(history)

@@ -140,6 +140,14 @@ class AppState(QObject):
         self._convert = dataclasses.replace(self._convert, history=int(history))
         self.conversionChanged.emit()
 
+    def set_articulation(self, amount: float) -> None:
+        """The articulation post-filter's amount, 0..1 (``ConvertConfig.articulation``)."""
+        config = dataclasses.replace(self._convert, articulation=float(amount))  # validates
+        if config == self._convert:
+            return
+        self._convert = config
+        self.conversionChanged.emit()
+
     def add_history(self, history: int) -> None:
         """A newly trained or cached L is now available."""
         if history not in self.histories:
