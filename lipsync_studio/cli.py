@@ -15,7 +15,7 @@ from collections.abc import Sequence
 from lipsync_studio import __version__
 from lipsync_studio.errors import LipsyncError
 
-_COMMANDS = ("train", "evaluate", "crossval", "convert", "render", "export", "bench")
+_COMMANDS = ("train", "evaluate", "crossval", "adapt", "convert", "render", "export", "bench")
 
 
 class _Parser(argparse.ArgumentParser):

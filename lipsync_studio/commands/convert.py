@@ -30,6 +30,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--method", choices=METHODS, default=d.method)
     p.add_argument("--model", default=None, help="model file (default: the bundled model)")
+    p.add_argument(
+        "--voice",
+        default=None,
+        metavar="VOICE.npz",
+        help="a voice calibration from `lipsync adapt` for this model; 'auto' calibrates to each file "
+        "itself (files of 5 s or more)",
+    )
     p.add_argument("--head", default=None, help="head: default, ict, or a head file/folder")
     p.add_argument("--beta", type=float, default=s.beta, help="regularisation beta of eq. 12")
     p.add_argument(
@@ -41,6 +48,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--history", type=int, default=None, help="L of the proposed method (default: the model's)"
+    )
+    p.add_argument(
+        "--articulation",
+        type=float,
+        default=d.articulation,
+        help="0..1: scale the mouth's movement towards the training truth's variance (GMMs under-open)",
     )
     p.add_argument("--max-iter", type=int, default=s.max_iter, help="L-BFGS iterations per frame")
     p.add_argument(
@@ -79,12 +92,14 @@ def run(args: argparse.Namespace) -> int:
     config = ConvertConfig(
         method=args.method,
         history=args.history,
+        articulation=args.articulation,
         fps=args.fps,
         solver=SolverConfig(
             beta=args.beta, r=args.r, max_iter=args.max_iter, solver=args.solver, shapes=args.shapes
         ),
     )
-    pipeline = Pipeline.load(args.model, args.head)
+    voice = None if args.voice in (None, "auto") else args.voice
+    pipeline = Pipeline.load(args.model, args.head, voice=voice)
     if (
         config.history is not None
         and config.method == "proposed"
@@ -154,6 +169,8 @@ def convert_one(
     """Convert one file and write its exports; returns (track, written paths)."""
     from lipsync_studio.pipeline.export import export_clip
 
+    if getattr(args, "voice", None) == "auto":
+        pipeline = pipeline.calibrated_to_file(audio)
     track = pipeline.convert_file(audio, config)
     return track, export_clip(pipeline, track, None, outputs, name_map=args.name_map)
 

@@ -97,14 +97,24 @@ class Pipeline:
         self._solvers: dict[str, BlendshapeSolver] = {"all": self.solver} if self.solver else {}
 
     @classmethod
-    def load(cls, model: str | Path | None = None, head: str | Path | Head | None = None) -> Pipeline:
-        """The bundled model and head by default, or the given files."""
+    def load(
+        cls,
+        model: str | Path | None = None,
+        head: str | Path | Head | None = None,
+        *,
+        voice: str | Path | None = None,
+    ) -> Pipeline:
+        """The bundled model and head by default, or the given files; ``voice`` a calibration
+        from ``lipsync adapt`` for this model."""
         from lipsync_studio.data.heads import load_head
         from lipsync_studio.io.model_file import load_model
+        from lipsync_studio.io.voice_file import load_voice
         from lipsync_studio.resources import default_model_path
 
         path = Path(model) if model else default_model_path()
         av = load_model(path)
+        if voice is not None:
+            av = load_voice(voice, av)
         # A features model's weights are its own channels, so it needs a head only when one is
         # asked for (to export onto it); a landmarks model always has one (the bundled default).
         if isinstance(head, Head):
@@ -114,6 +124,43 @@ class Pipeline:
         else:
             the_head = None
         return cls(av, the_head, model_path=str(path))
+
+    def with_model(self, model: AudioVisualModel) -> Pipeline:
+        """This pipeline with another version of its model (a voice calibration of it), on the
+        same head and shape model."""
+        if model.visual_model is not self.model.visual_model:
+            raise ParameterError("a calibrated model must keep its shape model; calibrate this model's")
+        return Pipeline(model, self.head, model_path=self.model_path)
+
+    def calibrate(self, audio: list[Audio], *, relevance: float | None = None) -> AudioVisualModel:
+        """This pipeline's model adapted to the voice of ``audio`` (``core.adapt.adapt_model``).
+
+        Parameters
+        ----------
+        audio : recordings of one voice at the model's rate; 20 s or more adapts well
+        """
+        from lipsync_studio.core.adapt import RELEVANCE, adapt_model
+
+        mfccs = [self.mfcc(a) for a in audio]
+        return adapt_model(self.model, mfccs, relevance=RELEVANCE if relevance is None else relevance)
+
+    def calibrated_to_file(self, path: str | Path) -> Pipeline:
+        """This pipeline calibrated to the voice of the file at ``path`` itself (offline, where
+        the whole file is known), or unchanged, with a log line, if it is too short for that."""
+        from lipsync_studio.core.adapt import MIN_SECONDS
+
+        audio = load_audio(path, self.model.feature_config.sample_rate)
+        if audio.seconds < MIN_SECONDS:
+            logger.info("%s: %.1f s is too short to calibrate to; not calibrated", path, audio.seconds)
+            return self
+        calibrated = self.with_model(self.calibrate([audio]))
+        calibrated.model.meta["voice"]["path"] = str(path)
+        return calibrated
+
+    @property
+    def voice(self) -> dict[str, Any]:
+        """What the model's voice calibration says (seconds of speech, file), or {} if none."""
+        return dict(self.model.meta.get("voice", {}))
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -177,7 +224,7 @@ class Pipeline:
 
     def convert_mfcc(self, mfcc: np.ndarray, seconds: float, config: ConvertConfig) -> Conversion:
         """Convert MFCCs to PCA and weights at ``config.fps`` (with the rest gate if enabled)."""
-        pca100 = self.model.convert(mfcc, config.method, config.history)
+        pca100 = self.model.convert(mfcc, config.method, config.history, articulation=config.articulation)
         if config.rest_gate.enabled and len(mfcc):
             pca100 = self.gate_towards_neutral(pca100, self.rest_gate(config.rest_gate)(mfcc[:, 0]))
         times = output_frame_times(seconds, config.fps)
@@ -213,6 +260,7 @@ class Pipeline:
                 "beta": config.solver.beta,
                 "r": config.solver.r,
                 "history": config.history or self.model.history,
+                "articulation": config.articulation,
                 "max_iter": config.solver.max_iter,
                 "solver": config.solver.solver,
                 "shapes": config.solver.shapes,
@@ -250,6 +298,7 @@ class Pipeline:
             "mixtures": meta.get("mixtures"),
             "aux_mixtures": meta.get("aux_mixtures"),
             "histories": list(self.model.histories),
+            "voice": self.voice,
         }
 
     def head_info(self) -> dict[str, Any]:
@@ -329,7 +378,9 @@ class StreamingSession:
         self.pipeline = pipeline
         self.config = config
         self.features = StreamingMFCC(pipeline.model.feature_config)
-        self.converter: StreamingConverter = pipeline.model.streaming(config.method, config.history)
+        self.converter: StreamingConverter = pipeline.model.streaming(
+            config.method, config.history, articulation=config.articulation
+        )
         self._solver = pipeline.solver_for(config.solver).stream(config.solver) if pipeline.solver else None
         self._gate = pipeline.rest_gate(config.rest_gate) if config.rest_gate.enabled else None
 
