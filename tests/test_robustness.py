@@ -236,3 +236,15 @@ def test_late_rmse_and_outliers_match_a_direct_computation(
     assert row["rmse_after_skip"] == pytest.approx(rmse(p_late, t_late), rel=1e-12)
     z = (np.vstack(preds) - bundled.y_norm.mean) / bundled.y_norm.scale
     assert row["outlier_share"] == pytest.approx(np.mean(np.any(np.abs(z) > 3.0, axis=1)), abs=1e-12)
+
+
+def test_the_training_mean_baseline_has_no_correlation(rng: np.random.Generator) -> None:
+    """A constant prediction's column mean need not round back to the constant; r is still 0."""
+    from lipsync_studio.core.evaluation import mean_correlation
+
+    truth = rng.normal(size=(5000, 10))
+    mean = rng.normal(size=10) * 7.3
+    constant = np.broadcast_to(mean, truth.shape)
+    assert np.any(constant - constant.mean(axis=0) != 0)  # the rounding this guards against
+    assert mean_correlation(constant, truth) == 0.0
+    assert mean_correlation(truth + 0.1 * rng.normal(size=truth.shape), truth) > 0.99

@@ -46,11 +46,15 @@ def smoothness_ratio(preds: Sequence[np.ndarray], truths: Sequence[np.ndarray]) 
 
 
 def mean_correlation(pred: np.ndarray, truth: np.ndarray) -> float:
-    """Pearson r per dimension over all frames, averaged over dimensions."""
+    """Pearson r per dimension over all frames, averaged over dimensions (0 for a constant one)."""
     p = pred - pred.mean(axis=0)
     t = truth - truth.mean(axis=0)
+    # A constant column's mean need not round back to the constant, which would leave a
+    # correlation of rounding noise; it has none.
+    varies = (np.ptp(pred, axis=0) > 0) & (np.ptp(truth, axis=0) > 0)
     denom = np.sqrt((p**2).sum(axis=0) * (t**2).sum(axis=0))
-    r = np.where(denom > 0, (p * t).sum(axis=0) / np.where(denom > 0, denom, 1.0), 0.0)
+    ok = varies & (denom > 0)
+    r = np.where(ok, (p * t).sum(axis=0) / np.where(ok, denom, 1.0), 0.0)
     return float(r.mean())
 
 
