@@ -1,7 +1,8 @@
-"""The control panel: method, L, beta, iterations, compare, plot picks, metrics, audio, advanced r.
+"""The control panel: method, L, articulation, beta, iterations, compare, metrics, voice
+calibration, plot picks, audio, advanced r.
 
 Widgets write to the ``AppState`` and follow its signals; buttons that start work (open, play,
-record, train) are exposed for the main window to connect. No maths here.
+record, train, calibrate) are exposed for the main window to connect. No maths here.
 """
 
 from __future__ import annotations
@@ -194,6 +195,39 @@ class ControlsPanel(QWidget):
         form.addRow(self.metrics)
         layout.addWidget(box)
 
+        box, form = _form("Voice")
+        self.voice_label = QLabel("Voice: as trained")
+        self.voice_label.setWordWrap(True)
+        self.voice_label.setToolTip(
+            "A calibration moves where each GMM mixture listens to this voice (MAP adaptation "
+            "of the audio means); the mapping to faces stays as trained"
+        )
+        self.calibrate_button = QPushButton("Calibrate…")
+        self.calibrate_button.setToolTip("Calibrate to the voice in one or more audio files (5 s or more)")
+        self.calibrate_mic_button = QPushButton("Microphone (20 s)")
+        self.calibrate_mic_button.setToolTip("Record 20 s from the input device, then calibrate to it")
+        self.clear_voice_button = QPushButton("Clear")
+        self.clear_voice_button.setEnabled(False)
+        buttons = QWidget()
+        row = QHBoxLayout(buttons)
+        row.setContentsMargins(0, 0, 0, 0)
+        for button in (self.calibrate_button, self.calibrate_mic_button, self.clear_voice_button):
+            row.addWidget(button)
+        self.voice_bar = QProgressBar()
+        self.voice_bar.setTextVisible(True)
+        self.voice_cancel = QPushButton("Cancel")
+        voice_row = QWidget()
+        row = QHBoxLayout(voice_row)
+        row.setContentsMargins(0, 0, 0, 0)
+        row.addWidget(self.voice_bar, 1)
+        row.addWidget(self.voice_cancel)
+        self.voice_row = voice_row
+        voice_row.setVisible(False)
+        form.addRow(self.voice_label)
+        form.addRow(buttons)
+        form.addRow(voice_row)
+        layout.addWidget(box)
+
         box, form = _form("Plots")
         self.pca_list = QListWidget()
         self.weight_list = QListWidget()
@@ -255,9 +289,7 @@ class ControlsPanel(QWidget):
         layout.addStretch(1)
 
         self.method.currentTextChanged.connect(self._method)
-        self.articulation.valueChanged.connect(
-            lambda v: self._guard(lambda: self.state.set_articulation(v))
-        )
+        self.articulation.valueChanged.connect(lambda v: self._guard(lambda: self.state.set_articulation(v)))
         self.beta.valueChanged.connect(lambda v: self._solver(beta=v))
         self.r.valueChanged.connect(lambda v: self._solver(r=v))
         self.max_iter.valueChanged.connect(lambda v: self._solver(max_iter=v))
@@ -384,3 +416,14 @@ class ControlsPanel(QWidget):
 
     def hide_training(self) -> None:
         self.train_row.setVisible(False)
+
+    def show_voice_progress(self, text: str, done: int, total: int) -> None:
+        """The voice row's bar: a countdown, or busy (``total`` 0) while calibrating."""
+        self.voice_row.setVisible(True)
+        self.voice_bar.setRange(0, max(total, 0))
+        self.voice_bar.setValue(done)
+        self.voice_bar.setFormat(text)
+        self.voice_cancel.setVisible(total > 0)
+
+    def hide_voice_progress(self) -> None:
+        self.voice_row.setVisible(False)

@@ -9,6 +9,7 @@ job is a controller of its own, which the window's public methods delegate to:
 - ``recording.RecordingController``: the recorder, live conversion and its readouts
 - ``training.TrainingController``: switching L and training a new one
 - ``export.ExportController``: the export job and its dialog
+- ``voice.VoiceController``: calibrating the model to a voice, and its voice files
 """
 
 from __future__ import annotations
@@ -46,6 +47,7 @@ from lipsync_studio.ui.recording import RecordingController
 from lipsync_studio.ui.settings import Settings
 from lipsync_studio.ui.state import AppState, ClipResult
 from lipsync_studio.ui.training import TrainingController
+from lipsync_studio.ui.voice import VoiceController
 from lipsync_studio.ui.workers import (
     ConvertRequest,
     LiveWorker,
@@ -137,6 +139,8 @@ class MainWindow(QMainWindow):
         self.training.trainingDone.connect(self.trainingDone)
         self.exporter = ExportController(self)
         self.exporter.finished.connect(self.exportFinished)
+        self.voice = VoiceController(self)
+        self.voice.add_menu(self.menuBar())
 
         self.clock = QTimer(self)
         self.clock.setInterval(CLOCK_MS)
@@ -459,6 +463,7 @@ class MainWindow(QMainWindow):
         self._shut_down = True
         self.clock.stop()
         self.exporter.shutdown()
+        self.voice.shutdown()
         self.recording.stop()
         self.playback.stop()
         self.training.shutdown()

@@ -47,6 +47,10 @@ class RecordingController(QObject):
         w = self.window
         if w.pipeline is None or self.recorder is not None:
             return False
+        if w.voice.recorder is not None:
+            w.show_error("the microphone is calibrating the voice; wait for it or cancel it first")
+            self._set_record_button(False)
+            return False
         from lipsync_studio.resources import user_data_dir
 
         target = Path(path) if path else recording_path(user_data_dir() / "recordings")

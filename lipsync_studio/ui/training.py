@@ -64,7 +64,9 @@ class TrainingController(QObject):
         if self.retrain is not None:
             w.show_error(f"already training L={self.retrain.history}; wait or cancel it first")
             return
-        self.retrain = RetrainWorker(w.pipeline, history, self, **self.retrain_options)
+        # Trained for the model as trained, not a voice calibration of it (its cache is that
+        # model's); a calibrated pipeline gets the new L too, in _trained.
+        self.retrain = RetrainWorker(w.voice.base or w.pipeline, history, self, **self.retrain_options)
         self.retrain.progress.connect(w.controls.show_training)
         self.retrain.trained.connect(self._trained)
         self.retrain.failed.connect(self._failed)
@@ -87,9 +89,10 @@ class TrainingController(QObject):
         except LipsyncError as exc:
             self._failed(str(exc))
             return
-        if worker.pipeline is not w.pipeline:
+        if worker.pipeline is not w.pipeline and worker.pipeline is not w.voice.base:
             # Another model was opened meanwhile: the GMM stays with the model it was trained for.
             return
+        w.voice.add_principal(history, gmm)
         w.state.add_history(history)
         w.state.set_history(history)
         w.controls.sync()

@@ -1,0 +1,217 @@
+"""Voice calibration and articulation in the desktop app, on real GRID audio under Xvfb."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.usefixtures("desktop")
+
+CONVERT_TIMEOUT_MS = 60000
+
+
+@pytest.fixture(scope="module")
+def utterance(grid_utts: Path, grid_names: list[str]) -> Path:
+    """A clip the small model did not train on (it trains on the first 120 names)."""
+    return grid_utts / f"{grid_names[200]}.wav"
+
+
+@pytest.fixture(scope="module")
+def voice_files(grid_utts: Path, grid_names: list[str]) -> list[Path]:
+    """About 24 s of unlabelled speech the model did not train on, in eight files."""
+    return [grid_utts / f"{n}.wav" for n in grid_names[300:308]]
+
+
+@pytest.fixture(scope="module")
+def other_voice(grid_utts: Path, grid_names: list[str], voice_files: list[Path], tmp_path_factory) -> Path:  # type: ignore[no-untyped-def]
+    """A voice file calibrated for another model (trained on other utterances)."""
+    from lipsync_studio.config import TrainConfig
+    from lipsync_studio.core.training import train_model
+    from lipsync_studio.data.corpus import read_corpus
+    from lipsync_studio.io.audio import load_audio
+    from lipsync_studio.io.voice_file import save_voice
+    from lipsync_studio.pipeline.pipeline import Pipeline
+
+    corpus = read_corpus(grid_utts, names=grid_names[400:412])
+    config = TrainConfig(
+        mixtures=2,
+        aux_mixtures=2,
+        history=3,
+        histories=(3,),
+        max_iter=5,
+        methods=("conventional", "proposed"),
+    )
+    other = Pipeline(train_model(corpus.utterances, corpus.kind, train_config=config), None)
+    adapted = other.calibrate([load_audio(p) for p in voice_files])
+    return save_voice(tmp_path_factory.mktemp("voice") / "other.npz", adapted, base=other.model)
+
+
+@pytest.fixture
+def window(qtbot, model_file: Path, utterance: Path, tmp_path: Path):  # type: ignore[no-untyped-def]
+    """The app on the small real-data model (it has articulation scales), with a clip converted."""
+    from PySide6.QtCore import QSettings
+
+    from lipsync_studio.ui.main_window import MainWindow
+
+    settings = QSettings(str(tmp_path / "settings.ini"), QSettings.Format.IniFormat)
+    w = MainWindow(
+        model=str(model_file), settings=settings, retrain_options={"cache_dir": tmp_path / "cache"}
+    )
+    w.resize(1400, 900)
+    with qtbot.waitExposed(w, timeout=30000):
+        w.show()
+    qtbot.waitUntil(lambda: w.pipeline is not None, timeout=CONVERT_TIMEOUT_MS)
+    with qtbot.waitSignal(w.resultsDrawn, timeout=CONVERT_TIMEOUT_MS):
+        w.open_audio(utterance)
+    yield w
+    w.close()
+    w.deleteLater()
+
+
+def converted(window) -> dict[str, np.ndarray]:  # type: ignore[no-untyped-def]
+    """Copies of the current clip's PCA trajectories and weights, by method."""
+    r = window.state.results
+    return {f"pca/{m}": p.copy() for m, p in r.pca.items()} | {
+        f"weights/{m}": w.copy() for m, w in r.weights.items()
+    }
+
+
+def assert_same(a: dict[str, np.ndarray], b: dict[str, np.ndarray]) -> None:
+    assert a.keys() == b.keys()
+    for key in a:
+        np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+
+
+def calibrate(qtbot, window, voice_files: list[Path]) -> None:  # type: ignore[no-untyped-def]
+    with qtbot.waitSignal(window.resultsDrawn, timeout=CONVERT_TIMEOUT_MS):
+        assert window.voice.calibrate_from_files(voice_files)
+        assert window.voice.job is not None  # on its thread, not the GUI's
+
+
+def test_calibrating_from_files_converts_again_and_clearing_restores_the_numbers(
+    qtbot, window, voice_files: list[Path], model_file: Path
+) -> None:  # type: ignore[no-untyped-def]
+    label = window.controls.voice_label
+    assert label.text() == "Voice: as trained"
+    trained = window.pipeline
+    before = converted(window)
+
+    calibrate(qtbot, window, voice_files)
+    assert window.voice.calibrated and window.pipeline is not trained
+    seconds = window.pipeline.voice["seconds"]
+    assert 20.0 < seconds < 30.0  # eight GRID utterances of about 3 s
+    assert label.text() == f"Voice: calibrated from {seconds:.1f} s ({voice_files[0].name} + 7 more)"
+    after = converted(window)
+    for method in ("conventional", "proposed"):
+        # The same clip through the voice's GMMs: another trajectory, of the same length.
+        assert after[f"pca/{method}"].shape == before[f"pca/{method}"].shape
+        assert not np.allclose(after[f"pca/{method}"], before[f"pca/{method}"], atol=1e-6), method
+    # The shape model and head are the trained pipeline's: only where the GMMs listen moved.
+    assert window.pipeline.model.visual_model is trained.model.visual_model
+
+    with qtbot.waitSignal(window.resultsDrawn, timeout=CONVERT_TIMEOUT_MS):
+        window.voice.clear()
+    assert window.pipeline is trained and not window.voice.calibrated
+    assert label.text() == "Voice: as trained"
+    assert_same(converted(window), before)
+
+    # Another model loaded while calibrated: the label goes back to "as trained".
+    calibrate(qtbot, window, voice_files)
+    with qtbot.waitSignal(window.pipelineLoaded, timeout=CONVERT_TIMEOUT_MS):
+        window.load_pipeline(str(model_file))
+    assert label.text() == "Voice: as trained"
+    assert not window.voice.calibrated and window.pipeline.voice == {}
+
+
+def test_a_saved_voice_loads_to_the_same_numbers(
+    qtbot, window, voice_files: list[Path], tmp_path: Path
+) -> None:  # type: ignore[no-untyped-def]
+    calibrate(qtbot, window, voice_files)
+    calibrated = converted(window)
+    text = window.controls.voice_label.text()
+    with qtbot.waitSignal(window.voice.saved, timeout=CONVERT_TIMEOUT_MS) as blocker:
+        assert window.voice.save(tmp_path / "voice.npz")
+    assert blocker.args == [tmp_path / "voice.npz"] and (tmp_path / "voice.npz").is_file()
+    with qtbot.waitSignal(window.resultsDrawn, timeout=CONVERT_TIMEOUT_MS):
+        window.voice.clear()
+    assert window.controls.voice_label.text() == "Voice: as trained"
+
+    with qtbot.waitSignal(window.resultsDrawn, timeout=CONVERT_TIMEOUT_MS):
+        assert window.voice.load(tmp_path / "voice.npz")
+    assert window.voice.calibrated
+    assert_same(converted(window), calibrated)
+    # The same speech, now named by the voice file it came from.
+    assert text.split(" (")[0] in window.controls.voice_label.text()
+    assert window.controls.voice_label.text().endswith("(voice.npz)")
+
+
+def test_saving_without_a_calibration_says_so(qtbot, window, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    with qtbot.waitSignal(window.voice.failed, timeout=5000) as blocker:
+        assert not window.voice.save(tmp_path / "voice.npz")
+    assert "calibrate to a voice first" in blocker.args[0]
+    assert not (tmp_path / "voice.npz").exists()
+
+
+def test_a_voice_for_another_model_is_refused_and_changes_nothing(qtbot, window, other_voice: Path) -> None:  # type: ignore[no-untyped-def]
+    pipeline, generation, before = window.pipeline, window._generation, converted(window)
+    with qtbot.waitSignal(window.voice.failed, timeout=CONVERT_TIMEOUT_MS) as blocker:
+        assert window.voice.load(other_voice)
+    message = blocker.args[0]
+    assert "another model" in message and "\n" not in message
+    assert window.errors[-1] == message == window.statusBar().currentMessage()
+    qtbot.waitUntil(lambda: window.voice.job is None, timeout=5000)
+    assert window.pipeline is pipeline and window._generation == generation
+    assert window.controls.voice_label.text() == "Voice: as trained"
+    assert_same(converted(window), before)
+
+
+def test_under_five_seconds_of_speech_says_so_and_changes_nothing(
+    qtbot, window, voice_files: list[Path]
+) -> None:  # type: ignore[no-untyped-def]
+    pipeline, generation = window.pipeline, window._generation
+    with qtbot.waitSignal(window.voice.failed, timeout=CONVERT_TIMEOUT_MS) as blocker:
+        assert window.voice.calibrate_from_files(voice_files[:1])  # one GRID utterance, about 3 s
+    assert "too little to calibrate" in blocker.args[0] and "at least 5 s" in blocker.args[0]
+    qtbot.waitUntil(lambda: window.voice.job is None, timeout=5000)
+    assert window.pipeline is pipeline and window._generation == generation
+    assert window.controls.voice_label.text() == "Voice: as trained"
+    assert not window.controls.voice_row.isVisibleTo(window.controls)
+
+
+def test_calibrating_from_the_microphone_counts_down_and_calibrates(qtbot, window, utterance: Path) -> None:  # type: ignore[no-untyped-def]
+    # The null sink's monitor hears the clip played on a loop: about 6 s of GRID speech.
+    window.state.input_device = window.state.output_device = "pulse"
+    window.state.loop = True
+    assert window.play()
+    with qtbot.waitSignal(window.voice.voiceChanged, timeout=CONVERT_TIMEOUT_MS):
+        assert window.voice.calibrate_from_microphone(6.0)
+        assert window.voice.recorder is not None
+        qtbot.waitUntil(lambda: window.voice.recorder.frames_written > 16000, timeout=10000)
+        bar = window.controls.voice_bar
+        assert window.controls.voice_row.isVisibleTo(window.controls) and bar.maximum() == 60
+        qtbot.waitUntil(lambda: bar.value() >= 10 and "s left" in bar.format(), timeout=5000)
+        # The microphone is the calibration's until it is done.
+        assert not window.start_recording()
+    window.stop_playback()
+    seconds = window.pipeline.voice["seconds"]
+    assert 5.9 <= seconds <= 6.5
+    assert window.controls.voice_label.text().startswith(f"Voice: calibrated from {seconds:.1f} s (")
+    assert window.voice.recorder is None
+
+
+def test_articulation_opens_the_mouth_wider(qtbot, window) -> None:  # type: ignore[no-untyped-def]
+    assert window.state.convert_config.articulation == 0.0
+    jaw = window.pipeline.names.index("jawOpen")
+    at_zero = converted(window)
+    with qtbot.waitSignal(window.resultsDrawn, timeout=CONVERT_TIMEOUT_MS):
+        window.controls.articulation.box.setValue(1.0)  # the slider's spin box, as a user types
+    assert window.state.convert_config.articulation == 1.0
+    at_one = converted(window)
+    for method in ("conventional", "proposed"):
+        zero, one = at_zero[f"weights/{method}"][:, jaw], at_one[f"weights/{method}"][:, jaw]
+        assert np.ptp(one) > 1.05 * np.ptp(zero), method
+        # Variance scaling about the training mean: the PCA trajectories spread out.
+        assert at_one[f"pca/{method}"].std(axis=0).sum() > at_zero[f"pca/{method}"].std(axis=0).sum()
+    assert window.current_track().params["articulation"] == 1.0
