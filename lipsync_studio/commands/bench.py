@@ -35,6 +35,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         help=f"also measure `lipsync convert` on N short files at once (default N: {BATCH_FILES})",
     )
     p.add_argument(
+        "--retrain-cap",
+        type=float,
+        default=60.0,
+        metavar="S",
+        help="with --gui: seconds the new-L training may take before it is cancelled (default 60)",
+    )
+    p.add_argument(
         "--robustness",
         action="store_true",
         help="also run the perturbed held-out benchmark (every condition and method, 40 utterances "
@@ -65,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
     if args.gui:
         from lipsync_studio.commands.gui_bench import gui_bench
 
-        figures.update(gui_bench())
+        figures.update(gui_bench(model=args.model, retrain_cap=args.retrain_cap))
     if args.batch:
         figures.update(batch_figures(pipeline, args.batch))
     if args.robustness:
