@@ -1,4 +1,4 @@
-"""`lipsync-studio [AUDIO] [--model M] [--head H] [--screenshot PNG] [--quit-after SECONDS]`."""
+"""`lipsync-studio [AUDIO] [--model M] [--head H] [--voice V] [--screenshot PNG] [--quit-after SECONDS]`."""
 
 from __future__ import annotations
 
@@ -22,6 +22,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("audio", nargs="?", help="audio file to open (default: the bundled demo)")
     p.add_argument("--model", help="model file (.npz; default: the bundled model)")
     p.add_argument("--head", help="head: default, ict, an .npz, a glTF or a folder of OBJ files")
+    p.add_argument(
+        "--voice", metavar="VOICE", help="a voice calibration for the model (from `lipsync adapt`)"
+    )
     p.add_argument("--compare", action="store_true", help="start with conventional | proposed side by side")
     p.add_argument(
         "--screenshot", metavar="PNG", help="save the whole window once the first conversion is drawn"
@@ -84,6 +87,16 @@ def main(argv: list[str] | None = None) -> int:
         window.state.set_position(args.at)
     logger.info("lipsync-studio started; log file %s", log_path)
     status = {"code": 0}
+    # With --voice, the screenshot waits for the calibrated conversion (or the voice's refusal).
+    waiting = {"voice": bool(args.voice)}
+    if args.voice:
+
+        def load_voice() -> None:
+            window.pipelineLoaded.disconnect(load_voice)
+            window.voice.load(args.voice)
+
+        window.pipelineLoaded.connect(load_voice)
+        window.voice.voiceChanged.connect(lambda _: waiting.update(voice=False))
     if args.screenshot:
         target = Path(args.screenshot)
 
@@ -98,10 +111,18 @@ def main(argv: list[str] | None = None) -> int:
                 logger.info("saved screenshot %s", target)
 
         def save_soon() -> None:
+            if waiting["voice"]:
+                return
             # Let the plots and labels finish their own repaint before grabbing the window.
             QTimer.singleShot(300, save)
 
+        def voice_refused(_text: str) -> None:
+            waiting["voice"] = False
+            if window.state.results is not None:
+                save_soon()
+
         window.resultsDrawn.connect(save_soon)
+        window.voice.failed.connect(voice_refused)
     if args.quit_after is not None:
         QTimer.singleShot(int(args.quit_after * 1000), window.close)
     app.exec()

@@ -134,6 +134,7 @@ class LoadingController(QObject):
             # clip is converted again below.
             state.results = None
         w.pipeline = pipeline
+        w.voice.model_loaded(pipeline)
         w.worker.warm_up(pipeline)
         m = pipeline.model
         state.set_model_info(pipeline.names, m.methods, m.histories, m.history)

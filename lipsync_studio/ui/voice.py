@@ -137,7 +137,6 @@ class VoiceController(QObject):
         c.calibrate_mic_button.clicked.connect(lambda: self.calibrate_from_microphone())
         c.clear_voice_button.clicked.connect(self.clear)
         c.voice_cancel.clicked.connect(self.cancel)
-        window.loading.pipelineLoaded.connect(self._model_loaded)
 
     @property
     def calibrated(self) -> bool:
@@ -361,9 +360,10 @@ class VoiceController(QObject):
         w.controls.voice_label.setText(voice_text(voice))
         w.controls.clear_voice_button.setEnabled(bool(voice))
 
-    def _model_loaded(self) -> None:
-        """Another model (or head) was loaded: it is the model as trained, uncalibrated."""
-        self.base = self.window.pipeline
+    def model_loaded(self, pipeline: Pipeline) -> None:
+        """The loader installed ``pipeline`` (another model or head): the model as trained,
+        uncalibrated."""
+        self.base = pipeline
         self._show()
         self.voiceChanged.emit({})
 
