@@ -93,7 +93,7 @@ def test_gmm_file_round_trip_and_refusals(rng: np.random.Generator, tmp_path: Pa
     with pytest.raises(ModelFileError, match="another model"):
         load_gmm(path, expect={"format": "test", "history": 5})
     path.write_bytes(path.read_bytes()[:100])
-    with pytest.raises(ModelFileError, match="unreadable"):
+    with pytest.raises(ModelFileError, match="not a readable GMM file"):
         load_gmm(path, expect={"format": "test"})
     assert [p.name for p in path.parent.iterdir()] == ["g.npz"]  # no temporary left behind
 

@@ -8,17 +8,13 @@ expected, so a GMM is never used for a model or a setting it was not trained for
 
 from __future__ import annotations
 
-import json
-import zipfile
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from lipsync_studio.core.gmm import JointGMM
 from lipsync_studio.errors import ModelFileError
-from lipsync_studio.io.atomic import atomic_write
+from lipsync_studio.io.npz_file import read_npz, write_npz
 
 
 def save_gmm(path: str | Path, gmm: JointGMM, *, header: Mapping[str, Any]) -> Path:
@@ -26,13 +22,7 @@ def save_gmm(path: str | Path, gmm: JointGMM, *, header: Mapping[str, Any]) -> P
 
     The folder is made if needed. Raises ``ModelFileError`` when the file cannot be written.
     """
-    path = Path(path)
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise ModelFileError(f"cannot write {path}: {exc.strerror or exc}") from exc
-    arrays: dict[str, Any] = {"header": np.array(json.dumps(dict(header))), **gmm.to_arrays()}
-    return atomic_write(path, lambda fh: np.savez(fh, **arrays), error=ModelFileError)
+    return write_npz(path, header, gmm.to_arrays())
 
 
 def load_gmm(path: str | Path, *, expect: Mapping[str, Any]) -> JointGMM:
@@ -43,13 +33,10 @@ def load_gmm(path: str | Path, *, expect: Mapping[str, Any]) -> JointGMM:
     ModelFileError
         when the file is missing, unreadable, cut short, or written for something else.
     """
-    path = Path(path)
     try:
-        with np.load(path, allow_pickle=False) as data:
-            arrays = {k: data[k] for k in data.files}
-        header = json.loads(str(arrays.pop("header")))
-    except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile) as exc:
-        raise ModelFileError(f"{path}: unreadable GMM file ({exc}); delete it") from exc
-    if not isinstance(header, dict) or any(header.get(k) != v for k, v in expect.items()):
+        header, arrays = read_npz(path, what="GMM file")
+    except ModelFileError as exc:
+        raise ModelFileError(f"{exc}; delete it") from exc
+    if any(header.get(k) != v for k, v in expect.items()):
         raise ModelFileError(f"{path}: this GMM belongs to another model or setting; delete it")
     return JointGMM.from_arrays(arrays)

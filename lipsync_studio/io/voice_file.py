@@ -7,19 +7,14 @@ message. Plain arrays and a JSON header, no pickle.
 
 from __future__ import annotations
 
-import json
-import zipfile
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
-
-import numpy as np
 
 from lipsync_studio.core.conversion import ProposedConverter, TrajectoryConverter
 from lipsync_studio.core.gmm import JointGMM
 from lipsync_studio.core.model import AudioVisualModel
 from lipsync_studio.errors import ModelFileError
-from lipsync_studio.io.atomic import atomic_write
+from lipsync_studio.io.npz_file import read_npz, write_npz
 
 VOICE_FORMAT = "lipsync-studio.voice"
 VOICE_VERSION = 1
@@ -34,14 +29,8 @@ def save_voice(path: str | Path, adapted: AudioVisualModel, *, base: AudioVisual
         "model": base.fingerprint(),
         "voice": adapted.meta.get("voice", {}),
     }
-    arrays: dict[str, Any] = {"header": np.array(json.dumps(header))}
-    for name, gmm in adapted.gmms().items():
-        arrays[f"means/{name}"] = gmm.means_
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise ModelFileError(f"cannot write {path}: {exc.strerror or exc}") from exc
-    return atomic_write(path, lambda fh: np.savez(fh, **arrays), error=ModelFileError)
+    arrays = {f"means/{name}": gmm.means_ for name, gmm in adapted.gmms().items()}
+    return write_npz(path, header, arrays)
 
 
 def load_voice(path: str | Path, model: AudioVisualModel) -> AudioVisualModel:
@@ -54,14 +43,10 @@ def load_voice(path: str | Path, model: AudioVisualModel) -> AudioVisualModel:
     """
     path = Path(path)
     try:
-        with np.load(path, allow_pickle=False) as data:
-            arrays = {k: data[k] for k in data.files}
-        header = json.loads(str(arrays.pop("header")))
-    except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile) as exc:
-        raise ModelFileError(
-            f"{path}: not a readable voice file ({exc}); make one with `lipsync adapt`"
-        ) from exc
-    if not isinstance(header, dict) or header.get("format") != VOICE_FORMAT:
+        header, arrays = read_npz(path, what="voice file")
+    except ModelFileError as exc:
+        raise ModelFileError(f"{exc}; make one with `lipsync adapt`") from exc
+    if header.get("format") != VOICE_FORMAT:
         raise ModelFileError(f"{path}: not a voice file; make one with `lipsync adapt`")
     if header.get("version") != VOICE_VERSION:
         raise ModelFileError(f"{path}: voice file version {header.get('version')} is not supported")
