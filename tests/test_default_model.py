@@ -84,3 +84,41 @@ def test_jaw_opens_with_the_voice_and_rests_in_silence(
     assert jaw[:n][silent].max() < 0.02
     assert np.mean(jaw[:n][loud]) > 0.05
     assert np.mean(jaw[:n][loud]) > 5 * np.mean(jaw[:n][silent])
+
+
+def test_the_bundled_model_is_made_for_any_voice(default_pipeline: Pipeline) -> None:
+    """Trained with the level-invariant front end, multi-condition copies and articulation scales."""
+    model = default_pipeline.model
+    assert model.feature_config.normalisation == "running_cmvn"
+    assert model.meta["augment_copies"] >= 1 and model.meta["multi_condition_copies"] > 0
+    keys = {"conventional", "trajectory", *(f"proposed_L{h}" for h in model.histories)}
+    assert keys <= set(model.variance_scales)
+
+
+OTHER_VOICES = ("en-us", "en-gb", "en-us+f3", "en+m3", "en-gb-scotland", "en+f2", "en-us+m7", "en+klatt")
+"""espeak-ng voices: synthetic, but other speakers, accents and sexes than the GRID speaker's."""
+
+
+def test_other_voices_stay_inside_the_training_range(default_pipeline: Pipeline, tmp_path: Path) -> None:
+    """On speech of other voices, few frames drive a PCA coefficient past 3 training SDs."""
+    model = default_pipeline.model
+    texts = ("Open your mouth wide and say ah, then rest.", "The quick brown fox jumps over the lazy dog.")
+    import soundfile as sf
+    import soxr
+
+    exe = shutil.which("espeak-ng")
+    if exe is None:
+        pytest.fail("espeak-ng is not installed; the test command installs it (apt-get install espeak-ng)")
+    frames = outliers = 0
+    for voice in OTHER_VOICES:
+        parts = []
+        for i, text in enumerate(texts):
+            raw = tmp_path / f"{voice}_{i}.wav"
+            subprocess.run([exe, "-v", voice, "-w", str(raw), text], check=True, capture_output=True)
+            y, sr = sf.read(raw)
+            parts += [soxr.resample(y, sr, model.feature_config.sample_rate), np.zeros(8000)]
+        pca = model.convert(default_pipeline.extractor(np.concatenate(parts)), "proposed")
+        z = np.abs((pca - model.y_norm.mean) / model.y_norm.scale)
+        frames += len(z)
+        outliers += int(np.any(z > 3.0, axis=1).sum())
+    assert outliers / frames <= 0.005, f"{100 * outliers / frames:.2f} % of frames past 3 SD"

@@ -295,8 +295,6 @@ def train_model(
     model.conventional = fitted.get("conventional")
     if "trajectory" in fitted:
         model.trajectory = TrajectoryConverter(fitted["trajectory"])
-    if progress:
-        progress("articulation", 0, 1)
     model.variance_scales = fit_variance_scales(model, segments)
     all_gmms = dict(fitted) | {f"principal_L{h}": g for h, g in principal.items()}
     model.meta = {
