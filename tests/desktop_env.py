@@ -14,6 +14,7 @@ import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -124,3 +125,19 @@ def _terminate(proc: subprocess.Popen[bytes]) -> None:
         proc.wait(5)
     except subprocess.TimeoutExpired:
         proc.kill()
+
+
+def new_window(qtbot: Any, model: Path, folder: Path, *, timeout_ms: int = 60000) -> Any:
+    """A main window on ``model`` with its settings and L cache in ``folder``, 1400x900, shown,
+    exposed and with its model loaded (the window loads it on a thread)."""
+    from PySide6.QtCore import QSettings
+
+    from lipsync_studio.ui.main_window import MainWindow
+
+    settings = QSettings(str(folder / "settings.ini"), QSettings.Format.IniFormat)
+    w = MainWindow(model=str(model), settings=settings, retrain_options={"cache_dir": folder / "cache"})
+    w.resize(1400, 900)
+    with qtbot.waitExposed(w, timeout=timeout_ms):
+        w.show()
+    qtbot.waitUntil(lambda: w.pipeline is not None, timeout=timeout_ms)
+    return w

@@ -32,18 +32,9 @@ def utterance(grid_utts: Path, grid_names: list[str]) -> Path:
 
 @pytest.fixture
 def window(qtbot, model_file: Path, tmp_path: Path):  # type: ignore[no-untyped-def]
-    from PySide6.QtCore import QSettings
+    from desktop_env import new_window
 
-    from lipsync_studio.ui.main_window import MainWindow
-
-    settings = QSettings(str(tmp_path / "settings.ini"), QSettings.Format.IniFormat)
-    w = MainWindow(
-        model=str(model_file), settings=settings, retrain_options={"cache_dir": tmp_path / "cache"}
-    )
-    w.resize(1400, 900)
-    with qtbot.waitExposed(w, timeout=30000):
-        w.show()
-    qtbot.waitUntil(lambda: w.pipeline is not None, timeout=60000)  # loaded on a thread
+    w = new_window(qtbot, model_file, tmp_path)
     yield w
     w.close()
     w.deleteLater()

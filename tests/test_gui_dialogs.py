@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from PySide6.QtCore import QMimeData, QObject, QPoint, QPointF, QSettings, Qt, QTimer, QUrl
+from PySide6.QtCore import QMimeData, QObject, QPoint, QPointF, Qt, QTimer, QUrl
 from PySide6.QtGui import QDragEnterEvent, QDropEvent, QImage
 from PySide6.QtWidgets import QApplication, QDialogButtonBox, QWidget
 from pytestqt.exceptions import format_captured_exceptions
@@ -57,15 +57,11 @@ def ict_head() -> Path:
 
 
 def new_window(qtbot: QtBot, model: Path, folder: Path) -> MainWindow:
-    """A window on ``model`` with its settings and L cache in ``folder``, shown, exposed and
-    with its model loaded (the window loads it on a thread)."""
-    settings = QSettings(str(folder / "settings.ini"), QSettings.Format.IniFormat)
-    w = MainWindow(model=str(model), settings=settings, retrain_options={"cache_dir": folder / "cache"})
-    w.resize(1400, 900)
-    with qtbot.waitExposed(w, timeout=WAIT_MS):
-        w.show()
-    qtbot.waitUntil(lambda: w.pipeline is not None, timeout=WAIT_MS)
-    return w
+    """A window on ``model`` with its settings and L cache in ``folder`` (see desktop_env)."""
+    from desktop_env import new_window as shown
+
+    window: MainWindow = shown(qtbot, model, folder, timeout_ms=WAIT_MS)
+    return window
 
 
 def close_window(w: MainWindow) -> None:

@@ -51,18 +51,9 @@ def other_voice(grid_utts: Path, grid_names: list[str], voice_files: list[Path],
 @pytest.fixture
 def window(qtbot, model_file: Path, utterance: Path, tmp_path: Path):  # type: ignore[no-untyped-def]
     """The app on the small real-data model (it has articulation scales), with a clip converted."""
-    from PySide6.QtCore import QSettings
+    from desktop_env import new_window
 
-    from lipsync_studio.ui.main_window import MainWindow
-
-    settings = QSettings(str(tmp_path / "settings.ini"), QSettings.Format.IniFormat)
-    w = MainWindow(
-        model=str(model_file), settings=settings, retrain_options={"cache_dir": tmp_path / "cache"}
-    )
-    w.resize(1400, 900)
-    with qtbot.waitExposed(w, timeout=30000):
-        w.show()
-    qtbot.waitUntil(lambda: w.pipeline is not None, timeout=CONVERT_TIMEOUT_MS)
+    w = new_window(qtbot, model_file, tmp_path, timeout_ms=CONVERT_TIMEOUT_MS)
     with qtbot.waitSignal(w.resultsDrawn, timeout=CONVERT_TIMEOUT_MS):
         w.open_audio(utterance)
     yield w

@@ -129,6 +129,20 @@ def _form(title: str) -> tuple[QGroupBox, QFormLayout]:
     return box, form
 
 
+def _progress_row() -> tuple[QWidget, QProgressBar, QPushButton]:
+    """A progress bar with a Cancel button beside it, hidden until a long job shows it."""
+    bar = QProgressBar()
+    bar.setTextVisible(True)
+    cancel = QPushButton("Cancel")
+    row_widget = QWidget()
+    row = QHBoxLayout(row_widget)
+    row.setContentsMargins(0, 0, 0, 0)
+    row.addWidget(bar, 1)
+    row.addWidget(cancel)
+    row_widget.setVisible(False)
+    return row_widget, bar, cancel
+
+
 class ControlsPanel(QWidget):
     """Every control, bound to ``state``."""
 
@@ -150,16 +164,8 @@ class ControlsPanel(QWidget):
             "L, frames of previous visual state (eq. 11). Shipped values switch "
             "instantly; type another and press Enter to train it."
         )
-        self.train_bar = QProgressBar()
-        self.train_bar.setTextVisible(True)
-        self.train_cancel = QPushButton("Cancel")
-        train_row = QWidget()
-        row = QHBoxLayout(train_row)
-        row.setContentsMargins(0, 0, 0, 0)
-        row.addWidget(self.train_bar, 1)
-        row.addWidget(self.train_cancel)
+        train_row, self.train_bar, self.train_cancel = _progress_row()
         self.train_row = train_row
-        train_row.setVisible(False)
         self.compare = QCheckBox("Compare conventional | proposed (| truth)")
         self.articulation = UnitSlider()
         self.articulation.setToolTip(
@@ -213,16 +219,8 @@ class ControlsPanel(QWidget):
         row.setContentsMargins(0, 0, 0, 0)
         for button in (self.calibrate_button, self.calibrate_mic_button, self.clear_voice_button):
             row.addWidget(button)
-        self.voice_bar = QProgressBar()
-        self.voice_bar.setTextVisible(True)
-        self.voice_cancel = QPushButton("Cancel")
-        voice_row = QWidget()
-        row = QHBoxLayout(voice_row)
-        row.setContentsMargins(0, 0, 0, 0)
-        row.addWidget(self.voice_bar, 1)
-        row.addWidget(self.voice_cancel)
+        voice_row, self.voice_bar, self.voice_cancel = _progress_row()
         self.voice_row = voice_row
-        voice_row.setVisible(False)
         form.addRow(self.voice_label)
         form.addRow(buttons)
         form.addRow(voice_row)
