@@ -97,3 +97,25 @@ def test_adapt_then_convert_with_the_voice(
     # A voice for another model is refused in one line.
     proc = _cli("convert", clip, "-o", str(voiced), "--voice", voice)
     assert proc.returncode == 2 and "another model" in proc.stderr.strip().splitlines()[-1]
+
+
+def test_auto_calibration_uses_the_file_itself_when_long_enough(
+    small_model, grid_utts: Path, grid_names: list[str], tmp_path: Path
+) -> None:  # type: ignore[no-untyped-def]
+    import soundfile as sf
+
+    from lipsync_studio.io.audio import load_audio
+    from lipsync_studio.pipeline import Pipeline
+
+    pipeline = Pipeline(small_model, None)
+    short = grid_utts / f"{grid_names[420]}.wav"
+    assert pipeline.calibrated_to_file(short) is pipeline  # 3 s: too short, left as trained
+    y = np.concatenate([sf.read(grid_utts / f"{n}.wav")[0] for n in grid_names[420:423]])
+    long = tmp_path / "long.wav"
+    sf.write(long, y, 16000)
+    calibrated = pipeline.calibrated_to_file(long)
+    assert calibrated.voice["path"] == str(long) and calibrated.voice["seconds"] > 8.0
+    assert pipeline.voice == {}  # the pipeline it came from is unchanged
+    mfcc = pipeline.mfcc(load_audio(short))
+    before, after = pipeline.model.convert(mfcc, "proposed"), calibrated.model.convert(mfcc, "proposed")
+    assert not np.allclose(before, after)
