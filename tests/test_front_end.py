@@ -43,6 +43,19 @@ def test_batch_equals_frame_by_frame(speech_mfcc: np.ndarray) -> None:
     np.testing.assert_allclose(batch[:, 0], expected, atol=1e-9)
 
 
+def test_blocks_of_any_length_give_the_same_numbers(
+    speech_mfcc: np.ndarray, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Long inputs are normalised block by block (bounded memory): the blocks must not show."""
+    import lipsync_studio.core.features as features
+
+    cmvn = _normaliser(speech_mfcc)
+    whole = cmvn(speech_mfcc)
+    for block in (1, 7, 299, 301, 1000):
+        monkeypatch.setattr(features, "CMVN_BLOCK", block)
+        np.testing.assert_allclose(cmvn(speech_mfcc), whole, rtol=0, atol=1e-9)
+
+
 def test_a_gain_or_a_fixed_channel_changes_nothing(speech_mfcc: np.ndarray) -> None:
     """A gain adds a constant to c0; a fixed linear channel adds a constant to every coefficient."""
     cmvn = _normaliser(speech_mfcc)

@@ -151,6 +151,10 @@ class StreamingMFCC:
         return out
 
 
+CMVN_BLOCK = 30000
+"""Frames (5 minutes) ``RunningCMVN`` normalises at a time, bounding the memory of long inputs."""
+
+
 class RunningCMVN:
     """Causal running cepstral mean and variance normalisation of MFCC frames.
 
@@ -208,33 +212,44 @@ class RunningCMVN:
     def __call__(self, mfcc: np.ndarray) -> np.ndarray:
         """A whole sequence from a fresh state: [shape=(T, n_mfcc)] -> [shape=(T, n_mfcc)].
 
-        The state is left as after the last frame, so ``step`` can carry on from it.
+        Worked through in blocks of ``CMVN_BLOCK`` frames, each carrying the state on, so an
+        hour of frames needs memory for the output only. The state is left as after the last
+        frame, so ``step`` can carry on from it.
         """
         x = np.asarray(mfcc, dtype=np.float64)
-        t = x.shape[0]
         self.reset()
-        if t == 0:
-            return np.zeros_like(x)
-        mean, square = self._running(x), self._running(x * x)
-        n = np.minimum(np.arange(1, t + 1), self.window).astype(np.float64)[:, None]
+        out = np.empty_like(x)
+        for start in range(0, x.shape[0], CMVN_BLOCK):
+            out[start : start + CMVN_BLOCK] = self._block(x[start : start + CMVN_BLOCK])
+        return out
+
+    def _block(self, x: np.ndarray) -> np.ndarray:
+        """Normalise frames [shape=(k, n_mfcc)] that follow the current state, and advance it."""
+        n = np.minimum(self._n + np.arange(1, len(x) + 1), self.window).astype(np.float64)[:, None]
+        mean, square = self._running(x, self._mean), self._running(x * x, self._square)
         self._n, self._mean, self._square = int(n[-1, 0]), mean[-1].copy(), square[-1].copy()
         return self._normalise(x, mean, square, n)
 
-    def _running(self, x: np.ndarray) -> np.ndarray:
-        """The recursion a_t = a_{t-1} + (x_t - a_{t-1}) / n_t over frames, vectorised:
-        growing memory as cumulative sums, then exponential forgetting as a first-order filter."""
+    def _running(self, x: np.ndarray, previous: np.ndarray) -> np.ndarray:
+        """The recursion a_t = a_{t-1} + (x_t - a_{t-1}) / n_t over frames following ``previous``
+        (a after ``self._n`` frames), vectorised: growing memory as cumulative sums, then
+        exponential forgetting as a first-order filter."""
         import scipy.signal
 
-        w = self.window
+        w, n0 = self.window, self._n
         out = np.empty_like(x)
-        head = min(len(x), w)
-        # a_t = (x_0 + ... + x_t) / (t + 1) while the memory grows: the recursion, summed up.
-        out[:head] = np.cumsum(x[:head], axis=0) / np.arange(1, head + 1)[:, None]
-        if len(x) > w:
+        head = min(len(x), w - n0)
+        if head > 0:
+            # a_t = (n0 a_prev + x_0 + ... + x_t) / (n0 + t + 1) while the memory grows: the
+            # recursion, summed up.
+            sums = n0 * previous + np.cumsum(x[:head], axis=0)
+            out[:head] = sums / (n0 + np.arange(1, head + 1))[:, None]
+        head = max(head, 0)
+        if len(x) > head:
             keep = 1.0 - 1.0 / w
-            tail, _ = scipy.signal.lfilter(
-                [1.0 / w], [1.0, -keep], x[w:], axis=0, zi=(keep * out[w - 1])[None, :]
-            )
-            out[w:] = tail
+            last = out[head - 1] if head > 0 else previous
+            zi = (keep * last)[None, :]
+            tail, _ = scipy.signal.lfilter([1.0 / w], [1.0, -keep], x[head:], axis=0, zi=zi)
+            out[head:] = tail
         return out
 
