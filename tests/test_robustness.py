@@ -200,8 +200,9 @@ def test_the_table_has_every_condition_and_method(result: dict[str, Any], bundle
                 assert r["ratio"] == 1.0 and r["ratio_after_skip"] == 1.0
     for method, ratio in result["baseline_ratio"].items():
         assert ratio == pytest.approx(clean_baseline / result["conditions"][CLEAN]["methods"][method]["rmse"])
-    # Hard changes of the channel cost the paper's front end accuracy (issue 13's measurement).
-    assert result["conditions"]["telephone"]["methods"]["proposed"]["ratio"] > 1.1
+    # The bundled model keeps a telephone line within issue 13's 1.10 of clean (the paper's front
+    # end, M=16, was at 1.56 on 40 utterances).
+    assert result["conditions"]["telephone"]["methods"]["proposed"]["ratio"] < 1.1
 
 
 def test_clean_is_plain_lipsync_evaluate_on_the_same_utterances(grid_utts: Path) -> None:
