@@ -1,4 +1,5 @@
-"""The `lipsync` command line: train, evaluate, crossval, convert, render, export, bench.
+"""The `lipsync` command line: track, train, evaluate, crossval, adapt, convert, batch, live, render,
+export, bench.
 
 Every subcommand lives in ``lipsync_studio.commands``; this module only dispatches. Any
 ``LipsyncError`` becomes one line on stderr and exit code 2, never a traceback.
@@ -15,7 +16,19 @@ from collections.abc import Sequence
 from lipsync_studio import __version__
 from lipsync_studio.errors import LipsyncError
 
-_COMMANDS = ("train", "evaluate", "crossval", "adapt", "convert", "render", "export", "bench")
+_COMMANDS = (
+    "track",
+    "train",
+    "evaluate",
+    "crossval",
+    "adapt",
+    "convert",
+    "batch",
+    "live",
+    "render",
+    "export",
+    "bench",
+)
 
 
 class _Parser(argparse.ArgumentParser):

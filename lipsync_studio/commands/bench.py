@@ -1,5 +1,6 @@
-"""`lipsync bench [--json] [--render] [--export] [--gui] [--batch] [--robustness]`: speed figures
-measured in one run, and with `--robustness` the perturbed held-out benchmark."""
+"""`lipsync bench [--json] [--render] [--export] [--gui] [--batch] [--robustness] [--live] [--soak M]
+[--track]`: speed figures measured in one run, and with `--robustness` the perturbed held-out
+benchmark."""
 
 from __future__ import annotations
 
@@ -47,6 +48,21 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         help="also run the perturbed held-out benchmark (every condition and method, 40 utterances "
         "of the model's training corpus)",
     )
+    p.add_argument(
+        "--live",
+        action="store_true",
+        help="also measure end-to-end live latency on the PulseAudio null sink (mic to packet, mic to pixel)",
+    )
+    p.add_argument(
+        "--soak",
+        type=float,
+        default=0.0,
+        metavar="MINUTES",
+        help="also run live conversion and streaming for MINUTES, reporting xruns, drops and RSS growth",
+    )
+    p.add_argument(
+        "--track", action="store_true", help="also measure 68-point tracking speed (track_fps)"
+    )
     p.set_defaults(run=run)
 
 
@@ -79,6 +95,18 @@ def run(args: argparse.Namespace) -> int:
         from lipsync_studio.pipeline.robustness import robustness_bench
 
         figures.update(robustness_bench(pipeline.model))
+    if args.live:
+        from lipsync_studio.commands.live_bench import live_bench
+
+        figures.update(live_bench(pipeline))
+    if args.soak:
+        from lipsync_studio.commands.live_bench import soak_bench
+
+        figures.update(soak_bench(pipeline, minutes=args.soak))
+    if args.track:
+        from lipsync_studio.commands.track_bench import track_bench
+
+        figures.update(track_bench())
     if args.json:
         print(json.dumps(figures, indent=1))
     else:
