@@ -60,9 +60,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         metavar="MINUTES",
         help="also run live conversion and streaming for MINUTES, reporting xruns, drops and RSS growth",
     )
-    p.add_argument(
-        "--track", action="store_true", help="also measure 68-point tracking speed (track_fps)"
-    )
+    p.add_argument("--track", action="store_true", help="also measure 68-point tracking speed (track_fps)")
     p.set_defaults(run=run)
 
 
