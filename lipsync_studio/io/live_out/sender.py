@@ -1,0 +1,170 @@
+"""Sending live frames without ever blocking the caller: a sender thread and a bounded queue.
+
+``LiveSender.send`` only copies the frame into a queue of ``queue_frames``; when the queue is
+full the oldest waiting frame is dropped (a receiver wants the newest face, not a backlog), and
+``frames_dropped`` counts it. The sender thread encodes each frame into its packets and sends
+them. A receiver that is absent is not an error (this is UDP); a send the network refuses is
+counted in ``send_errors`` and logged once.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+
+from lipsync_studio.errors import ParameterError
+
+logger = logging.getLogger(__name__)
+
+QUEUE_FRAMES = 32
+"""Frames that may wait for the sender thread: 320 ms at the live rate of 100 frames a second,
+enough to ride out the thread being starved of the CPU on a busy two-core machine (a VMC frame
+of 40 messages takes python-osc about a millisecond to build)."""
+
+Encode = Callable[[np.ndarray, float], Sequence[Any]]
+"""(weights [shape=(C,)], frame time in seconds) -> the packets of that frame, in order."""
+
+
+class LiveSender:
+    """A sender thread with a bounded queue of frames for one receiver.
+
+    Parameters
+    ----------
+    encode : turns a frame into its packets
+    transmit : sends one packet (may raise OSError)
+    close_transport : closes the socket
+    n_channels : C, the length of each frame's weights
+    target_text : the receiver, for a status line ("VMC 127.0.0.1:39539")
+    queue_frames : how many frames may wait before the oldest is dropped
+    """
+
+    def __init__(
+        self,
+        *,
+        encode: Encode,
+        transmit: Callable[[Any], None],
+        close_transport: Callable[[], None],
+        n_channels: int,
+        target_text: str,
+        queue_frames: int = QUEUE_FRAMES,
+    ) -> None:
+        if queue_frames < 1:
+            raise ParameterError(f"queue_frames must be at least 1, got {queue_frames}")
+        self._encode = encode
+        self._transmit = transmit
+        self._close_transport = close_transport
+        self.n_channels = int(n_channels)
+        self.target_text = target_text
+        self._queue: queue.Queue[tuple[np.ndarray, float] | None] = queue.Queue(maxsize=queue_frames)
+        self._lock = threading.Lock()
+        self._packets_sent = 0
+        self._frames_sent = 0
+        self._frames_dropped = 0
+        self._send_errors = 0
+        self._closed = False
+        self._thread = threading.Thread(target=self._run, name="lipsync-live-sender", daemon=True)
+        self._thread.start()
+
+    @property
+    def packets_sent(self) -> int:
+        """Datagrams handed to the network so far."""
+        return self._packets_sent
+
+    @property
+    def frames_sent(self) -> int:
+        """Frames whose every packet was sent."""
+        return self._frames_sent
+
+    @property
+    def frames_dropped(self) -> int:
+        """Frames dropped from a full queue (the oldest waiting one each time)."""
+        return self._frames_dropped
+
+    @property
+    def send_errors(self) -> int:
+        """Packets the network refused (no route, buffer full); the frame counts as sent."""
+        return self._send_errors
+
+    def send(self, weights: np.ndarray, *, frame_time: float) -> None:
+        """Queue one frame, weights [shape=(C,)] in the order of the channel names; never blocks.
+
+        Raises
+        ------
+        ParameterError
+            for weights of another length, or a sender already closed.
+        """
+        frame = np.array(weights, dtype=np.float64).reshape(-1)
+        if frame.shape[0] != self.n_channels:
+            raise ParameterError(
+                f"a live frame needs {self.n_channels} weights (one per channel), got {frame.shape[0]}"
+            )
+        if self._closed:
+            raise ParameterError(f"the stream to {self.target_text} is closed; open a new one")
+        item = (frame, float(frame_time))
+        with self._lock:
+            while True:
+                try:
+                    self._queue.put_nowait(item)
+                    return
+                except queue.Full:
+                    try:
+                        self._queue.get_nowait()
+                        self._frames_dropped += 1
+                    except queue.Empty:
+                        pass
+
+    def _run(self) -> None:
+        while True:
+            item = self._queue.get()
+            if item is None:
+                return
+            weights, frame_time = item
+            try:
+                packets = self._encode(weights, frame_time)
+            except Exception:  # noqa: BLE001 - a bad frame must not end the stream
+                logger.exception("encoding a live frame for %s failed", self.target_text)
+                continue
+            for packet in packets:
+                try:
+                    self._transmit(packet)
+                    self._packets_sent += 1
+                except OSError as exc:
+                    self._send_errors += 1
+                    if self._send_errors == 1:
+                        logger.warning(
+                            "sending to %s failed: %s (counting further failures)", self.target_text, exc
+                        )
+            self._frames_sent += 1
+
+    def close(self, *, timeout: float = 2.0) -> None:
+        """Send the frames still queued, stop the thread and close the socket (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self._queue.put(None, timeout=timeout)
+        except queue.Full:
+            # The network has stalled for the whole timeout: give up the oldest frame to stop.
+            with self._lock:
+                try:
+                    self._queue.get_nowait()
+                    self._frames_dropped += 1
+                except queue.Empty:
+                    pass
+                self._queue.put_nowait(None)
+        self._thread.join(timeout)
+        try:
+            self._close_transport()
+        except OSError as exc:
+            logger.warning("closing the socket to %s failed: %s", self.target_text, exc)
+
+    def __enter__(self) -> LiveSender:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
