@@ -440,3 +440,36 @@ def test_file_on_the_audio_clock_and_microphone_from_the_monitor(
         assert np.corrcoef(heard, truth[index])[0, 1] > 0.995
     finally:
         mic_receiver.close()
+
+
+@pytest.mark.slow
+def test_lipsync_live_microphone_streams_until_ctrl_c(pulse, osc) -> None:  # type: ignore[no-untyped-def]
+    import signal
+
+    env = dict(os.environ, PULSE_SERVER=pulse)
+    command = [sys.executable, "-m", "lipsync_studio.cli", "live", "--input", "pulse"]
+    process = subprocess.Popen(
+        [*command, "--vmc", f"127.0.0.1:{osc.port}"],
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        assert process.stdout is not None
+        deadline = time.monotonic() + 90
+        lines: list[str] = []
+        while time.monotonic() < deadline:
+            line = process.stdout.readline()
+            if not line:
+                break
+            lines.append(line)
+            if " frames " in line and not line.split(" frames ")[1].startswith("0/"):
+                break
+        assert lines and process.poll() is None, (lines, process.stderr.read() if process.stderr else "")
+        process.send_signal(signal.SIGINT)
+        out, err = process.communicate(timeout=30)
+    finally:
+        if process.poll() is None:
+            process.kill()
+    assert process.returncode == 0, err
+    assert "Traceback" not in err and out.strip().splitlines()[-1].startswith("done (microphone clock)")
+    osc.wait_for(1)
+    assert len(osc.frames()) > 0

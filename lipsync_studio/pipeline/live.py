@@ -230,8 +230,11 @@ class MicrophoneStream(_Stream):
         stop = stop or threading.Event()
         with tempfile.TemporaryDirectory(prefix="lipsync-live-") as folder:
             path = self.wav_path or Path(folder) / "live.wav"
-            session = self.pipeline.stream(self.config)
             fc = self.pipeline.model.feature_config
+            # A first conversion compiles and allocates what the solver needs; done before the
+            # recorder starts, it cannot leave a backlog of blocks that the queues then drop.
+            self.pipeline.stream(self.config).push(np.zeros(4 * fc.win_length, np.float32))
+            session = self.pipeline.stream(self.config)
             recorder = Recorder(path, device=self.device, blocksize=self.blocksize)
             recorder.start()
             self.recorder = recorder
