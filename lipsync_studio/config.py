@@ -208,6 +208,24 @@ class RestGateConfig:
 
 
 @dataclass(frozen=True)
+class VADConfig:
+    """The energy voice-activity detector that marks silence when a corpus has no alignments
+    (``core.vad``): levels in dB of mean log mel power, as for ``RestGateConfig``."""
+
+    speech_db: float = 12.0
+    floor_slope_db_per_s: float = 3.0
+    min_silence_s: float = 0.25
+    min_speech_s: float = 0.05
+    hangover_s: float = 0.1
+
+    def __post_init__(self) -> None:
+        _require(self.speech_db > 0, f"speech_db must be positive, got {self.speech_db}")
+        _require(self.floor_slope_db_per_s > 0, "floor_slope_db_per_s must be positive")
+        for name in ("min_silence_s", "min_speech_s", "hangover_s"):
+            _require(getattr(self, name) >= 0, f"{name} must be 0 or more, got {getattr(self, name)}")
+
+
+@dataclass(frozen=True)
 class ConvertConfig:
     """What ``lipsync convert`` and the GUI run: method, L, articulation, solver and output rate.
 

@@ -3,7 +3,8 @@
 The npz holds either ``landmarks`` (T, 68, 2) (a landmarks corpus, image pixels) or
 ``features`` (T, D) with optional ``names`` (D,) (a features corpus, e.g. rig weights), plus
 ``fps``. An optional ``<utt>.align`` (GRID word alignment, ``start end word`` in 1/25000 s)
-marks silent segments (``sil``), which give the speaker's neutral rest shape.
+marks silent segments (``sil``), which give the speaker's neutral rest shape; without one (or
+with ``alignments=False``) silence is found from the audio itself (``core.vad``).
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from lipsync_studio.config import FeatureConfig
 from lipsync_studio.core.augment import augment
 from lipsync_studio.core.features import MFCCExtractor
 from lipsync_studio.core.timing import mfcc_frame_times
+from lipsync_studio.core.vad import silent_frames
 from lipsync_studio.errors import AudioFileError, CorpusError
 from lipsync_studio.io.audio import load_audio
 
@@ -104,15 +106,6 @@ def _read_align(path: Path, times: np.ndarray) -> np.ndarray | None:
     return silent
 
 
-def _low_energy(mfcc: np.ndarray) -> np.ndarray:
-    """Silence by energy when there is no alignment: c0 within 10% of its range above the minimum."""
-    if mfcc.shape[0] == 0:
-        return np.zeros(0, dtype=bool)
-    c0 = mfcc[:, 0]
-    lo, hi = np.percentile(c0, 2), np.percentile(c0, 98)
-    return c0 < lo + 0.1 * (hi - lo)
-
-
 _ZIP_MAGICS = (b"PK\x03\x04", b"PK\x05\x06")
 
 
@@ -190,6 +183,7 @@ def read_corpus(
     progress: Progress | None = None,
     augment_copies: int = 0,
     random_state: int = 0,
+    alignments: bool = True,
 ) -> Corpus:
     """Read a corpus folder: audio to MFCCs, the visual track, and silence marks.
 
@@ -202,6 +196,9 @@ def read_corpus(
         (``core.augment.augment``), each with its own random voice and channel and the
         utterance's own visual track; the draws depend only on ``random_state``, the
         utterance's name and the copy's number, so a second read gives the same copies
+    alignments : read ``<utt>.align`` silence marks where they exist; False ignores them and
+        marks silence by the energy detector (``core.vad.silent_frames``), as for a corpus that
+        has none
     """
     if augment_copies < 0:
         raise CorpusError(f"augment_copies must be 0 or more, got {augment_copies}")
@@ -247,7 +244,9 @@ def read_corpus(
             report.skipped.append(f"{npz.name}: every visual frame is NaN")
             continue
         times = mfcc_frame_times(len(mfcc), cfg)
-        silent = _read_align(wav.with_suffix(".align"), times)
+        silent = _read_align(wav.with_suffix(".align"), times) if alignments else None
+        if silent is None:
+            silent = silent_frames(mfcc, n_mels=cfg.n_mels, frame_rate=cfg.sample_rate / cfg.hop_length)
         recorded = Utterance(
             name=wav.stem,
             audio_path=wav,
@@ -255,7 +254,7 @@ def read_corpus(
             visual=track,
             valid=valid,
             fps=fps,
-            silent=silent if silent is not None else _low_energy(mfcc),
+            silent=silent,
         )
         utterances.append(recorded)
         report.audio_frames += int(len(mfcc))
