@@ -34,6 +34,7 @@ from PySide6.QtWidgets import (
 from lipsync_studio.config import SHAPE_SETS
 from lipsync_studio.errors import ParameterError
 from lipsync_studio.ui.state import AppState
+from lipsync_studio.ui.stream import StreamPanel
 
 SLIDER_STEPS = 1000
 R_NOTE = "Moves no weight beyond rounding (the solver is invariant to rescaling theta): tune Iterations."
@@ -265,6 +266,8 @@ class ControlsPanel(QWidget):
         form.addRow("Level", self.level)
         form.addRow(self.latency)
         layout.addWidget(box)
+        self.stream = StreamPanel()
+        layout.addWidget(self.stream)
 
         box, form = _form("Model and head")
         self.model_label = QLabel()

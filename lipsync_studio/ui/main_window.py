@@ -10,6 +10,7 @@ job is a controller of its own, which the window's public methods delegate to:
 - ``training.TrainingController``: switching L and training a new one
 - ``export.ExportController``: the export job and its dialog
 - ``voice.VoiceController``: calibrating the model to a voice, and its voice files
+- ``stream.StreamController``: the Stream panel's sender, fed live and playback frames
 """
 
 from __future__ import annotations
@@ -46,6 +47,7 @@ from lipsync_studio.ui.plots import PlotPanel
 from lipsync_studio.ui.recording import RecordingController
 from lipsync_studio.ui.settings import Settings
 from lipsync_studio.ui.state import AppState, ClipResult
+from lipsync_studio.ui.stream import StreamController
 from lipsync_studio.ui.training import TrainingController
 from lipsync_studio.ui.voice import VoiceController
 from lipsync_studio.ui.workers import (
@@ -135,6 +137,7 @@ class MainWindow(QMainWindow):
         self.loading.pipelineLoaded.connect(self.pipelineLoaded)
         self.playback = PlaybackController(self)
         self.recording = RecordingController(self)
+        self.stream = StreamController(self)
         self.training = TrainingController(self, self.retrain_options)
         self.training.trainingDone.connect(self.trainingDone)
         self.exporter = ExportController(self)
@@ -466,6 +469,7 @@ class MainWindow(QMainWindow):
         self.voice.shutdown()
         self.recording.stop()
         self.playback.stop()
+        self.stream.shutdown()
         self.training.shutdown()
         self.loading.shutdown()
         self.worker.stop()

@@ -70,6 +70,7 @@ class RecordingController(QObject):
         self.live_worker = LiveWorker(recorder, session, self)
         self.live_worker.frames.connect(lambda weights, _ms: w.state.liveFrame.emit(weights))
         self.live_worker.failed.connect(w.show_error)
+        w.stream.follow_live(self.live_worker)
         self.live_worker.start()
         self._set_record_button(True)
         w.statusBar().showMessage(f"recording to {target}…")
