@@ -1,0 +1,180 @@
+"""The Stream panel under Xvfb with the PulseAudio null sink: playback and recording from the
+sink's monitor stream VMC to a python-osc server on loopback; a bad host is one line in the
+panel; the target is remembered."""
+
+from __future__ import annotations
+
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pythonosc.dispatcher import Dispatcher
+from pythonosc.osc_server import BlockingOSCUDPServer
+
+pytestmark = pytest.mark.usefixtures("desktop")
+
+TIMEOUT_MS = 60000
+
+
+class Receiver:
+    """A VMC receiver on 127.0.0.1: each frame is the dict of Val messages before an Apply."""
+
+    def __init__(self) -> None:
+        self.frames: list[dict[str, float]] = []
+        self._current: dict[str, float] = {}
+        d = Dispatcher()
+        d.map("/VMC/Ext/Blend/Val", lambda _a, name, value: self._current.__setitem__(name, value))
+        d.map("/VMC/Ext/Blend/Apply", self._apply)
+        self.server = BlockingOSCUDPServer(("127.0.0.1", 0), d)
+        self.port = int(self.server.server_address[1])
+        self.thread = threading.Thread(target=self.server.serve_forever, daemon=True)
+        self.thread.start()
+
+    def _apply(self, _address: str, *_args: object) -> None:
+        self.frames.append(self._current)
+        self._current = {}
+
+    def close(self) -> None:
+        self.server.shutdown()
+        self.server.server_close()
+
+
+@pytest.fixture
+def receiver():  # type: ignore[no-untyped-def]
+    r = Receiver()
+    yield r
+    r.close()
+
+
+@pytest.fixture(scope="module")
+def utterance(grid_utts: Path, grid_names: list[str]) -> Path:
+    """A clip the small model did not train on."""
+    return grid_utts / f"{grid_names[210]}.wav"
+
+
+@pytest.fixture
+def window(qtbot, model_file: Path, utterance: Path, tmp_path: Path):  # type: ignore[no-untyped-def]
+    from desktop_env import new_window
+
+    w = new_window(qtbot, model_file, tmp_path, timeout_ms=TIMEOUT_MS)
+    with qtbot.waitSignal(w.resultsDrawn, timeout=TIMEOUT_MS):
+        w.open_audio(utterance)
+    w.state.input_device = w.state.output_device = "pulse"
+    yield w
+    w.close()
+    w.deleteLater()
+
+
+def start_stream(qtbot, window, port: int, host: str = "127.0.0.1") -> None:  # type: ignore[no-untyped-def]
+    from PySide6.QtCore import Qt
+
+    panel = window.controls.stream
+    panel.set_protocol("vmc")
+    panel.host.setText(host)
+    panel.port.setValue(port)
+    qtbot.mouseClick(panel.on_button, Qt.MouseButton.LeftButton)
+
+
+def packets_per_second(status: str) -> int:
+    head = status.split(" packets/s")[0]
+    return int(head) if " packets/s" in status and head.isdigit() else 0
+
+
+def test_playback_streams_the_frames_on_the_audio_clock(qtbot, window, receiver: Receiver) -> None:  # type: ignore[no-untyped-def]
+    start_stream(qtbot, window, receiver.port)
+    qtbot.waitUntil(lambda: window.stream.streaming, timeout=5000)
+    start = 0.8  # GRID clips open with silence: play from where the speech is
+    window.seek(start)
+    assert window.play()
+    qtbot.waitUntil(lambda: len(receiver.frames) >= 60, timeout=15000)
+    # The status line counts once a second: packets per second and the receiver.
+    panel = window.controls.stream
+    qtbot.waitUntil(lambda: packets_per_second(panel.status.text()) > 0, timeout=3000)
+    window.stop_playback()
+    assert f"packets/s to VMC 127.0.0.1:{receiver.port}" in panel.status.text()
+    qtbot.waitUntil(lambda: len(receiver.frames) == window.stream.live_sender.frames_sent, timeout=3000)
+
+    results = window.state.results
+    names = window.pipeline.names
+    weights = np.clip(results.weights[window.state.method], 0.0, 1.0)
+    jaw = weights[:, names.index("jawOpen")]
+    got = np.array([f["jawOpen"] for f in receiver.frames])
+    assert all(set(f) == set(receiver.frames[0]) and len(f) >= 20 for f in receiver.frames)
+    # Every frame sent is a frame of the clip (float32 on the wire) and they follow the clock:
+    # the frame index never goes back and covers the time played.
+    index = np.array([int(np.argmin(np.abs(jaw - v))) for v in got])
+    assert np.max(np.abs(jaw[index] - got)) < 1e-6
+    moving = index[np.r_[True, np.diff(got) != 0]]
+    assert np.all(np.diff(moving) >= 0)
+    assert np.ptp(got) > 0.05
+    assert index[0] >= round(start * results.fps) - 1
+    assert abs(index[-1] - window.state.position * results.fps) <= 0.1 * results.fps + 2
+
+
+def test_recording_from_the_monitor_streams_the_live_frames(
+    qtbot, window, receiver: Receiver, tmp_path: Path
+) -> None:  # type: ignore[no-untyped-def]
+    from PySide6.QtCore import Qt
+
+    start_stream(qtbot, window, receiver.port)
+    qtbot.waitUntil(lambda: window.stream.streaming, timeout=5000)
+    window.state.loop = True
+    assert window.play()
+    assert window.start_recording(tmp_path / "take.wav")
+    made: list[np.ndarray] = []
+    window.live_worker.frames.connect(
+        lambda w, _ms: made.append(w.copy()), Qt.ConnectionType.DirectConnection
+    )
+    qtbot.waitUntil(lambda: len(receiver.frames) >= 100, timeout=20000)
+    sender = window.stream.live_sender
+    window.stop_recording()
+    window.stop_playback()
+    qtbot.waitUntil(lambda: len(receiver.frames) == sender.frames_sent, timeout=3000)
+    assert sender.frames_dropped == 0
+    jaw = window.pipeline.names.index("jawOpen")
+    got = np.array([f["jawOpen"] for f in receiver.frames])
+    # What the live worker made, in order, is what arrived (the frames made before the test
+    # connected its own slot come first).
+    sent = np.clip(np.array([w[jaw] for w in made]), 0.0, 1.0)
+    np.testing.assert_allclose(got[-len(sent) :], sent[-len(got) :], atol=1e-6)
+    assert np.ptp(got) > 0.05  # it heard speech, not silence
+
+
+def test_a_bad_host_is_one_line_in_the_panel_and_the_stream_stays_off(qtbot, window) -> None:  # type: ignore[no-untyped-def]
+    errors = len(window.errors)
+    start_stream(qtbot, window, 39539, host="no-such-host.invalid")
+    panel = window.controls.stream
+    qtbot.waitUntil(lambda: "streaming is off" in panel.status.text(), timeout=15000)
+    assert "no-such-host.invalid" in panel.status.text()
+    assert not panel.on_button.isChecked() and not window.stream.streaming
+    assert len(window.errors) == errors  # the panel says it, not a dialog or the status bar
+    assert window.play()  # the window carries on
+    window.stop_playback()
+
+
+def test_the_target_is_remembered(qtbot, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    from PySide6.QtCore import QSettings
+
+    from lipsync_studio.ui.stream import StreamPanel, load_stream_settings, save_stream_settings
+
+    q = QSettings(str(tmp_path / "s.ini"), QSettings.Format.IniFormat)
+    panel = StreamPanel()
+    qtbot.addWidget(panel)
+    panel.protocol.setCurrentText("Live Link Face")
+    assert panel.port.value() == 11111  # the protocol's own default
+    panel.host.setText("192.168.1.20")
+    panel.subject.setText("Face1")
+    save_stream_settings(q, panel)
+    q.sync()
+    again = StreamPanel()
+    qtbot.addWidget(again)
+    load_stream_settings(QSettings(str(tmp_path / "s.ini"), QSettings.Format.IniFormat), again)
+    target = again.target()
+    assert (target.protocol, target.host, target.port, target.subject) == (
+        "livelink",
+        "192.168.1.20",
+        11111,
+        "Face1",
+    )
+    assert again.form.isRowVisible(again.subject) and not again.form.isRowVisible(again.casing)
