@@ -270,6 +270,28 @@ def test_livelink_packets_decode_with_subject_order_and_frame_times(pipeline, sh
     assert packet.frame_number == 45 and packet.sub_frame == 0.0 and packet.rate == (30, 1)
 
 
+def test_trajectory_file_streams_its_first_seconds(pipeline, short_speech) -> None:  # type: ignore[no-untyped-def]
+    """The non-causal method streams the whole-clip conversion, frame i at i / 100 s, and
+    ``seconds`` stops the stream there."""
+    from lipsync_studio.io.audio import load_audio
+
+    config = ConvertConfig(method="trajectory")
+    batch = pipeline.convert_audio(load_audio(short_speech, RATE), ConvertConfig(method="trajectory"))
+    expected = arkit_expected(pipeline.names, batch.weights)
+    receiver = udp_receiver()
+    sender = open_sender(
+        StreamTarget("livelink", port=receiver.getsockname()[1], fps=100.0), channel_names=pipeline.names
+    )
+    status = FileStream(pipeline, [sender], short_speech, config=config, output_device=False).run(seconds=0.5)
+    sender.close()
+    packets = [livelink_face.decode(p) for p in drain(receiver)]
+    receiver.close()
+    assert status.frames_made == len(packets) == 51 and status.seconds == pytest.approx(0.5)
+    np.testing.assert_array_equal([p.frame_number for p in packets], np.arange(51))
+    for name in ("jawOpen", "mouthFunnel", "mouthSmileLeft"):
+        np.testing.assert_allclose([p.blendshapes[name] for p in packets], expected[name][:51], atol=1e-6)
+
+
 def test_pylivelinkface_reads_our_packets(pipeline) -> None:  # type: ignore[no-untyped-def]
     pylivelinkface = pytest.importorskip(
         "pylivelinkface", reason="PyLiveLinkFace (pip install pylivelinkface) is the independent reader"

@@ -64,7 +64,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--unbundled", action="store_true", help="VMC: separate messages, not one bundle a frame")
     p.add_argument("--subject", default=t.subject, help="Live Link subject name")
     p.add_argument("--fps", type=float, default=t.fps, help="Live Link frame rate of the frame times")
-    p.add_argument("--seconds", type=float, default=None, help="stop after this many seconds")
+    p.add_argument("--seconds", type=float, default=None, help="stop after streaming this many seconds")
     p.add_argument("--model", default=None, help="model file (default: the bundled model)")
     p.add_argument("--head", default=None, help="head: default, ict, or a head file/folder")
     p.set_defaults(run=run)
@@ -111,7 +111,6 @@ def run(args: argparse.Namespace) -> int:
     pipeline = Pipeline.load(args.model, args.head)
     senders = open_senders(targets, channel_names=pipeline.names)
     stop = threading.Event()
-    timer = threading.Timer(args.seconds, stop.set) if args.seconds else None
 
     def show(status: LiveStatus) -> None:
         print(status.line(), flush=True)
@@ -128,15 +127,11 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
             flush=True,
         )
-        if timer is not None:
-            timer.start()
         try:
-            final = stream.run(stop=stop, on_status=show)
+            final = stream.run(stop=stop, on_status=show, seconds=args.seconds)
         except KeyboardInterrupt:
             final = stream.status()
     finally:
-        if timer is not None:
-            timer.cancel()
         for sender in senders:
             sender.close()
     # Closing sent what was still queued: count it.

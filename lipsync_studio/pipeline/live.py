@@ -219,8 +219,10 @@ class MicrophoneStream(_Stream):
         stop: threading.Event | None = None,
         on_status: StatusCallback | None = None,
         status_interval: float = 1.0,
+        seconds: float | None = None,
     ) -> LiveStatus:
-        """Convert and stream until ``stop`` is set (or Ctrl-C); returns the final status.
+        """Convert and stream until ``stop`` is set, Ctrl-C, or ``seconds`` of audio have been
+        streamed; returns the final status.
 
         Raises
         ------
@@ -238,6 +240,7 @@ class MicrophoneStream(_Stream):
             recorder = Recorder(path, device=self.device, blocksize=self.blocksize)
             recorder.start()
             self.recorder = recorder
+            self._last_status = (time.monotonic(), 0)
             next_status = time.monotonic() + status_interval
             try:
                 for block in recorder.live_blocks(timeout=0.05):
@@ -260,6 +263,8 @@ class MicrophoneStream(_Stream):
                     if on_status is not None and time.monotonic() >= next_status:
                         next_status += status_interval
                         on_status(self.status())
+                    if seconds is not None and self._seconds >= seconds:
+                        break
             finally:
                 try:
                     recorder.stop()
@@ -349,14 +354,17 @@ class FileStream(_Stream):
         stop: threading.Event | None = None,
         on_status: StatusCallback | None = None,
         status_interval: float = 1.0,
+        seconds: float | None = None,
     ) -> LiveStatus:
-        """Play and stream to the end of the file, or until ``stop`` is set; the final status."""
+        """Play and stream to the end of the file (or its first ``seconds``), or until ``stop``
+        is set; the final status."""
         stop = stop or threading.Event()
         produce, produced_all = self._frames()
         produce(LOOKAHEAD_SECONDS)
         samples, rate = self.audio.samples, self.audio.sample_rate
-        duration = self.audio.seconds
+        duration = self.audio.seconds if seconds is None else min(seconds, self.audio.seconds)
         clock = self._start_clock()
+        self._last_status = (time.monotonic(), 0)
         next_status = time.monotonic() + status_interval
         heard = 0
         try:
@@ -365,7 +373,7 @@ class FileStream(_Stream):
                 produce(now + LOOKAHEAD_SECONDS)
                 pending = self._pending
                 due = 0
-                while due < len(pending) and pending[due][0] <= now:
+                while due < len(pending) and pending[due][0] <= min(now, duration):
                     t, weights = pending[due]
                     self._send(weights, t)
                     self._lateness.append(max(now - t, 0.0))
@@ -378,7 +386,7 @@ class FileStream(_Stream):
                 if on_status is not None and time.monotonic() >= next_status:
                     next_status += status_interval
                     on_status(self.status())
-                if produced_all() and not pending and now >= duration:
+                if now >= duration and (seconds is not None or (produced_all() and not pending)):
                     break
                 time.sleep(POLL_SECONDS)
         finally:

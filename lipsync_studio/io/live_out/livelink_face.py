@@ -39,6 +39,8 @@ VALUE_COUNT = 61
 POSE_VALUES = VALUE_COUNT - len(ARFACEANCHOR_ORDER)
 
 _FRAME_TIME = struct.Struct(">ifii")
+_LAST_SUB_FRAME = float(np.nextafter(np.float32(1.0), np.float32(0.0)))
+"""The largest float32 below 1: the sub-frame stays in [0, 1) once written as float32."""
 _VALUES = struct.Struct(f">B{VALUE_COUNT}f")
 
 
@@ -78,10 +80,10 @@ class LiveLinkFaceEncoder:
 
     def packet(self, weights: np.ndarray, *, frame_time: float) -> bytes:
         """The packet for head weights [shape=(C,)] at ``frame_time`` seconds (>= 0)."""
-        frames = max(frame_time, 0.0) * self._fps
+        # Rounded to a millionth of a frame first: 0.29 s * 100 is 28.999999999999996, frame 29.
+        frames = round(max(frame_time, 0.0) * self._fps, 6)
         frame = math.floor(frames)
-        # float32 rounding can carry a sub-frame just under 1 up to 1.0: keep it in [0, 1).
-        sub = min(frames - frame, float(np.nextafter(np.float32(1.0), np.float32(0.0))))
+        sub = min(frames - frame, _LAST_SUB_FRAME)
         return (
             self._header
             + _FRAME_TIME.pack(frame, sub, *self.rate)
