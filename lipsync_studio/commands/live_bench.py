@@ -1,0 +1,316 @@
+"""`lipsync bench --live` and `--soak MINUTES`: the live path's latency measured end to end, and
+its health over a long run, on a private PulseAudio null sink.
+
+The live bench plays a known signal (silence, then a speech onset, over and over) into the null
+sink, records it from the sink's monitor with the app's recorder, converts it causally with the
+pipeline's streaming session, streams VMC to a python-osc server on loopback, and times each
+onset from the moment its first sample left the player (PortAudio's DAC time for it) to the first
+packet in which jawOpen rises. The same onsets are timed to the app's paint of the head
+(``mic_to_pixel_ms``) by ``lipsync_studio.ui.live_probe`` in a child process, since the CLI never
+imports the UI. The delay is broken down per onset: sound the conversion needs after the onset
+(window and response, rounded up to a block), capture (device and queues), compute, and send.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from lipsync_studio.commands.live_rig import (
+    RISE,
+    SPEECH_SECONDS,
+    OnsetSignal,
+    TimedPlayback,
+    TimedSender,
+    VmcReceiver,
+    first_rise,
+    lag_of,
+    local_onset,
+    null_sink,
+    onset_signal,
+    start_microphone,
+    warm_up,
+)
+from lipsync_studio.errors import LipsyncError
+
+logger = logging.getLogger(__name__)
+
+TARGETS = {"mic_to_packet_median_ms": 60.0, "mic_to_packet_p95_ms": 90.0, "mic_to_pixel_median_ms": 90.0}
+SOAK_RSS_TARGET_MB = 20.0
+
+
+def _stats(ms: list[float]) -> dict[str, float | int]:
+    a = np.asarray(ms)
+    if a.size == 0:
+        return {"n": 0}
+    return {
+        "n": int(a.size),
+        "median": round(float(np.median(a)), 1),
+        "p95": round(float(np.percentile(a, 95)), 1),
+        "min": round(float(a.min()), 1),
+        "max": round(float(a.max()), 1),
+    }
+
+
+def live_bench(pipeline: Any, *, blocksize: int | None = None, pixel: bool = True) -> dict[str, Any]:
+    """``mic_to_packet_ms`` (median, p95) on the null sink with the default block size, its
+    breakdown per onset, the summed readout of ``io.latency`` beside it, and (``pixel``)
+    ``mic_to_pixel_ms`` from the app in a child process."""
+    import soundfile as sf
+
+    from lipsync_studio.io.audio_device import BLOCK_FRAMES, rescan_devices
+    from lipsync_studio.io.latency import LiveLatency
+    from lipsync_studio.io.live_out import StreamTarget, open_sender
+
+    block = int(blocksize or BLOCK_FRAMES)
+    signal = onset_signal()
+    jaw = pipeline.names.index("jawOpen") if "jawOpen" in pipeline.names else 0
+    warm_up(pipeline)
+    out: dict[str, Any] = {}
+    with null_sink(), tempfile.TemporaryDirectory() as tmp:
+        rescan_devices()
+        receiver = VmcReceiver()
+        inner = open_sender(StreamTarget(protocol="vmc", port=receiver.port), channel_names=pipeline.names)
+        sender = TimedSender(inner, jaw=jaw)
+        wav = Path(tmp) / "live.wav"
+        stream, stop, thread = start_microphone(pipeline, [sender], blocksize=block, wav=wav)
+        time.sleep(0.5)
+        player = TimedPlayback(signal.samples, signal.rate)
+        player.start()
+        player.done.wait(len(signal.samples) / signal.rate + 10)
+        time.sleep(0.3)
+        player.stop()
+        fc = pipeline.model.feature_config
+        readout = LiveLatency.of(
+            stream.recorder,
+            win_length=fc.win_length,
+            feature_rate=fc.sample_rate,
+            blocks=stream.blocks,
+            compute_seconds=stream.compute_seconds,
+        )
+        stop.set()
+        thread.join(10)
+        inner.close()
+        time.sleep(0.2)
+        receiver.close()
+        recorded, _ = sf.read(str(wav), dtype="float32")
+        per_onset = _onset_breakdown(signal, player, recorded, sender, receiver, stream, block=block)
+        status = stream.status()
+        out["mic_to_packet_ms"] = _stats([o["total_ms"] for o in per_onset])
+        out["mic_to_packet_breakdown_ms"] = {
+            key: _stats([o[key] for o in per_onset]).get("median")
+            for key in ("needed_sound_ms", "capture_ms", "compute_ms", "send_ms")
+        }
+        out["live_readout_ms"] = {
+            "block": round(readout.block_ms, 1),
+            "device": round(readout.device_ms, 1),
+            "algorithmic": round(readout.algorithmic_ms, 1),
+            "compute": round(readout.compute_ms, 2),
+            "total": round(readout.total_ms, 1),
+        }
+        out["live_bench"] = {
+            "blocksize": block,
+            "onsets": len(signal.onsets),
+            "onsets_timed": len(per_onset),
+            "rise": RISE,
+            "input_xruns": status.xruns,
+            "output_underflows": player.underflows,
+            "frames_made": status.frames_made,
+            "frames_sent": inner.frames_sent,
+            "frames_dropped": inner.frames_dropped,
+            "frames_received": receiver.applies,
+        }
+        if pixel:
+            out.update(pixel_bench(pipeline, signal))
+    out["live_bench"]["load_average"] = round(os.getloadavg()[0], 2)
+    packet = out["mic_to_packet_ms"]
+    out["live_targets"] = {
+        "mic_to_packet_median_ms": [packet.get("median"), TARGETS["mic_to_packet_median_ms"]],
+        "mic_to_packet_p95_ms": [packet.get("p95"), TARGETS["mic_to_packet_p95_ms"]],
+    }
+    if "mic_to_pixel_ms" in out:
+        out["live_targets"]["mic_to_pixel_median_ms"] = [
+            out["mic_to_pixel_ms"].get("median"),
+            TARGETS["mic_to_pixel_median_ms"],
+        ]
+    return out
+
+
+def _onset_breakdown(
+    signal: OnsetSignal,
+    player: TimedPlayback,
+    recorded: np.ndarray,
+    sender: TimedSender,
+    rx: VmcReceiver,
+    stream: Any,
+    *,
+    block: int,
+) -> list[dict[str, float]]:
+    """Per onset: total (onset played -> first packet whose jawOpen rises) and its parts:
+    the sound after the onset that the rising frame needs (its window's end, rounded up to the
+    block that completes it), capture (device and queues: what is left before compute), the
+    mean compute per block, and send (handed to the sender -> received on loopback)."""
+    if len(recorded) == 0:
+        raise LipsyncError("the live benchmark recorded nothing from the null sink's monitor")
+    lag = lag_of(signal.samples, recorded)
+    fc = stream.pipeline.model.feature_config
+    times, values = np.asarray(rx.times), np.asarray(rx.values)
+    sent, sent_values = np.asarray(sender.times), np.asarray(sender.values)
+    frame_times = np.asarray(sender.frame_times)
+    compute = stream.compute_seconds / max(stream.blocks, 1)
+    rate, rows = signal.rate, []
+    for onset in signal.onsets:
+        t0 = player.sample_time(int(onset))
+        until = t0 + SPEECH_SECONDS + 0.3
+        t_packet = first_rise(times, values, t0, until=until)
+        t_sent = first_rise(sent, sent_values, t0, until=until)
+        if t_packet is None or t_sent is None:
+            continue
+        k = int(np.searchsorted(sent, t_sent))
+        here = local_onset(signal, recorded, int(onset), lag)
+        frame = round((frame_times[k] * fc.sample_rate - fc.win_length / 2) / fc.hop_length)
+        complete = int(np.ceil((frame * fc.hop_length + fc.win_length) / block) * block)
+        needed = (complete - here) / rate
+        rows.append(
+            {
+                "total_ms": 1000 * (t_packet - t0),
+                "needed_sound_ms": 1000 * needed,
+                "capture_ms": 1000 * (t_sent - t0 - needed - compute),
+                "compute_ms": 1000 * compute,
+                "send_ms": 1000 * (t_packet - t_sent),
+            }
+        )
+    return rows
+
+
+def pixel_bench(pipeline: Any, signal: OnsetSignal) -> dict[str, Any]:
+    """``mic_to_pixel_ms``: the app (``ui.live_probe``, in a child) records the null sink's monitor
+    and paints the live head; each onset is timed to the first paint whose jawOpen rises."""
+    from lipsync_studio.commands.virtual_display import start_xvfb
+
+    env = dict(os.environ, QT_QPA_PLATFORM="xcb")
+    xvfb = None
+    if sys.platform.startswith("linux") and not env.get("DISPLAY"):
+        xvfb, env["DISPLAY"] = start_xvfb()
+    seconds = len(signal.samples) / signal.rate
+    command = [sys.executable, "-m", "lipsync_studio.ui.live_probe", "--seconds", str(seconds + 1.0)]
+    if pipeline.model_path:
+        command += ["--model", str(pipeline.model_path)]
+    try:
+        child = subprocess.Popen(command, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        assert child.stdout is not None
+        ready = child.stdout.readline().strip()
+        if ready != "recording":
+            child.kill()
+            _, err = child.communicate(timeout=30)
+            raise LipsyncError(
+                "the app's live probe did not start: " + " | ".join(err.strip().splitlines()[-3:])
+            )
+        time.sleep(0.5)
+        player = TimedPlayback(signal.samples, signal.rate)
+        player.start()
+        player.done.wait(seconds + 10)
+        player.stop()
+        stdout, err = child.communicate(timeout=120)
+    finally:
+        if xvfb is not None:
+            xvfb.terminate()
+            xvfb.wait(5)
+    if child.returncode != 0:
+        raise LipsyncError("the app's live probe failed: " + " | ".join(err.strip().splitlines()[-3:]))
+    probe = json.loads(stdout.strip().splitlines()[-1])
+    paints, jaw = np.asarray(probe["paint_times"]), np.asarray(probe["paint_jaw"])
+    presented = np.asarray(probe["presented_times"])
+    pixel_ms, paint_ms = [], []
+    for onset in signal.onsets:
+        t0 = player.sample_time(int(onset))
+        t = first_rise(paints, jaw, t0, until=t0 + SPEECH_SECONDS + 0.3)
+        if t is None:
+            continue
+        k = int(np.searchsorted(presented, t))
+        shown = float(presented[k]) if k < len(presented) else t
+        pixel_ms.append(1000 * (shown - t0))
+        paint_ms.append(1000 * (shown - t))
+    return {
+        "mic_to_pixel_ms": _stats(pixel_ms),
+        "mic_to_pixel_paint_to_present_ms": _stats(paint_ms).get("median"),
+        "mic_to_pixel_probe": {k: v for k, v in probe.items() if not k.startswith(("paint_", "presented_"))},
+    }
+
+
+# -- the soak ----------------------------------------------------------------------------------
+def _rss_mb() -> float:
+    with open("/proc/self/status") as f:
+        for line in f:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024.0
+    return float("nan")
+
+
+def soak_bench(pipeline: Any, *, minutes: float) -> dict[str, Any]:
+    """``minutes`` of the demo on a loop into the null sink, recorded, converted and streamed to a
+    loopback receiver by ``pipeline.live.MicrophoneStream``: xruns, frames made against frames
+    sent and received, drops, and RSS growth from the end of the first minute (after warm-up)
+    to the end."""
+    from lipsync_studio.io.audio import load_audio
+    from lipsync_studio.io.audio_device import BLOCK_FRAMES, rescan_devices
+    from lipsync_studio.io.live_out import StreamTarget, open_sender
+    from lipsync_studio.resources import demo_audio_path
+
+    demo = load_audio(demo_audio_path(), 16000)
+    warm_up(pipeline)
+    with null_sink():
+        rescan_devices()
+        receiver = VmcReceiver()
+        sender = open_sender(StreamTarget(protocol="vmc", port=receiver.port), channel_names=pipeline.names)
+        stream, stop, thread = start_microphone(pipeline, [sender], blocksize=BLOCK_FRAMES, wav=None)
+        player = TimedPlayback(demo.samples, 16000, loop=True)
+        player.start()
+        rss = [_rss_mb()]
+        start = time.monotonic()
+        end = start + 60.0 * minutes
+        while time.monotonic() < end:
+            time.sleep(min(60.0, max(end - time.monotonic(), 0.0)))
+            rss.append(_rss_mb())
+            player.log.clear()  # only the live bench needs the callback times
+            logger.info("soak: %.1f min, RSS %.1f MB", (time.monotonic() - start) / 60, rss[-1])
+        player.stop()
+        wall = time.monotonic() - start
+        recorded = stream.recorder.frames_written / 16000 if stream.recorder is not None else 0.0
+        stop.set()
+        thread.join(10)
+        sender.close()
+        time.sleep(0.5)
+        receiver.close()
+        status = stream.status()
+    base = rss[1] if len(rss) > 2 else rss[0]
+    growth = rss[-1] - base
+    return {
+        "soak": {
+            "minutes": minutes,
+            "wall_seconds": round(wall, 1),
+            "recorded_seconds": round(recorded, 1),
+            "input_xruns": status.xruns,
+            "output_underflows": player.underflows,
+            "frames_made": status.frames_made,
+            "frames_sent": sender.frames_sent,
+            "packets_sent": sender.packets_sent,
+            "frames_dropped": sender.frames_dropped,
+            "frames_received": receiver.applies,
+            "rss_mb_per_minute": [round(r, 1) for r in rss],
+        },
+        "soak_rss_growth_mb": round(growth, 1),
+        "soak_targets": {
+            "rss_growth_mb": [round(growth, 1), SOAK_RSS_TARGET_MB],
+            "frames_dropped": [sender.frames_dropped, 0],
+        },
+    }

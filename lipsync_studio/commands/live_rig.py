@@ -1,0 +1,334 @@
+"""The rig of ``lipsync bench --live`` and ``--soak``: a signal of speech onsets, a private
+PulseAudio null sink, a player that logs when each sample reaches the sink, a VMC receiver on
+loopback, a sender wrapper that logs when compute handed each frame over, and the live path
+(``pipeline.live.MicrophoneStream``) started on a thread. ``live_bench`` uses them."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import tempfile
+import threading
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from lipsync_studio.errors import LipsyncError
+
+ONSETS = 16
+"""Onsets timed by ``live_bench``: enough for a p95 that is not the single worst."""
+SILENCE_SECONDS = 0.9
+SPEECH_SECONDS = 0.6
+RISE = 0.05
+"""jawOpen "rises" when it exceeds the median of the 200 ms before the onset by this much."""
+BASELINE_SECONDS = 0.2
+NULL_SINK = "lipsync_bench"
+
+
+# -- the signal --------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class OnsetSignal:
+    """Silence then speech, repeated: ``samples`` [shape=(n,), float32] at ``rate`` Hz, and the
+    index of each onset's first sample (digital silence before it, so the onset is exact)."""
+
+    samples: np.ndarray
+    rate: int
+    onsets: np.ndarray
+
+
+def speech_onsets(samples: np.ndarray, rate: int, *, quiet_seconds: float = 0.1) -> np.ndarray:
+    """Indices where sound starts after at least ``quiet_seconds`` of (near) digital silence."""
+    loud = np.abs(samples) > 1e-3 * float(np.max(np.abs(samples)))
+    idx = np.flatnonzero(loud)
+    if idx.size == 0:
+        return idx
+    gaps = np.diff(idx) > quiet_seconds * rate
+    starts = np.concatenate([idx[:1], idx[1:][gaps]])
+    return starts[starts >= quiet_seconds * rate]
+
+
+def onset_signal(*, count: int = ONSETS, rate: int = 16000) -> OnsetSignal:
+    """``count`` trials of ``SILENCE_SECONDS`` of silence and ``SPEECH_SECONDS`` of the bundled
+    demo's speech, cut at its onsets in turn."""
+    from lipsync_studio.io.audio import load_audio
+    from lipsync_studio.resources import demo_audio_path
+
+    demo = load_audio(demo_audio_path(), rate)
+    starts = speech_onsets(demo.samples, rate)
+    speech = int(SPEECH_SECONDS * rate)
+    starts = starts[starts + speech <= len(demo.samples)]
+    if starts.size == 0:
+        raise LipsyncError(f"{demo_audio_path()}: no speech onset found for the live benchmark")
+    fade = np.linspace(1.0, 0.0, int(0.02 * rate), dtype=np.float32)
+    silence = np.zeros(int(SILENCE_SECONDS * rate), np.float32)
+    parts, onsets, at = [], [], 0
+    for k in range(count):
+        cut = demo.samples[starts[k % len(starts)] :][:speech].astype(np.float32).copy()
+        cut[-len(fade) :] *= fade
+        parts += [silence, cut]
+        onsets.append(at + len(silence))
+        at += len(silence) + len(cut)
+    parts.append(silence)
+    return OnsetSignal(np.concatenate(parts), rate, np.asarray(onsets))
+
+
+# -- the sound server --------------------------------------------------------------------------
+@contextmanager
+def null_sink() -> Iterator[str]:
+    """A private PulseAudio whose default sink is a null sink and default source its monitor;
+    PULSE_SERVER points at it while the block runs. Raises a one-line LipsyncError when
+    PulseAudio is not installed or does not start."""
+    program = shutil.which("pulseaudio")
+    if program is None:
+        raise LipsyncError(
+            "the live benchmark needs PulseAudio for its null sink (Debian: apt-get install pulseaudio)"
+        )
+    with tempfile.TemporaryDirectory(prefix="lipsync-pulse-") as tmp:
+        folder = Path(tmp)
+        socket = folder / "native"
+        config = folder / "bench.pa"
+        config.write_text(
+            f"load-module module-native-protocol-unix auth-anonymous=1 socket={socket}\n"
+            f"load-module module-null-sink sink_name={NULL_SINK} rate=48000\n"
+            f"set-default-sink {NULL_SINK}\n"
+            f"set-default-source {NULL_SINK}.monitor\n"
+        )
+        env = dict(os.environ, HOME=tmp, XDG_RUNTIME_DIR=tmp, PULSE_RUNTIME_PATH=str(folder / "rt"))
+        log = folder / "pulseaudio.log"
+        with open(log, "wb") as out:
+            proc = subprocess.Popen(
+                [
+                    program,
+                    "-n",
+                    "-F",
+                    str(config),
+                    "--exit-idle-time=-1",
+                    "--daemonize=no",
+                    "--disallow-exit",
+                    "--disable-shm=yes",
+                    "--log-target=stderr",
+                ],
+                stdout=out,
+                stderr=subprocess.STDOUT,
+                env=env,
+            )
+        deadline = time.monotonic() + 15
+        while not socket.exists() and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.05)
+        old = os.environ.get("PULSE_SERVER")
+        try:
+            if not socket.exists():
+                tail = log.read_text(errors="replace").strip().splitlines()[-1:] or ["no output"]
+                raise LipsyncError(f"PulseAudio did not start for the live benchmark: {tail[0]}")
+            os.environ["PULSE_SERVER"] = f"unix:{socket}"
+            yield os.environ["PULSE_SERVER"]
+        finally:
+            if old is None:
+                os.environ.pop("PULSE_SERVER", None)
+            else:
+                os.environ["PULSE_SERVER"] = old
+            proc.terminate()
+            try:
+                proc.wait(5)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+
+
+# -- playing with timestamps -------------------------------------------------------------------
+class TimedPlayback:
+    """Plays ``signal`` once (or ``loop``) on ``device`` and logs, per callback, the first sample
+    index it wrote and when PortAudio says that sample reaches the DAC, on ``time.monotonic``."""
+
+    def __init__(self, signal: np.ndarray, rate: int, *, device: str = "pulse", loop: bool = False) -> None:
+        self.signal, self.rate, self.loop = signal, rate, loop
+        self.device = device
+        self.position = 0
+        self.underflows = 0
+        self.log: list[tuple[int, float, float, float]] = []
+        """Per callback: first sample written, its DAC time and the callback's time, both on
+        PortAudio's clock, and ``time.monotonic`` in the callback."""
+        self.done = threading.Event()
+        self._stream: Any = None
+
+    def _callback(self, outdata: np.ndarray, frames: int, time_info: Any, status: Any) -> None:
+        if status.output_underflow:
+            self.underflows += 1
+        start, n = self.position, len(self.signal)
+        now, current = time.monotonic(), float(time_info.currentTime)
+        self.log.append((start, float(time_info.outputBufferDacTime), current, now))
+        out = outdata[:, 0]
+        if self.loop:
+            out[:] = self.signal[(start + np.arange(frames)) % n]
+        else:
+            taken = max(min(frames, n - start), 0)
+            out[:taken] = self.signal[start : start + taken]
+            out[taken:] = 0.0
+        self.position = start + frames
+        if not self.loop and self.position >= n:
+            self.done.set()
+
+    def start(self) -> None:
+        from lipsync_studio.io.audio_device import find_device
+        from lipsync_studio.io.audio_device.devices import portaudio
+
+        sd = portaudio()
+        # A generous output buffer: the timing uses the DAC time of each sample, not how soon
+        # it is played, and underflows would put gaps in the signal.
+        self._stream = sd.OutputStream(
+            samplerate=self.rate,
+            blocksize=1600,
+            device=find_device(self.device, "output").index,
+            channels=1,
+            dtype="float32",
+            callback=self._callback,
+            latency="high",
+        )
+        self._stream.start()
+
+    def stop(self) -> None:
+        if self._stream is not None:
+            self._stream.stop()
+            self._stream.close()
+            self._stream = None
+
+    def sample_time(self, index: int) -> float:
+        """``time.monotonic`` at which sample ``index`` reached the (null) sink.
+
+        From the DAC time PortAudio gives the callback that wrote it, moved to
+        ``time.monotonic`` by the smallest gap seen between the two clocks (a callback's own
+        reading of the clock is late by however long it waited for the GIL; the smallest is
+        the least late).
+        """
+        log = np.asarray(self.log)
+        k = int(np.searchsorted(log[:, 0], index, side="right")) - 1
+        if k < 0:
+            raise LipsyncError("the benchmark signal's onset was never played")
+        offset = float(np.min(log[:, 3] - log[:, 2]))
+        return float(log[k, 1]) + offset + (index - float(log[k, 0])) / self.rate
+
+
+# -- the receiver ------------------------------------------------------------------------------
+class VmcReceiver:
+    """A python-osc server on 127.0.0.1 (a free port) logging each frame's jawOpen as it comes.
+
+    Attributes
+    ----------
+    times, values : arrival (``time.monotonic``) and value of every ``channel`` message
+    applies : ``/VMC/Ext/Blend/Apply`` messages received
+    """
+
+    def __init__(self, channel: str = "jawOpen") -> None:
+        from pythonosc.dispatcher import Dispatcher
+        from pythonosc.osc_server import BlockingOSCUDPServer
+
+        self.channel = channel
+        self.times: list[float] = []
+        self.values: list[float] = []
+        self.applies = 0
+        d = Dispatcher()
+        d.map("/VMC/Ext/Blend/Val", self._value)
+        d.map("/VMC/Ext/Blend/Apply", self._apply)
+        # One thread for every datagram (the threading server) would cost more than the live path.
+        self.server = BlockingOSCUDPServer(("127.0.0.1", 0), d)
+        self.port = int(self.server.server_address[1])
+        self._thread = threading.Thread(target=self.server.serve_forever, name="lipsync-osc-rx", daemon=True)
+        self._thread.start()
+
+    def _value(self, _address: str, name: str, value: float) -> None:
+        if name == self.channel:
+            self.times.append(time.monotonic())
+            self.values.append(float(value))
+
+    def _apply(self, _address: str, *_args: Any) -> None:
+        self.applies += 1
+
+    def close(self) -> None:
+        self.server.shutdown()
+        self.server.server_close()
+
+
+# -- the live path ---------------------------------------------------------------------------
+class TimedSender:
+    """Passes frames on to a ``LiveSender``, logging when each was handed over (``time.monotonic``),
+    its frame time and its jawOpen weight: the moment compute ended for it."""
+
+    def __init__(self, inner: Any, *, jaw: int) -> None:
+        self.inner, self.jaw = inner, jaw
+        self.times: list[float] = []
+        self.frame_times: list[float] = []
+        self.values: list[float] = []
+
+    def send(self, weights: np.ndarray, *, frame_time: float) -> None:
+        self.times.append(time.monotonic())
+        self.frame_times.append(frame_time)
+        self.values.append(float(weights[self.jaw]))
+        self.inner.send(weights, frame_time=frame_time)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.inner, name)
+
+
+def warm_up(pipeline: Any) -> None:
+    """Convert half a second of silence once: the first conversion in a process compiles
+    librosa's numba code, which would otherwise stall the live path's first blocks."""
+    from lipsync_studio.config import ConvertConfig
+
+    pipeline.stream(ConvertConfig()).push(np.zeros(8000, np.float32))
+
+
+def start_microphone(
+    pipeline: Any, senders: list[Any], *, blocksize: int, wav: Path | None
+) -> tuple[Any, threading.Event, threading.Thread]:
+    """``pipeline.live.MicrophoneStream`` (what ``lipsync live`` runs) on the null sink's monitor,
+    on a thread; returns the stream, its stop event and the thread."""
+    from lipsync_studio.config import ConvertConfig
+    from lipsync_studio.pipeline.live import MicrophoneStream
+
+    stream = MicrophoneStream(
+        pipeline, senders, config=ConvertConfig(), device="pulse", blocksize=blocksize, wav_path=wav
+    )
+    stop = threading.Event()
+    thread = threading.Thread(target=stream.run, kwargs={"stop": stop}, name="lipsync-bench-live")
+    thread.start()
+    deadline = time.monotonic() + 10
+    while stream.recorder is None and thread.is_alive() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    if stream.recorder is None:
+        raise LipsyncError("the live path could not record from the null sink's monitor")
+    return stream, stop, thread
+
+
+def lag_of(played: np.ndarray, recorded: np.ndarray) -> int:
+    """Recorded index minus played index of the same sound (FFT cross-correlation)."""
+    n = 1 << int(np.ceil(np.log2(len(played) + len(recorded))))
+    xc = np.fft.irfft(np.fft.rfft(recorded, n) * np.conj(np.fft.rfft(played, n)), n)
+    k = int(np.argmax(xc))
+    return k if k < n // 2 else k - n
+
+
+def local_onset(signal: OnsetSignal, recorded: np.ndarray, onset: int, lag: int) -> int:
+    """Where ``onset`` is in the recording: the global ``lag`` refined on the 300 ms around it
+    (an underflow of the player shifts everything after it)."""
+    rate = signal.rate
+    piece = signal.samples[max(onset - rate // 10, 0) : onset + rate // 5]
+    lo = max(onset + lag - rate // 5, 0)
+    window = recorded[lo : lo + len(piece) + 2 * (rate // 5)]
+    if len(window) < len(piece):
+        return onset + lag
+    xc = np.correlate(window, piece, mode="valid")
+    return lo + int(np.argmax(xc)) + (onset - max(onset - rate // 10, 0))
+
+
+def first_rise(times: np.ndarray, values: np.ndarray, onset_time: float, *, until: float) -> float | None:
+    """Time of the first value after ``onset_time`` (and before ``until``) that exceeds the median
+    of the ``BASELINE_SECONDS`` before the onset by ``RISE``; None when none does."""
+    before = values[(times >= onset_time - BASELINE_SECONDS) & (times < onset_time)]
+    base = float(np.median(before)) if before.size else 0.0
+    after = np.flatnonzero((times >= onset_time) & (times < until) & (values > base + RISE))
+    return float(times[after[0]]) if after.size else None
