@@ -120,7 +120,7 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return 0
-    return convert_many(pipeline, inputs, config, args)
+    return convert_many(inputs, config, args)
 
 
 AUDIO_SUFFIXES = (".wav", ".flac", ".ogg", ".mp3")
@@ -151,14 +151,6 @@ def _single_outputs(args: argparse.Namespace) -> dict[str, str | Path | None]:
     return {"json": args.output} | {f: getattr(args, f) for f in _EXTRA_FORMATS}
 
 
-def _batch_outputs(args: argparse.Namespace, audio: Path) -> dict[str, Path]:
-    """One set of outputs per input in the -o folder, named after the input."""
-    from lipsync_studio.io.export import export_paths
-
-    formats = ["json"] + [f for f in _EXTRA_FORMATS if getattr(args, f)]
-    return export_paths(Path(args.output) / audio.stem, formats)
-
-
 def convert_one(
     pipeline: Pipeline,
     audio: Path,
@@ -175,47 +167,35 @@ def convert_one(
     return track, export_clip(pipeline, track, None, outputs, name_map=args.name_map)
 
 
-def _batch_job(
-    pipeline: Pipeline, audio: Path, config: ConvertConfig, args: argparse.Namespace
-) -> tuple[str, str | None]:
-    from lipsync_studio.errors import LipsyncError
-
-    try:
-        convert_one(pipeline, audio, config, args, _batch_outputs(args, audio))
-    except LipsyncError as exc:
-        return str(audio), str(exc)
-    return str(audio), None
-
-
-def convert_many(
-    pipeline: Pipeline, inputs: list[Path], config: ConvertConfig, args: argparse.Namespace
-) -> int:
-    """Convert many files in parallel with one progress bar; a bad file is reported and skipped.
+def convert_many(inputs: list[Path], config: ConvertConfig, args: argparse.Namespace) -> int:
+    """Convert many files through the batch runner (``pipeline.batch``), one progress bar; a bad
+    file is reported and skipped, and files converted before with the same content are not redone.
 
     Returns 0 when all converted, 1 when some failed, 2 when none did.
     """
-    import os
-
-    from joblib import Parallel, delayed
-
     from lipsync_studio.commands.common import progress_bar
+    from lipsync_studio.pipeline.batch import LineSettings, lines_from_files, run_batch
 
+    settings = LineSettings(
+        config=config,
+        formats=("json", *(f for f in _EXTRA_FORMATS if getattr(args, f))),
+        model=Path(args.model) if args.model else None,
+        head=args.head,
+        voice=args.voice,
+        name_map=Path(args.name_map) if args.name_map else None,
+    )
     folder = Path(args.output)
-    folder.mkdir(parents=True, exist_ok=True)
-    jobs = args.jobs or os.cpu_count() or 1
-    failures: list[tuple[str, str]] = []
     with progress_bar("converting", "file") as update:
-        results = Parallel(n_jobs=jobs, return_as="generator_unordered")(
-            delayed(_batch_job)(pipeline, audio, config, args) for audio in inputs
-        )
-        for done, (name, error) in enumerate(results, start=1):
-            if error is not None:
-                failures.append((name, error))
-            update(done, len(inputs))
-    for _, error in failures:
-        print(f"lipsync convert: skipped: {error}", file=sys.stderr)
-    ok = len(inputs) - len(failures)
-    print(f"converted {ok} of {len(inputs)} files into {folder.resolve()}", file=sys.stderr)
-    if failures:
-        return 2 if ok == 0 else 1
+        result = run_batch(lines_from_files(inputs, settings), folder, jobs=args.jobs, progress=update)
+    for row in result.rows:
+        if row.status == "failed":
+            print(f"lipsync convert: skipped: {row.error}", file=sys.stderr)
+    ok, skipped = result.count("converted"), result.count("skipped")
+    unchanged = f" ({skipped} unchanged since the last run)" if skipped else ""
+    print(
+        f"converted {ok + skipped} of {len(inputs)} files into {folder.resolve()}{unchanged}",
+        file=sys.stderr,
+    )
+    if result.count("failed"):
+        return 2 if ok + skipped == 0 else 1
     return 0
