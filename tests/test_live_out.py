@@ -229,6 +229,18 @@ def test_vmc_names_casing_and_vrm_presets() -> None:
     assert presets(eyeBlink=1.0)["Blink"] == 1.0 and presets()["Blink"] == 0.0
 
 
+@pytest.mark.parametrize("bundled", [True, False], ids=["bundled", "unbundled"])
+@pytest.mark.parametrize("vrm", [False, True], ids=["arkit", "vrm"])
+def test_vmc_datagrams_are_python_osc_builds_byte_for_byte(pipeline, rng, bundled, vrm) -> None:  # type: ignore[no-untyped-def]
+    encoder = VmcEncoder(pipeline.names, casing="pascal", vrm_presets=vrm, bundled=bundled)
+    for weights in (
+        rng.random(len(pipeline.names)),
+        np.zeros(len(pipeline.names)),
+        np.ones(len(pipeline.names)),
+    ):
+        assert encoder.datagrams(weights) == [p.dgram for p in encoder.packets(weights)]
+
+
 def test_livelink_packets_decode_with_subject_order_and_frame_times(pipeline, short_speech) -> None:  # type: ignore[no-untyped-def]
     from lipsync_studio.core.timing import mfcc_frame_times
 

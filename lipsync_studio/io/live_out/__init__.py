@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import socket
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, cast
 
 from lipsync_studio.errors import ParameterError
 from lipsync_studio.io.live_out.livelink_face import LiveLinkFaceEncoder
@@ -77,9 +77,12 @@ def open_sender(
         client = _open(lambda: UDPClient(address, port, family=family), target)
 
         def encode(weights: Any, frame_time: float) -> list[Any]:
-            return vmc.packets(weights)
+            return vmc.datagrams(weights)
 
-        transmit, close = client.send, client.close
+        def transmit(packet: bytes) -> None:
+            client.send(cast(Any, _Datagram(packet)))
+
+        close = client.close
     else:
         livelink = LiveLinkFaceEncoder(names, subject=target.subject, fps=target.fps)
         sock = _open(lambda: socket.socket(family, socket.SOCK_DGRAM), target)
@@ -100,6 +103,15 @@ def open_sender(
         target_text=target.text,
         queue_frames=queue_frames,
     )
+
+
+class _Datagram:
+    """Bytes as ``UDPClient.send`` takes them: it sends ``content.dgram``."""
+
+    __slots__ = ("dgram",)
+
+    def __init__(self, dgram: bytes) -> None:
+        self.dgram = dgram
 
 
 def _open(make: Any, target: StreamTarget) -> Any:

@@ -23,8 +23,7 @@ logger = logging.getLogger(__name__)
 
 QUEUE_FRAMES = 32
 """Frames that may wait for the sender thread: 320 ms at the live rate of 100 frames a second,
-enough to ride out the thread being starved of the CPU on a busy two-core machine (a VMC frame
-of 40 messages takes python-osc about a millisecond to build)."""
+enough to ride out the thread being starved of the CPU on a busy two-core machine."""
 
 Encode = Callable[[np.ndarray, float], Sequence[Any]]
 """(weights [shape=(C,)], frame time in seconds) -> the packets of that frame, in order."""
