@@ -282,7 +282,8 @@ class FileStream(_Stream):
     senders : where the frames go
     path : the audio file
     config : conversion settings
-    output_device : output device name or index, None for the default, False for none (wall clock)
+    output_device : output device name or index (an error if it cannot play), None for the
+        default (the wall clock if there is none), False for none (the wall clock)
     """
 
     def __init__(
@@ -343,6 +344,8 @@ class FileStream(_Stream):
                 self.clock = "audio"
                 return player.position_seconds
             except AudioDeviceError as exc:
+                if device not in (None, True):
+                    raise  # a device asked for by name must not fall back silently
                 logger.info("no output device (%s): streaming on the wall clock", exc)
         self.clock = "wall"
         start = time.monotonic()
