@@ -107,8 +107,8 @@ def open_senders(targets: Sequence[StreamTarget], *, channel_names: Sequence[str
 
 
 def live_config(config: ConvertConfig) -> ConvertConfig:
-    """``config`` at the MFCC rate, with the causal proposed method in place of the trajectory one
-    (the microphone cannot wait for the whole utterance)."""
+    """``config`` with the causal proposed method in place of the trajectory one (the microphone
+    cannot wait for the whole utterance)."""
     return replace(config, method="proposed" if config.method == "trajectory" else config.method)
 
 
