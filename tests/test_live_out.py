@@ -305,9 +305,8 @@ def test_trajectory_file_streams_its_first_seconds(pipeline, short_speech) -> No
 
 
 def test_pylivelinkface_reads_our_packets(pipeline) -> None:  # type: ignore[no-untyped-def]
-    pylivelinkface = pytest.importorskip(
-        "pylivelinkface", reason="PyLiveLinkFace (pip install pylivelinkface) is the independent reader"
-    )
+    import pylivelinkface  # the [test] extra installs it
+
     from lipsync_studio.io.live_out import LiveLinkFaceEncoder
 
     encoder = LiveLinkFaceEncoder(pipeline.names, subject="Avatar", fps=60)
