@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -46,3 +47,43 @@ def test_sweep_writes_its_table_and_resumes(grid_utts: Path, grid_names: list[st
     )
     with pytest.raises(ParameterError, match="other settings"):
         run_crossval(corpus, out, other)
+
+
+def test_sweep_on_a_local_cluster_equals_the_local_run(
+    grid_utts: Path, grid_names: list[str], tmp_path: Path
+) -> None:
+    """The fits are the part that runs on the cluster; every figure of the table is computed
+    from them here, so equal fits give an equal table. The local run fits in this process."""
+    import numpy as np
+    import psutil
+
+    from lipsync_studio.config import FeatureConfig
+    from lipsync_studio.pipeline.crossval import fit_sweep, prepare_folds
+
+    corpus = read_corpus(grid_utts, names=grid_names[:12])
+    cfg = CrossvalConfig(
+        mixtures=(1, 2), aux_mixtures=(2,), folds=2,
+        train=TrainConfig(history=3, em_subsample=8, max_iter=6), n_jobs=1,
+    )  # fmt: skip
+    _, _, datas = prepare_folds(corpus, cfg, FeatureConfig())
+    local = fit_sweep(datas, tmp_path / "local", cfg)
+    before = {p.pid for p in psutil.Process().children(recursive=True)}
+    result = run_crossval(corpus, tmp_path / "cluster", replace(cfg, n_jobs=2, scheduler="local"))
+    assert len(result["rows"]) == 2 * 3 and len(local) == 2 * (2 + 2 + 1 + 2)
+    for fold, name in local:
+        file = f"fold{fold}_{name}.npz"
+        with (
+            np.load(tmp_path / "local" / "fits" / file) as a,
+            np.load(tmp_path / "cluster" / "fits" / file) as b,
+        ):
+            assert sorted(a.files) == sorted(b.files)
+            for key in a.files:
+                if key not in ("header", "fit_seconds"):
+                    np.testing.assert_array_equal(a[key], b[key], err_msg=f"{file}: {key}")
+    # multiprocessing's resource tracker stays for this process's lifetime, whoever spawned first.
+    left = [
+        p for p in psutil.Process().children(recursive=True)
+        if p.pid not in before and p.is_running() and p.status() != psutil.STATUS_ZOMBIE
+        and "resource_tracker" not in " ".join(p.cmdline())
+    ]  # fmt: skip
+    assert not left, f"the LocalCluster left processes behind: {[p.cmdline() for p in left]}"

@@ -23,14 +23,27 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--em-subsample", type=int, default=8, help="EM sees every n-th training frame")
     p.add_argument("--max-iter", type=int, default=25, help="EM iteration cap")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--jobs", type=int, default=2, help="parallel EM fits")
+    p.add_argument(
+        "--jobs", type=int, default=2, help="parallel EM fits (local processes or LocalCluster workers)"
+    )
+    p.add_argument(
+        "--scheduler",
+        default="none",
+        help="where the fits run: none (joblib's local processes), local (a Dask LocalCluster) or "
+        "tcp://HOST:PORT (a running Dask scheduler)",
+    )
     p.add_argument("--limit", type=int, default=None, help="use only the first N utterances")
     p.set_defaults(run=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from lipsync_studio.data.corpus import list_utterances, read_corpus
+    from lipsync_studio.pipeline.cluster import SCHEDULERS, check_reachable, check_scheduler
     from lipsync_studio.pipeline.crossval import CrossvalConfig, run_crossval
+
+    # Before the corpus is read: an unreachable scheduler costs one line, not minutes of reading.
+    if check_scheduler(args.scheduler) not in SCHEDULERS:
+        check_reachable(args.scheduler)
 
     train = replace(
         TrainConfig(),
@@ -46,6 +59,7 @@ def run(args: argparse.Namespace) -> int:
         folds=args.folds,
         train=train,
         n_jobs=args.jobs,
+        scheduler=args.scheduler,
     )
     names = None
     if args.limit:

@@ -4,6 +4,8 @@ Folds split utterances, never frames. For each fold, the shape model, standardis
 are trained on the other folds only. Methods: conventional (M), proposed with Ma in
 ``aux_mixtures`` (L fixed), and trajectory (M). Every finished EM fit is saved under
 ``out_dir/fits`` and a rerun loads it instead of fitting again, so a cut-off sweep resumes.
+The fits run as joblib tasks on joblib's processes or a Dask cluster (``CrossvalConfig.scheduler``);
+they are saved by the calling process, and a seeded EM gives the same fits wherever it runs.
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ from lipsync_studio.data.corpus import Corpus
 from lipsync_studio.errors import ModelFileError, ParameterError
 from lipsync_studio.io.atomic import atomic_write_text
 from lipsync_studio.io.gmm_file import load_gmm, save_gmm
+from lipsync_studio.pipeline.cluster import check_scheduler, compute_backend
 
 logger = logging.getLogger(__name__)
 
@@ -45,12 +48,15 @@ class CrossvalConfig:
     folds: int = 5
     train: TrainConfig = field(default_factory=lambda: TrainConfig(em_subsample=8, max_iter=25))
     n_jobs: int = 2
+    scheduler: str = "none"
+    """Where the fits run: ``pipeline.cluster.compute_backend`` (none, local or tcp://HOST:PORT)."""
 
     def __post_init__(self) -> None:
         if self.folds < 2:
             raise ParameterError(f"--folds must be at least 2, got {self.folds}")
         if not self.mixtures or min(self.mixtures) < 1:
             raise ParameterError("--mixtures needs positive integers, e.g. 1,2,4,8")
+        check_scheduler(self.scheduler)
 
 
 def fold_names(names: Sequence[str], folds: int, random_state: int) -> list[list[str]]:
@@ -122,8 +128,7 @@ def _check_settings(out_dir: Path, cfg: CrossvalConfig) -> None:
         atomic_write_text(path, json.dumps(settings))
 
 
-def _run_fit(
-    out_dir: Path,
+def _fit_task(
     fold: int,
     name: str,
     role: str,
@@ -133,12 +138,93 @@ def _run_fit(
     auxiliary: JointGMM | None = None,
     history: int = 1,
 ) -> tuple[int, str, JointGMM]:
-    path = _fit_path(out_dir, fold, name)
-    gmm = _load_fit(path, fold, name)
-    if gmm is None:
-        gmm = fit_gmm_job(role, m, em, data, auxiliary, history)
-        save_gmm(path, gmm, header=_fit_header(fold, name))
-    return fold, name, gmm
+    """One EM fit, wherever it runs; the caller saves it (workers need not see ``out_dir``)."""
+    return fold, name, fit_gmm_job(role, m, em, data, auxiliary, history)
+
+
+def prepare_folds(
+    corpus: Corpus, cfg: CrossvalConfig, fcfg: FeatureConfig
+) -> tuple[list[AudioVisualModel], list[list[Segment]], list[Any]]:
+    """Per fold: the base model (shape model, standardisation) and EM data of the training
+    folds, and the held-out fold's test segments."""
+    names = [u.name for u in corpus.utterances]
+    parts = fold_names(names, cfg.folds, cfg.train.random_state)
+    by_name = {u.name: u for u in corpus.utterances}
+    bases: list[AudioVisualModel] = []
+    tests: list[list[Segment]] = []
+    datas = []
+    for k in range(cfg.folds):
+        train_utts = [by_name[n] for i, p in enumerate(parts) if i != k for n in p]
+        base, _, data = prepare(train_utts, corpus.kind, cfg.train, fcfg, corpus.feature_names)
+        bases.append(base)
+        datas.append(data)
+        tests.append(make_segments([by_name[n] for n in parts[k]], base.visual_model, fcfg))
+    return bases, tests, datas
+
+
+def fit_sweep(
+    datas: Sequence[Any], out_dir: str | Path, cfg: CrossvalConfig, *, progress: Progress | None = None
+) -> dict[tuple[int, str], JointGMM]:
+    """Every EM fit of the sweep, (fold, name) -> GMM: loaded from ``out_dir/fits`` when saved
+    before, else fitted on ``cfg.scheduler`` and saved here as it arrives.
+
+    Raises
+    ------
+    ParameterError
+        when ``out_dir`` holds fits made with other settings, or for a scheduler that is
+        unreachable or without workers.
+    """
+    from joblib import Parallel, delayed
+
+    out = Path(out_dir)
+    _check_settings(out, cfg)
+    em = cfg.train.em_settings()
+    history = cfg.train.history
+    stage_a: list[tuple[int, str, str, int]] = []
+    for k in range(cfg.folds):
+        for m in cfg.mixtures:
+            stage_a.append((k, f"conventional_M{m}", "conventional", m))
+            stage_a.append((k, f"trajectory_M{m}", "trajectory", m))
+        for ma in cfg.aux_mixtures:
+            stage_a.append((k, f"auxiliary_M{ma}", "auxiliary", ma))
+    stage_a.sort(key=lambda j: -j[3] * (4 if j[2] == "trajectory" else 1))
+    total = len(stage_a) + cfg.folds * len(cfg.aux_mixtures) * len(cfg.mixtures)
+    fits: dict[tuple[int, str], JointGMM] = {}
+
+    def run_stage(jobs: list[tuple[int, str, str, int, JointGMM | None]], n_jobs: int) -> None:
+        todo = []
+        for job in jobs:
+            k, name = job[0], job[1]
+            saved = _load_fit(_fit_path(out, k, name), k, name)
+            if saved is None:
+                todo.append(job)
+            else:
+                fits[(k, name)] = saved
+                if progress:
+                    progress(len(fits), total, name)
+        pool = Parallel(n_jobs=n_jobs, return_as="generator_unordered")
+        for fold, name, gmm in pool(
+            delayed(_fit_task)(k, name, role, m, em, datas[k], aux, history if aux else 1)
+            for k, name, role, m, aux in todo
+        ):
+            save_gmm(_fit_path(out, fold, name), gmm, header=_fit_header(fold, name))
+            fits[(fold, name)] = gmm
+            if progress:
+                progress(len(fits), total, name)
+
+    stage_b = [(k, ma, m) for k in range(cfg.folds) for ma in cfg.aux_mixtures for m in cfg.mixtures]
+    stage_b.sort(key=lambda j: -j[2])
+    # The folds' training data go to each Dask worker once, not with every fit.
+    with compute_backend(cfg.scheduler, jobs=cfg.n_jobs, scatter=list(datas)) as backend:
+        run_stage([(k, name, role, m, None) for k, name, role, m in stage_a], backend.n_jobs)
+        run_stage(
+            [
+                (k, f"principal_Ma{ma}_M{m}", "principal", m, fits[(k, f"auxiliary_M{ma}")])
+                for k, ma, m in stage_b
+            ],
+            backend.n_jobs,
+        )
+    return fits
 
 
 def run_crossval(
@@ -150,67 +236,15 @@ def run_crossval(
     progress: Progress | None = None,
 ) -> dict[str, Any]:
     """Run (or resume) the sweep; write crossval.json, crossval.csv and crossval.png."""
-    from joblib import Parallel, delayed
-
     cfg = config or CrossvalConfig()
     fcfg = feature_config or FeatureConfig()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
     names = [u.name for u in corpus.utterances]
-    parts = fold_names(names, cfg.folds, cfg.train.random_state)
-    by_name = {u.name: u for u in corpus.utterances}
-    em = cfg.train.em_settings()
     history = cfg.train.history
-    bases: list[AudioVisualModel] = []
-    tests: list[list[Segment]] = []
-    datas = []
-    for k in range(cfg.folds):
-        train_utts = [by_name[n] for i, p in enumerate(parts) if i != k for n in p]
-        base, _, data = prepare(train_utts, corpus.kind, cfg.train, fcfg, corpus.feature_names)
-        bases.append(base)
-        datas.append(data)
-        tests.append(make_segments([by_name[n] for n in parts[k]], base.visual_model, fcfg))
-    _check_settings(out, cfg)
-    stage_a: list[tuple[int, str, str, int]] = []
-    for k in range(cfg.folds):
-        for m in cfg.mixtures:
-            stage_a.append((k, f"conventional_M{m}", "conventional", m))
-            stage_a.append((k, f"trajectory_M{m}", "trajectory", m))
-        for ma in cfg.aux_mixtures:
-            stage_a.append((k, f"auxiliary_M{ma}", "auxiliary", ma))
-    stage_a.sort(key=lambda j: -j[3] * (4 if j[2] == "trajectory" else 1))
-    total = len(stage_a) + cfg.folds * len(cfg.aux_mixtures) * len(cfg.mixtures)
-    done = 0
-    fits: dict[tuple[int, str], JointGMM] = {}
-    pool = Parallel(n_jobs=cfg.n_jobs, return_as="generator_unordered")
-    for fold, name, gmm in pool(
-        delayed(_run_fit)(out, k, name, role, m, em, datas[k]) for k, name, role, m in stage_a
-    ):
-        fits[(fold, name)] = gmm
-        done += 1
-        if progress:
-            progress(done, total, name)
-    stage_b = [(k, ma, m) for k in range(cfg.folds) for ma in cfg.aux_mixtures for m in cfg.mixtures]
-    stage_b.sort(key=lambda j: -j[2])
-    for fold, name, gmm in pool(
-        delayed(_run_fit)(
-            out,
-            k,
-            f"principal_Ma{ma}_M{m}",
-            "principal",
-            m,
-            em,
-            datas[k],
-            fits[(k, f"auxiliary_M{ma}")],
-            history,
-        )
-        for k, ma, m in stage_b
-    ):
-        fits[(fold, name)] = gmm
-        done += 1
-        if progress:
-            progress(done, total, name)
+    bases, tests, datas = prepare_folds(corpus, cfg, fcfg)
+    fits = fit_sweep(datas, out, cfg, progress=progress)
 
     labels = ["conventional", "trajectory"] + [f"proposed_Ma{ma}" for ma in cfg.aux_mixtures]
     per_label: dict[tuple[str, int], list[dict[str, float | None]]] = {}
