@@ -18,6 +18,7 @@ from lipsync_studio.errors import LipsyncError
 
 _COMMANDS = (
     "track",
+    "import-take",
     "train",
     "evaluate",
     "crossval",
@@ -44,10 +45,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-v", "--verbose", action="store_true", help="log progress details to stderr")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for name in _COMMANDS:
+        module_name = f"lipsync_studio.commands.{name.replace('-', '_')}"
         try:
-            module = importlib.import_module(f"lipsync_studio.commands.{name}")
+            module = importlib.import_module(module_name)
         except ModuleNotFoundError as exc:
-            if exc.name != f"lipsync_studio.commands.{name}":
+            if exc.name != module_name:
                 raise
             continue
         module.add_parser(sub)

@@ -5,7 +5,8 @@ transform (generalised Procrustes), then PCA keeps ``n_components`` coefficients
 paper's visual features). The aligned frame is in image pixels, y pointing down, centred at the
 origin, at the corpus's mean size, so PCA coefficients and reconstruction errors are in pixels.
 
-``FeatureModel`` (features corpora, e.g. rig weights): per-dimension standardisation, then PCA.
+``FeatureModel`` (features corpora, e.g. rig weights): one common scale (or per-channel
+standardisation), then PCA.
 
 Both follow scikit-learn conventions: ``__init__`` stores parameters, ``fit`` returns self, and
 fitted attributes end in ``_``.
@@ -148,25 +149,47 @@ class ShapeModel(_PCA):
         return model
 
 
+FEATURE_SCALINGS: tuple[str, ...] = ("common", "channel")
+"""How ``FeatureModel`` scales channels before PCA (see its docstring)."""
+
+
 class FeatureModel(_PCA):
-    """Standardisation + PCA of generic visual features (e.g. rig weights).
+    """Scaling + PCA of generic visual features (e.g. rig weights).
 
     Parameters
     ----------
     n_components : int
         Kept coefficients; fewer when the feature dimension D is small.
+    scaling : "common" or "channel"
+        "common" divides every channel by one scale, the root mean channel variance, so PCA
+        weighs channels by how far they actually move. Rig weights share one unit (0 to 1),
+        and a capture's channels of eyes, brows and tongue that barely move, or move only in
+        rare spikes, stay small. "channel" standardises each channel to unit variance, for
+        features in mixed units; it blows a channel of rounding noise up to the size of the
+        jaw, and on rig captures its PCA is taken up by such channels (FACEGOOD: held-out
+        RMSE within 2 % of the training mean's).
     """
 
     kind = "features"
 
-    def __init__(self, n_components: int = 10) -> None:
+    def __init__(self, n_components: int = 10, *, scaling: str = "common") -> None:
         self.n_components = n_components
+        self.scaling = scaling
 
     def fit(self, features: np.ndarray) -> FeatureModel:
         """Fit on features [shape=(T, D)]."""
+        if self.scaling not in FEATURE_SCALINGS:
+            raise ParameterError(
+                f"unknown feature scaling {self.scaling!r}; choose from {', '.join(FEATURE_SCALINGS)}"
+            )
         features = self._check(features)
         self.feature_mean_ = features.mean(axis=0)
-        self.feature_scale_ = np.where(features.std(axis=0) > 1e-12, features.std(axis=0), 1.0)
+        std = features.std(axis=0)
+        if self.scaling == "channel":
+            self.feature_scale_ = np.where(std > 1e-12, std, 1.0)
+        else:
+            common = float(np.sqrt(np.mean(std**2)))
+            self.feature_scale_ = np.full_like(std, common if common > 1e-12 else 1.0)
         self._fit_pca((features - self.feature_mean_) / self.feature_scale_, self.n_components)
         return self
 
