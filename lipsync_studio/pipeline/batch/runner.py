@@ -79,6 +79,8 @@ class BatchResult:
     wall_seconds: float = 0.0
     backend_seconds: float = 0.0
     """Of ``wall_seconds``, the time to start (or join) the backend, before the first task."""
+    first_line_seconds: float | None = None
+    """From the start to the first line written: start-up, hashing and each worker's model load."""
     counts: dict[str, int] = field(default_factory=dict)
 
     def count(self, status: str) -> int:
@@ -170,6 +172,7 @@ def run_batch(
     by_index = {line.index: (line, key) for line, key, _ in todo}
     backend = Backend(scheduler=scheduler, n_jobs=0, workers=0)
     backend_seconds = 0.0
+    first_line: float | None = None
     with ExitStack() as stack:
         if todo:
             # Nothing to do starts no cluster: a rerun of a finished batch takes only the hashing.
@@ -185,6 +188,8 @@ def run_batch(
                 for outcome in _run(list(pending.values()), task, backend.n_jobs):
                     line, key = by_index[outcome.index]
                     rows[line.index] = _finish(out, line, key, outcome)
+                    if first_line is None:
+                        first_line = time.perf_counter() - start
                     del pending[outcome.index]
                     if progress:
                         progress(len(todo) - len(pending), len(todo), line.name)
@@ -203,6 +208,7 @@ def run_batch(
         workers=backend.workers,
         wall_seconds=time.perf_counter() - start,
         backend_seconds=backend_seconds,
+        first_line_seconds=first_line,
     )
     result.counts = {s: result.count(s) for s in ("converted", "skipped", "failed")}
     if report is not None:
