@@ -41,3 +41,11 @@ class ExportError(LipsyncError):
 
 class RenderError(LipsyncError):
     """No OpenGL context could be made, or drawing failed."""
+
+
+class VideoFileError(LipsyncError):
+    """A video is missing, unreadable, truncated, has no frames or no audio track."""
+
+
+class TrackingError(LipsyncError):
+    """Face tracking cannot run (the tracking extra is missing) or found no face at all."""
