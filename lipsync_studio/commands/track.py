@@ -1,0 +1,140 @@
+"""`lipsync track VIDEO_OR_FOLDER... -o CORPUS_DIR [--jobs N] [--redetect 5] [--report]`."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from lipsync_studio.errors import ParameterError
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "track",
+        help="track 68 facial points in videos and write a corpus (needs lipsync-studio[tracking])",
+    )
+    p.add_argument("videos", nargs="+", type=Path, help="video files, or folders of them")
+    p.add_argument("-o", "--output", required=True, type=Path, help="corpus folder to write (created)")
+    p.add_argument("--jobs", type=int, default=2, help="videos tracked at once (0: one per core)")
+    p.add_argument(
+        "--redetect", type=int, default=5, help="run the face detector every N frames, track in between"
+    )
+    p.add_argument(
+        "--report", action="store_true", help="also write <utt>.png, a contact sheet of the points"
+    )
+    p.add_argument("--force", action="store_true", help="track again even where the outputs are up to date")
+    p.set_defaults(run=run)
+
+
+def track_videos(
+    videos: list[Path],
+    output: Path,
+    *,
+    jobs: int = 2,
+    redetect: int = 5,
+    report: bool = False,
+    force: bool = False,
+    command: str = "track",
+) -> tuple[int, int]:
+    """Track ``videos`` into ``output`` with a progress bar and a per-file summary on stderr.
+
+    A single video that fails raises its error; in a batch it is reported and skipped.
+
+    Returns
+    -------
+    (done, failed) : videos tracked or up to date, and videos skipped for a reason
+    """
+    from lipsync_studio.commands.common import progress_bar
+    from lipsync_studio.pipeline.tracking import FaceTracker, track_many
+
+    if jobs < 0:
+        raise ParameterError(f"--jobs must be 0 (one per core) or more, got {jobs}")
+    FaceTracker(redetect=redetect)
+    if len(videos) == 1:
+        # One video: no bar, and its failure is the command's one-line error.
+        summaries = track_many(videos, output, redetect=redetect, report=report, force=force)
+        if summaries[0].error is not None:
+            raise summaries[0].error
+    else:
+        with progress_bar("tracking", "video") as update:
+            summaries = track_many(
+                videos, output, jobs=jobs, redetect=redetect, report=report, force=force, progress=update
+            )
+    for summary in summaries:
+        print(f"lipsync {command}: {summary.line()}", file=sys.stderr)
+    failed = sum(s.status == "failed" for s in summaries)
+    unchanged = sum(s.status == "skipped" for s in summaries)
+    note = f" ({unchanged} up to date from an earlier run)" if unchanged else ""
+    print(
+        f"lipsync {command}: {len(summaries) - failed} of {len(summaries)} videos in "
+        f"{output.resolve()}{note}",
+        file=sys.stderr,
+    )
+    return len(summaries) - failed, failed
+
+
+def is_video_folder(path: Path) -> bool:
+    """True for a folder of videos with no corpus (``.npz``) in it."""
+    from lipsync_studio.io.video import VIDEO_SUFFIXES
+
+    if not path.is_dir() or any(path.glob("*.npz")):
+        return False
+    return any(p.suffix.lower() in VIDEO_SUFFIXES for p in path.iterdir())
+
+
+def tracked_corpus_dir(videos: Path) -> Path:
+    """Where the corpus tracked from the folder ``videos`` is kept: the user cache, one folder
+    per video folder (its name and a hash of its full path)."""
+    import hashlib
+
+    import platformdirs
+
+    key = hashlib.sha1(str(videos.resolve()).encode("utf-8")).hexdigest()[:10]
+    return (
+        Path(platformdirs.user_cache_dir("lipsync-studio", appauthor=False))
+        / "tracked"
+        / f"{videos.name}-{key}"
+    )
+
+
+def corpus_from_videos(
+    path: Path, *, cache: Path | None = None, jobs: int = 2, command: str = "train"
+) -> Path:
+    """The corpus for ``path``: ``path`` itself, or for a folder of videos the corpus tracked
+    from them (in ``cache``, or :func:`tracked_corpus_dir`), tracking what is not up to date.
+
+    Raises
+    ------
+    TrackingError
+        when no video of the folder could be tracked.
+    """
+    from lipsync_studio.errors import TrackingError
+    from lipsync_studio.io.video import find_videos
+
+    if not is_video_folder(path):
+        return path
+    out = cache if cache is not None else tracked_corpus_dir(path)
+    print(f"lipsync {command}: {path} holds videos; tracking them into {out}", file=sys.stderr)
+    videos = find_videos([path])
+    done, _ = track_videos(videos, out, jobs=jobs, command=command)
+    if done == 0:
+        raise TrackingError(f"{path}: none of its videos could be tracked (reasons above)")
+    # The cache mirrors the folder: a video taken out of it leaves the corpus too.
+    stems = {v.stem for v in videos}
+    for old in out.iterdir():
+        if old.suffix in (".wav", ".npz", ".png", ".align") and old.stem not in stems:
+            old.unlink()
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    from lipsync_studio.io.video import find_videos
+
+    videos = find_videos(list(args.videos))
+    done, failed = track_videos(
+        videos, args.output, jobs=args.jobs, redetect=args.redetect, report=args.report, force=args.force
+    )
+    if failed:
+        return 2 if done == 0 else 1
+    return 0
