@@ -13,7 +13,17 @@ from lipsync_studio.config import METHODS, SHIPPED_HISTORIES, TrainConfig
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     d = TrainConfig()
     p = subparsers.add_parser("train", help="train the GMMs of every method on a corpus")
-    p.add_argument("corpus", help="corpus folder of <utt>.wav + <utt>.npz (landmarks or features)")
+    p.add_argument(
+        "corpus",
+        help="corpus folder of <utt>.wav + <utt>.npz (landmarks or features), or a folder of videos "
+        "(tracked first, see `lipsync track`)",
+    )
+    p.add_argument(
+        "--tracked",
+        type=Path,
+        default=None,
+        help="where a folder of videos is tracked to (default: the user cache)",
+    )
     p.add_argument("-o", "--output", required=True, help="model file to write (.npz)")
     p.add_argument(
         "--mixtures",
@@ -68,6 +78,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
+    from lipsync_studio.commands.track import corpus_from_videos
     from lipsync_studio.core.training import train_model
     from lipsync_studio.data.corpus import list_utterances, read_corpus
     from lipsync_studio.errors import ParameterError
@@ -88,7 +99,8 @@ def run(args: argparse.Namespace) -> int:
     )
     if not 0.0 <= args.hold_out < 1.0:
         raise ParameterError(f"--hold-out must be in [0, 1), got {args.hold_out}")
-    names = [w.stem for w, _ in list_utterances(Path(args.corpus))]
+    corpus_dir = corpus_from_videos(Path(args.corpus), cache=args.tracked, jobs=args.jobs)
+    names = [w.stem for w, _ in list_utterances(corpus_dir)]
     held_out: list[str] = []
     if args.hold_out > 0:
         k = int(round(1.0 / args.hold_out))
@@ -96,7 +108,7 @@ def run(args: argparse.Namespace) -> int:
         names = [n for n in names if n not in set(held_out)]
     with progress_bar("reading corpus", "utt") as update:
         corpus = read_corpus(
-            args.corpus,
+            corpus_dir,
             names=names,
             progress=update,
             augment_copies=cfg.augment_copies,
