@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from scipy.optimize import lsq_linear
+from scipy.optimize import lsq_linear, minimize
 from shared_data import require_shared
 
 from lipsync_studio.config import SolverConfig
@@ -20,6 +20,8 @@ from lipsync_studio.core.blendshape_solver import (
     solve_box_qp,
 )
 from lipsync_studio.core.key_shapes import KeyShapes, fit_similarity, key_shapes
+from lipsync_studio.core.lbfgs import B_MIN, THETA_LIMIT, PaperLBFGS
+from lipsync_studio.core.solver_bench import clamped_box_qp
 from lipsync_studio.errors import ParameterError
 
 
@@ -186,12 +188,13 @@ def test_budget_not_r_is_what_changes_the_answer(
     ict_setup: tuple[KeyShapes, list[str], np.ndarray],
 ) -> None:
     """Under a small budget the paper's solver stops short of the QP minimiser, by the same
-    amount whatever r is: our L-BFGS is invariant to rescaling theta, so r only moves rounding."""
+    amount whatever r is: the Newton method works in u = r theta, so r only moves rounding.
+    (Two Newton iterations from rest; the third already lands within 0.02 on this frame.)"""
     ks, _, deltas = ict_setup
     solver = BlendshapeSolver(ks.K)
     frame = deltas[20:21]
     qp = solver.solve(frame, SolverConfig(solver="qp"))
-    short = [solver.solve(frame, SolverConfig(r=r, max_iter=3)) for r in (0.05, 0.2, 1.0)]
+    short = [solver.solve(frame, SolverConfig(r=r, max_iter=2)) for r in (0.05, 0.2, 1.0)]
     for weights in short:
         assert np.max(np.abs(weights - qp)) > 0.05
         np.testing.assert_allclose(weights, short[1], atol=1e-6)
@@ -310,3 +313,112 @@ def test_restricted_solver_is_the_qp_over_the_allowed_columns(
     np.testing.assert_allclose(got[:, allowed], reference, atol=1e-9)
     with pytest.raises(ParameterError, match="none of the allowed"):
         full.restricted(np.zeros(len(names), dtype=bool))
+
+
+def _bvls_on_the_clamp_box(K: np.ndarray, frames: np.ndarray, beta: float) -> np.ndarray:
+    """Eq. 12 over the box eq. 13 spans with the theta clamp, by scipy's BVLS (independent of ours)."""
+    stacked = np.vstack([K, np.sqrt(beta) * np.eye(K.shape[1])])
+    rhs = np.hstack([frames.reshape(len(frames), -1), np.zeros((len(frames), K.shape[1]))])
+    return np.array(
+        [lsq_linear(stacked, row, bounds=(B_MIN, 1.0 - B_MIN), method="bvls", tol=1e-14).x for row in rhs]
+    )
+
+
+def _bundled_held_out_deltas() -> tuple[BlendshapeSolver, np.ndarray]:
+    """The bundled model's head solver and the true shape deltas of one utterance it was not
+    trained on (GRID s1 landmarks through the model's PCA, at 100 fps)."""
+    from lipsync_studio.pipeline import Pipeline
+
+    pipeline = Pipeline.load(None, None)
+    held_out = [str(n) for n in pipeline.model.meta.get("held_out", [])]
+    assert held_out, "the bundled model lists no held-out utterances"
+    wav = require_shared("grid_s1", "utts", f"{held_out[0]}.wav")
+    pca = pipeline.truth_pca(wav, np.arange(300) / 100.0)
+    assert pca is not None, f"no landmark track beside {wav}"
+    shapes = pipeline.model.visual_model.inverse_transform(pca) - pipeline.neutral_shape
+    assert pipeline.solver is not None
+    return pipeline.solver, shapes.reshape(len(shapes), -1)
+
+
+@pytest.mark.parametrize("source", ["ict", "bundled"])
+def test_paper_solver_reaches_the_minimiser_of_eq_12_on_real_frames(
+    ict_setup: tuple[KeyShapes, list[str], np.ndarray], source: str
+) -> None:
+    """The warm-started per-frame solve, at the default budget, lands within 1e-6 of the one
+    minimiser over the clamp's box, by scipy's BVLS, on every frame of real GRID speech."""
+    if source == "ict":
+        ks, _, deltas = ict_setup
+        solver, frames = BlendshapeSolver(ks.K), deltas.reshape(len(deltas), -1)
+    else:
+        solver, frames = _bundled_held_out_deltas()
+    config = SolverConfig()
+    stream = solver.stream(config)
+    got = np.array([stream.step(d) for d in frames])
+    exact = clamped_box_qp(solver, frames, beta=config.beta)
+    assert np.abs(got - exact).max() <= 1e-6
+    every = slice(0, None, 7)
+    bvls = _bvls_on_the_clamp_box(solver.key_shapes[:, solver.active], frames[every], config.beta)
+    np.testing.assert_allclose(got[every][:, solver.active], bvls, atol=1e-6, rtol=0)
+    np.testing.assert_allclose(exact[every][:, solver.active], bvls, atol=1e-8, rtol=0)
+    # The previous default (L-BFGS stopped at a KKT residual of 1e-3) stood this far off.
+    lbfgs = PaperLBFGS(solver.gram, beta=config.beta, r=config.r)
+    theta = np.full(int(solver.active.sum()), REST_THETA / config.r)
+    worst = 0.0
+    for t, d in enumerate(frames):
+        theta, _ = lbfgs.minimise(theta, solver.key_shapes[:, solver.active].T @ d, float(d @ d), max_iter=30)
+        worst = max(worst, float(np.abs(lbfgs.b - exact[t, solver.active]).max()))
+    assert worst > 1e-3
+
+
+@pytest.mark.slow
+def test_paper_solver_agrees_with_scipy_lbfgsb_on_the_sigmoid_objective(
+    ict_setup: tuple[KeyShapes, list[str], np.ndarray],
+) -> None:
+    """scipy's L-BFGS-B on the same theta objective (eq. 12 at eq. 13, gradient of eq. 14,
+    the theta clamp as bounds), run to convergence from rest, gives the same weights to 1e-6."""
+    ks, _, deltas = ict_setup
+    solver = BlendshapeSolver(ks.K)
+    config = SolverConfig()
+    K = solver.key_shapes[:, solver.active]
+    gram = solver.gram
+    diag_a = np.diagonal(gram) + config.beta
+    limit = THETA_LIMIT / config.r
+    for d in deltas.reshape(len(deltas), -1)[[15, 140]]:
+        c, dd = K.T @ d, float(d @ d)
+
+        def energy_and_gradient(
+            theta: np.ndarray, c: np.ndarray = c, dd: float = dd
+        ) -> tuple[float, np.ndarray]:
+            energy, b, hb = paper_energy(theta, gram, c, dd, beta=config.beta, r=config.r)
+            return energy, paper_gradient(b, hb, c, diag_a, beta=config.beta, r=config.r)[0]
+
+        result = minimize(
+            energy_and_gradient,
+            np.full(K.shape[1], REST_THETA / config.r),
+            jac=True,
+            method="L-BFGS-B",
+            bounds=[(-limit, limit)] * K.shape[1],
+            options={"maxiter": 20000, "maxfun": 40000, "ftol": 0.0, "gtol": 1e-14, "maxcor": 20},
+        )
+        ours = solver.stream(config).step(d)[solver.active]
+        np.testing.assert_allclose(ours, sigmoid_weights(result.x, config.r), atol=1e-6, rtol=0)
+
+
+def test_lbfgs_workspace_runs_the_documented_energy_and_gradient(rng: np.random.Generator) -> None:
+    """The fused kernels of PaperLBFGS are paper_energy and paper_gradient (checked above by
+    finite differences), to rounding."""
+    K = _well_posed_key_shapes(rng)
+    d = rng.normal(size=136) * 3.0
+    gram, c, dd = K.T @ K, K.T @ d, float(d @ d)
+    for r in (0.05, 0.2, 1.0):
+        theta = rng.normal(size=K.shape[1]) * 3.0 / r
+        energy, b, hb = paper_energy(theta, gram, c, dd, beta=10.0, r=r)
+        grad, curvature, kkt = paper_gradient(b, hb, c, np.diagonal(gram) + 10.0, beta=10.0, r=r)
+        workspace = PaperLBFGS(gram, beta=10.0, r=r)
+        w_energy, w_b, w_ab = workspace.energy(theta, c, dd)
+        w_grad, w_curvature, w_kkt = workspace.derivatives(w_b, w_ab, c)
+        assert w_energy == pytest.approx(energy, rel=1e-13)
+        np.testing.assert_allclose(w_b, b, rtol=1e-15)
+        np.testing.assert_allclose(w_grad, grad, rtol=1e-12, atol=1e-14 * np.abs(grad).max())
+        np.testing.assert_allclose(w_curvature, curvature, rtol=1e-12)
+        assert w_kkt == pytest.approx(kkt, rel=1e-12)

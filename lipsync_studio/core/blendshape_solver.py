@@ -34,31 +34,28 @@ from __future__ import annotations
 
 import logging
 import math
-from collections import deque
 
 import numpy as np
 
 from lipsync_studio.config import SolverConfig
 from lipsync_studio.core.key_shapes import N_LANDMARKS, active_key_shapes
+from lipsync_studio.core.lbfgs import (
+    ARMIJO_C1,
+    B_MIN,
+    KKT_TOLERANCE,
+    LBFGS_MEMORY,
+    MAX_BACKTRACKS,
+    THETA_LIMIT,
+    PaperLBFGS,
+)
+from lipsync_studio.core.theta_newton import NEWTON_TOLERANCE, PaperNewton
 from lipsync_studio.errors import ParameterError
 
 logger = logging.getLogger(__name__)
 
 SHAPE_DIM = 2 * N_LANDMARKS
-THETA_LIMIT = 9.0
-"""Bound on ``|r theta|``: b stays within 1.3e-4 of the box, so G = r b (1 - b) never vanishes
-and a weight parked on a bound climbs back within a few iterations (about one e-fold of b per
-iteration near saturation) instead of staying trapped."""
-
-_B_MIN = 0.5 * (1.0 - math.tanh(0.5 * THETA_LIMIT))
 REST_THETA = -THETA_LIMIT
 """``r theta`` of every weight before the first frame and after a reset: the neutral face."""
-LBFGS_MEMORY = 6
-KKT_TOLERANCE = 1e-3
-"""The paper's solver stops once no weight would move by more than this under a diagonal Newton
-step of the box QP (the scaled KKT residual in b): invisible on a face."""
-ARMIJO_C1 = 1e-4
-MAX_BACKTRACKS = 30
 
 QP_TOLERANCE = 1e-12
 """Projected Newton stops when the diagonally scaled KKT residual of every frame is below this."""
@@ -133,7 +130,7 @@ def paper_gradient(
     gradient = 2.0 * slope * e
     curvature = 2.0 * slope * (slope * diag_a + r * np.abs((1.0 - 2.0 * b) * e)) + 1e-300
     # Weights on the theta clamp count as on the box bound: [b_min, 1 - b_min] maps onto [0, 1].
-    b_box = (b - _B_MIN) * (1.0 / (1.0 - 2.0 * _B_MIN))
+    b_box = (b - B_MIN) * (1.0 / (1.0 - 2.0 * B_MIN))
     kkt = float(np.max(np.abs(b_box - np.minimum(np.maximum(b_box - e / diag_a, 0.0), 1.0))))
     return gradient, curvature, kkt
 
@@ -175,55 +172,9 @@ def lbfgs_minimise(
     theta : np.ndarray [shape=(J,)]
     iterations : int, iterations taken
     """
-    limit = THETA_LIMIT / r
-    edge = limit * (1.0 - 1e-12)
-    diag_a = np.diagonal(gram) + beta + 1e-300
-    theta = np.minimum(np.maximum(theta0, -limit), limit)
-    energy, b, hb = paper_energy(theta, gram, projection, delta_energy, beta=beta, r=r)
-    grad, curvature, kkt = paper_gradient(b, hb, projection, diag_a, beta=beta, r=r)
-    pairs: deque[tuple[np.ndarray, np.ndarray, float]] = deque(maxlen=memory)
-    iterations = 0
-    while iterations < max_iter and kkt > tol:
-        held = ((theta >= edge) & (grad < 0.0)) | ((theta <= -edge) & (grad > 0.0))
-        free_grad = np.where(held, 0.0, grad)
-        q = -free_grad
-        alphas: list[float] = []
-        for s, y, rho in reversed(pairs):
-            a = rho * float(s @ q)
-            alphas.append(a)
-            q = q - a * y
-        q = q / curvature
-        for (s, y, rho), a in zip(pairs, reversed(alphas), strict=True):
-            q = q + (a - rho * float(y @ q)) * s
-        q[held] = 0.0
-        if float(grad @ q) >= 0.0:
-            pairs.clear()
-            q = -free_grad / curvature
-        step = 1.0
-        accepted = False
-        for _ in range(MAX_BACKTRACKS):
-            trial = np.minimum(np.maximum(theta + step * q, -limit), limit)
-            # Only the energy decides the line search; derivatives are taken where it stops.
-            t_energy, t_b, t_hb = paper_energy(trial, gram, projection, delta_energy, beta=beta, r=r)
-            if t_energy <= energy + ARMIJO_C1 * float(grad @ (trial - theta)):
-                accepted = True
-                break
-            step *= 0.5
-        iterations += 1
-        if not accepted:
-            if pairs:
-                # A stale curvature pair can spoil the direction; retry once from the diagonal.
-                pairs.clear()
-                continue
-            break
-        t_grad, t_curv, t_kkt = paper_gradient(t_b, t_hb, projection, diag_a, beta=beta, r=r)
-        s_new = trial - theta
-        y_new = t_grad - grad
-        sy = float(s_new @ y_new)
-        if sy > 1e-12 * math.sqrt(float(s_new @ s_new) * float(y_new @ y_new)):
-            pairs.append((s_new, y_new, 1.0 / sy))
-        theta, energy, grad, curvature, kkt = trial, t_energy, t_grad, t_curv, t_kkt
-    return theta, iterations
+    return PaperLBFGS(gram, beta=beta, r=r, memory=memory).minimise(
+        theta0, projection, delta_energy, max_iter=max_iter, tol=tol
+    )
 
 
 def solve_box_qp(
@@ -382,7 +333,7 @@ class BlendshapeSolver:
         deltas: np.ndarray,
         config: SolverConfig,
         *,
-        tol: float = KKT_TOLERANCE,
+        tol: float = NEWTON_TOLERANCE,
         start: StreamingSolver | None = None,
     ) -> np.ndarray:
         """Weights for every frame.
@@ -414,7 +365,7 @@ class BlendshapeSolver:
                 out[t] = stream._step_checked(d[t])
         return out
 
-    def stream(self, config: SolverConfig, *, tol: float = KKT_TOLERANCE) -> StreamingSolver:
+    def stream(self, config: SolverConfig, *, tol: float = NEWTON_TOLERANCE) -> StreamingSolver:
         """A per-frame solver for the live path, warm-started from frame to frame."""
         return StreamingSolver(self, config, tol=tol)
 
@@ -442,7 +393,9 @@ class StreamingSolver:
     weights stay near 0; theta = 0 would instead start every blendshape at 0.5, far from both.
     """
 
-    def __init__(self, solver: BlendshapeSolver, config: SolverConfig, *, tol: float = KKT_TOLERANCE) -> None:
+    def __init__(
+        self, solver: BlendshapeSolver, config: SolverConfig, *, tol: float = NEWTON_TOLERANCE
+    ) -> None:
         if not (math.isfinite(tol) and tol > 0.0):
             raise ParameterError(f"the solver tolerance must be positive, got {tol}")
         self._solver = solver
@@ -451,6 +404,8 @@ class StreamingSolver:
         self._n_active = int(np.count_nonzero(solver.active))
         self._theta = np.full(self._n_active, REST_THETA / config.r)
         self.last_iterations = 0
+        # Built once: A, its diagonal and the cached factors carry from frame to frame.
+        self._newton = PaperNewton(solver._gram, beta=config.beta, r=config.r) if self._n_active else None
 
     @property
     def theta(self) -> np.ndarray:
@@ -473,7 +428,8 @@ class StreamingSolver:
 
     def _step_checked(self, d: np.ndarray) -> np.ndarray:
         out = np.zeros(self._solver.n_blendshapes)
-        if self._n_active == 0:
+        newton = self._newton
+        if newton is None:
             return out
         cfg = self.config
         if cfg.solver == "qp":
@@ -481,15 +437,8 @@ class StreamingSolver:
                 self._solver._gram, (d @ self._solver._K)[None, :], beta=cfg.beta
             )[0]
             return out
-        self._theta, self.last_iterations = lbfgs_minimise(
-            self._theta,
-            self._solver._gram,
-            self._solver._K.T @ d,
-            float(d @ d),
-            beta=cfg.beta,
-            r=cfg.r,
-            max_iter=cfg.max_iter,
-            tol=self.tol,
+        self._theta, self.last_iterations = newton.minimise(
+            self._theta, self._solver._K.T @ d, float(d @ d), max_iter=cfg.max_iter, tol=self.tol
         )
-        out[self._solver.active] = sigmoid_weights(self._theta, cfg.r)
+        out[self._solver.active] = newton.b
         return out

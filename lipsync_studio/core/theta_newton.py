@@ -1,0 +1,174 @@
+"""The paper's per-frame problem (eq. 12-14) solved to convergence by a projected Newton method in theta.
+
+The objective is the paper's: with u = r theta and b = sigmoid(u) (eq. 13),
+
+    F(theta) = ||K b - d||^2 + beta ||b||^2,    |r theta_j| <= THETA_LIMIT         (eq. 12)
+
+whose gradient is eq. 14. The clamp keeps b in ``[B_MIN, 1 - B_MIN]``; on that box E is a
+strictly convex quadratic in b when beta > 0 and sigmoid is monotone, so F has one minimiser,
+the one every convergent method reaches. Each iteration of :meth:`PaperNewton.minimise`:
+
+1. stops if the KKT residual at b (the one the L-BFGS uses, ``paper_gradient``) is at most tol;
+2. holds the weights that sit within epsilon of a bound with the gradient pushing outwards
+   (Bertsekas 1982; epsilon shrinks with the residual), and takes the Newton step of eq. 12 in b
+   over the others, ``A_FF db_F = -e_F`` with ``A = K^T K + beta I`` and ``e = A b - K^T d``;
+   held weights step to their bound;
+3. carries that target back to theta through the inverse of eq. 13, ``u' = logit(b + db)``, and
+   searches along the straight step from u to u' on F itself (Armijo with eq. 14's gradient,
+   halving from the full step). If that step is not a descent direction of F it falls back to
+   the diagonally scaled gradient.
+
+Near the minimiser the step is Newton's step on F in theta (the logit only differs at second
+order), so convergence is quadratic and a warm-started frame takes a few iterations; far from it
+the logit lets a weight parked near 0 reach its target in one step, where a method that is
+Newton-like in theta climbs one e-fold of b per iteration. The Cholesky factors of A_FF are kept
+for the last free sets, as consecutive iterations and frames mostly share one. Everything is done
+in u = r theta, so r changes nothing but the theta that is reported.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.linalg import lapack
+
+from lipsync_studio.core.lbfgs import ARMIJO_C1, B_MIN, MAX_BACKTRACKS, THETA_LIMIT
+
+NEWTON_TOLERANCE = 1e-7
+"""Default KKT residual (weight units) at which the Newton solve stops: the weights are then within
+about 1e-8 of the minimiser (the residual falls quadratically, so this costs about one iteration
+more than 1e-3)."""
+FACTOR_CACHE = 8
+"""Cholesky factors of A_FF kept, one per free set, most recent first."""
+
+_BOX_SCALE = 1.0 / (1.0 - 2.0 * B_MIN)
+_U_EDGE = THETA_LIMIT * (1.0 - 1e-12)
+
+
+class PaperNewton:
+    """Projected Newton minimiser of eq. 12 over theta (eq. 13) for one Gram matrix, beta and r.
+
+    Parameters
+    ----------
+    gram : np.ndarray [shape=(J, J)], ``H = K^T K``
+    beta : float, >= 0, the shrinkage of eq. 12
+    r : float, > 0, the sigmoid slope of eq. 13
+    """
+
+    def __init__(self, gram: np.ndarray, *, beta: float, r: float) -> None:
+        gram = np.asarray(gram, dtype=np.float64)
+        n = gram.shape[0]
+        self.n = n
+        self._r = float(r)
+        self._a = np.ascontiguousarray(gram + float(beta) * np.eye(n))
+        self._diag_a = np.diagonal(self._a) + 1e-300
+        # A tiny ridge keeps the sub-block factorisations regular when beta = 0 and K is rank deficient.
+        jitter = 1e-13 * float(np.trace(self._a)) / max(n, 1) + 1e-300
+        self._a_reg = self._a + jitter * np.eye(n)
+        self._factors: list[tuple[bytes, np.ndarray]] = []
+        self.b = np.zeros(n)
+        """The weights of eq. 13 at the theta :meth:`minimise` returned last."""
+
+    def _energy(self, u: np.ndarray, c: np.ndarray, dd: float) -> tuple[float, np.ndarray, np.ndarray]:
+        b = 0.5 * (1.0 + np.tanh(0.5 * u))
+        ab = self._a @ b
+        return float(b @ ab - 2.0 * (c @ b) + dd), b, ab
+
+    def _factor(self, free: np.ndarray) -> np.ndarray:
+        """Cholesky factor of A with the held rows and columns replaced by the identity."""
+        key = free.tobytes()
+        for k, (cached_key, factor) in enumerate(self._factors):
+            if cached_key == key:
+                if k:
+                    self._factors.insert(0, self._factors.pop(k))
+                return factor
+        block = self._a_reg * np.multiply.outer(free, free)
+        block[np.diag_indices(self.n)] += ~free
+        factor, info = lapack.dpotrf(block, lower=1)
+        if info != 0:  # not positive definite: cannot happen for beta > 0; use the diagonal
+            factor = np.diag(np.sqrt(np.diagonal(block)))
+        self._factors.insert(0, (key, factor))
+        del self._factors[FACTOR_CACHE:]
+        return factor
+
+    def minimise(
+        self,
+        theta0: np.ndarray,
+        projection: np.ndarray,
+        delta_energy: float,
+        *,
+        max_iter: int,
+        tol: float = NEWTON_TOLERANCE,
+    ) -> tuple[np.ndarray, int]:
+        """Minimise eq. 12 over theta from ``theta0`` (see the module docstring).
+
+        Parameters
+        ----------
+        theta0 : np.ndarray [shape=(J,)], the start (the previous frame's theta)
+        projection : np.ndarray [shape=(J,)], ``c = K^T d``
+        delta_energy : float, ``d^T d`` (only shifts E)
+        max_iter : int, iteration budget
+        tol : float, stop once the KKT residual of the box QP at b is at most this (weight units)
+
+        Returns
+        -------
+        theta : np.ndarray [shape=(J,)], a new array; :attr:`b` holds its weights
+        iterations : int
+        """
+        c = projection
+        limit = THETA_LIMIT
+        u = np.minimum(np.maximum(self._r * np.asarray(theta0, dtype=np.float64), -limit), limit)
+        energy, b, ab = self._energy(u, c, delta_energy)
+        diag_a = self._diag_a
+        iterations = 0
+        while iterations < max_iter:
+            e = ab - c
+            centred = (b - B_MIN) * _BOX_SCALE - 0.5  # b on the clamp's box, mapped to [-1/2, 1/2]
+            gradient_step = e / diag_a
+            projected = centred - gradient_step
+            np.maximum(projected, -0.5, out=projected)
+            np.minimum(projected, 0.5, out=projected)
+            projected -= centred
+            kkt = float(np.abs(projected).max())
+            if kkt <= tol:
+                break
+            # Held: within eps of a bound, with the gradient pushing outwards (e and centred of
+            # opposite signs there).
+            held = (np.abs(centred) >= 0.5 - min(kkt, 1e-3)) & (e * centred < 0.0)
+            free = ~held
+            newton, _ = lapack.dpotrs(self._factor(free), -e * free, lower=1)
+            # Free weights aim at the Newton point, held ones at their bound (the projected
+            # gradient step, which is zero on held rows of the Newton solve).
+            newton += (b - B_MIN) + projected * held
+            # newton is now the target minus B_MIN; keep it inside the clamp's box.
+            np.maximum(newton, 0.0, out=newton)
+            np.minimum(newton, 1.0 - 2.0 * B_MIN, out=newton)
+            # u = logit(b) = 2 artanh(2 b - 1), with 2 b - 1 = 2 (b - B_MIN) - (1 - 2 B_MIN).
+            newton *= 2.0
+            newton -= 1.0 - 2.0 * B_MIN
+            direction = 2.0 * np.arctanh(newton) - u
+            slope = b * (1.0 - b)
+            grad_u = 2.0 * slope * e
+            descent = float(grad_u @ direction)
+            if descent >= 0.0:
+                held_out = (np.abs(u) >= _U_EDGE) & (grad_u * u < 0.0)
+                curvature = 2.0 * slope * (slope * diag_a + np.abs((1.0 - 2.0 * b) * e)) + 1e-300
+                direction = -grad_u / curvature
+                direction[held_out] = 0.0
+                descent = float(grad_u @ direction)
+            step = 1.0
+            accepted = False
+            for _ in range(MAX_BACKTRACKS):
+                trial = u + step * direction
+                np.maximum(trial, -limit, out=trial)
+                np.minimum(trial, limit, out=trial)
+                t_energy, t_b, t_ab = self._energy(trial, c, delta_energy)
+                if t_energy <= energy + ARMIJO_C1 * float(grad_u @ (trial - u)):
+                    accepted = True
+                    break
+                step *= 0.5
+            iterations += 1
+            if not accepted:
+                break
+            u, energy, b, ab = trial, t_energy, t_b, t_ab
+        self.b = b
+        return u / self._r, iterations
