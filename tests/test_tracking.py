@@ -57,11 +57,11 @@ def video_folder(grid_videos: Path, grid_utts: Path, tmp_path_factory: pytest.Te
 
 @pytest.fixture(scope="module")
 def tracked(video_folder: Path, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, str]:
-    """`lipsync track` on the 18 videos, with contact sheets: (corpus folder, its stderr)."""
+    """`lipsync track` on the 18 videos: (corpus folder, its stderr)."""
     out = tmp_path_factory.mktemp("tracked") / "corpus"
     proc = subprocess.run(
         [sys.executable, "-m", "lipsync_studio.cli", "track", str(video_folder), "-o", str(out),
-         "--jobs", "2", "--report"],
+         "--jobs", "2"],
         capture_output=True, text=True,
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr
@@ -81,7 +81,6 @@ def test_track_reproduces_shared_landmark_tracks(tracked: tuple[Path, str], grid
         np.testing.assert_array_equal(ours["det_frames"], np.arange(0, 75, 5))
         errors.append(np.linalg.norm(ours["landmarks"] - theirs["landmarks"], axis=-1).ravel())
         assert (out / f"{npz.stem}.wav").is_file() and (out / f"{npz.stem}.align").is_file()
-        assert (out / f"{npz.stem}.png").stat().st_size > 10_000
     assert len(errors) == GRID_VIDEOS
     err = np.concatenate(errors)
     assert np.median(err) <= 0.5
@@ -96,16 +95,20 @@ def test_second_run_skips_up_to_date_videos(
 ) -> None:
     out, _ = tracked
     before = {p.name: p.stat().st_mtime_ns for p in out.iterdir()}
-    code, lines = _track(capsys, str(video_folder), "-o", str(out), "--report")
+    code, lines = _track(capsys, str(video_folder), "-o", str(out))
     assert code == 0
     assert sum(": up to date, 75 frames" in ln for ln in lines) == GRID_VIDEOS
     assert {p.name: p.stat().st_mtime_ns for p in out.iterdir()} == before
-    # Other settings are another tracking: the one video is done again.
+    # Other settings are another tracking: the one video is done again, with its contact sheet.
     one = video_folder / "bbaf2n.mpg"
-    code, lines = _track(capsys, str(one), "-o", str(out), "--redetect", "3")
+    code, lines = _track(capsys, str(one), "-o", str(out), "--redetect", "3", "--report")
     assert code == 0 and "tracked, 75 frames" in lines[0]
     with np.load(out / "bbaf2n.npz") as data:
         np.testing.assert_array_equal(data["det_frames"], np.arange(0, 75, 3))
+    from PIL import Image
+
+    with Image.open(out / "bbaf2n.png") as sheet:
+        assert sheet.size == (4 * 320, 3 * 256)  # 12 frames of 360x288 at 320 px wide
 
 
 @pytest.mark.slow
