@@ -25,11 +25,12 @@ from lipsync_studio.pipeline.batch.runner import (
 )
 
 BATCH_SOLVER = "qp"
-"""The solver ``lipsync batch`` uses unless told (``--solver``): the exact box QP of eq. 12,
-which ``lipsync bench --batch`` measures as the cheaper per line (CPU seconds, the solvers
-alternating line by line: 3 s lines at 30 fps 9 % less, at 100 fps half), and whose weights
-are the minimiser the paper's sigmoid solver approaches. ``lipsync convert`` keeps the paper
-solver, so one file converted there matches the GUI."""
+"""The solver ``lipsync batch`` uses unless told (``--solver``): the exact box QP of eq. 12.
+Measured with the solvers alternating line by line in one process (``lipsync bench --batch``),
+it never cost more CPU per line than the paper's sigmoid solver: on 3 s lines at 30 fps from
+about the same (1.5 %) to 30 % less, at 100 fps 15 to 46 % less, over runs on a shared 2-core
+machine. Its weights are the minimiser the paper's solver approaches. ``lipsync convert`` keeps
+the paper solver, so a file converted there matches the GUI."""
 
 __all__ = [
     "BATCH_SOLVER",
