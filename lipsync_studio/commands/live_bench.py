@@ -9,6 +9,10 @@ packet in which jawOpen rises. The same onsets are timed to the app's paint of t
 (``mic_to_pixel_ms``) by ``lipsync_studio.ui.live_probe`` in a child process, since the CLI never
 imports the UI. The delay is broken down per onset: sound the conversion needs after the onset
 (window and response, rounded up to a block), capture (device and queues), compute, and send.
+
+The reference is the time the null sink is due to play the onset. Its monitor hands the sound on
+when the sink renders it, which is a few ms earlier, so ``capture`` can come out below zero; a
+real microphone adds its own input latency, which no loopback can see.
 """
 
 from __future__ import annotations
@@ -46,6 +50,8 @@ logger = logging.getLogger(__name__)
 
 TARGETS = {"mic_to_packet_median_ms": 60.0, "mic_to_packet_p95_ms": 90.0, "mic_to_pixel_median_ms": 90.0}
 SOAK_RSS_TARGET_MB = 20.0
+OTHER_BLOCKS = (160,)
+"""Block sizes also timed, in the same run, beside the default (10 ms against 20 ms)."""
 
 
 def _stats(ms: list[float]) -> dict[str, float | int]:
@@ -62,22 +68,54 @@ def _stats(ms: list[float]) -> dict[str, float | int]:
 
 
 def live_bench(pipeline: Any, *, blocksize: int | None = None, pixel: bool = True) -> dict[str, Any]:
-    """``mic_to_packet_ms`` (median, p95) on the null sink with the default block size, its
-    breakdown per onset, the summed readout of ``io.latency`` beside it, and (``pixel``)
+    """``mic_to_packet_ms`` (median, p95) on the null sink with the default block size (or
+    ``blocksize``), its breakdown per onset, the summed readout of ``io.latency`` beside it, the
+    same with each block size of ``OTHER_BLOCKS`` in the same run, and (``pixel``)
     ``mic_to_pixel_ms`` from the app in a child process."""
-    import soundfile as sf
-
     from lipsync_studio.io.audio_device import BLOCK_FRAMES, rescan_devices
-    from lipsync_studio.io.latency import LiveLatency
-    from lipsync_studio.io.live_out import StreamTarget, open_sender
 
     block = int(blocksize or BLOCK_FRAMES)
     signal = onset_signal()
-    jaw = pipeline.names.index("jawOpen") if "jawOpen" in pipeline.names else 0
     warm_up(pipeline)
-    out: dict[str, Any] = {}
-    with null_sink(), tempfile.TemporaryDirectory() as tmp:
+    load = [round(os.getloadavg()[0], 2)]
+    with null_sink():
         rescan_devices()
+        out = _packet_run(pipeline, signal, block)
+        by_block = {block: out["mic_to_packet_ms"]}
+        for other in OTHER_BLOCKS:
+            if other != block:
+                by_block[other] = _packet_run(pipeline, signal, other)["mic_to_packet_ms"]
+        out["mic_to_packet_ms_by_blocksize"] = {
+            str(b): {k: v for k, v in by_block[b].items() if k in ("median", "p95")} for b in sorted(by_block)
+        }
+        if pixel:
+            out.update(pixel_bench(pipeline, signal))
+    load.append(round(os.getloadavg()[0], 2))
+    out["live_bench"]["load_average"] = load
+    packet = out["mic_to_packet_ms"]
+    out["live_targets"] = {
+        "mic_to_packet_median_ms": [packet.get("median"), TARGETS["mic_to_packet_median_ms"]],
+        "mic_to_packet_p95_ms": [packet.get("p95"), TARGETS["mic_to_packet_p95_ms"]],
+    }
+    if "mic_to_pixel_ms" in out:
+        out["live_targets"]["mic_to_pixel_median_ms"] = [
+            out["mic_to_pixel_ms"].get("median"),
+            TARGETS["mic_to_pixel_median_ms"],
+        ]
+    return out
+
+
+def _packet_run(pipeline: Any, signal: OnsetSignal, block: int) -> dict[str, Any]:
+    """One pass of ``signal`` through the null sink and the live path with ``block``-sample
+    blocks: mic_to_packet_ms, its breakdown, the io.latency readout and the counts."""
+    import soundfile as sf
+
+    from lipsync_studio.io.latency import LiveLatency
+    from lipsync_studio.io.live_out import StreamTarget, open_sender
+
+    jaw = pipeline.names.index("jawOpen") if "jawOpen" in pipeline.names else 0
+    out: dict[str, Any] = {}
+    with tempfile.TemporaryDirectory() as tmp:
         receiver = VmcReceiver()
         inner = open_sender(StreamTarget(protocol="vmc", port=receiver.port), channel_names=pipeline.names)
         sender = TimedSender(inner, jaw=jaw)
@@ -103,45 +141,32 @@ def live_bench(pipeline: Any, *, blocksize: int | None = None, pixel: bool = Tru
         time.sleep(0.2)
         receiver.close()
         recorded, _ = sf.read(str(wav), dtype="float32")
-        per_onset = _onset_breakdown(signal, player, recorded, sender, receiver, stream, block=block)
-        status = stream.status()
-        out["mic_to_packet_ms"] = _stats([o["total_ms"] for o in per_onset])
-        out["mic_to_packet_breakdown_ms"] = {
-            key: _stats([o[key] for o in per_onset]).get("median")
-            for key in ("needed_sound_ms", "capture_ms", "compute_ms", "send_ms")
-        }
-        out["live_readout_ms"] = {
-            "block": round(readout.block_ms, 1),
-            "device": round(readout.device_ms, 1),
-            "algorithmic": round(readout.algorithmic_ms, 1),
-            "compute": round(readout.compute_ms, 2),
-            "total": round(readout.total_ms, 1),
-        }
-        out["live_bench"] = {
-            "blocksize": block,
-            "onsets": len(signal.onsets),
-            "onsets_timed": len(per_onset),
-            "rise": RISE,
-            "input_xruns": status.xruns,
-            "output_underflows": player.underflows,
-            "frames_made": status.frames_made,
-            "frames_sent": inner.frames_sent,
-            "frames_dropped": inner.frames_dropped,
-            "frames_received": receiver.applies,
-        }
-        if pixel:
-            out.update(pixel_bench(pipeline, signal))
-    out["live_bench"]["load_average"] = round(os.getloadavg()[0], 2)
-    packet = out["mic_to_packet_ms"]
-    out["live_targets"] = {
-        "mic_to_packet_median_ms": [packet.get("median"), TARGETS["mic_to_packet_median_ms"]],
-        "mic_to_packet_p95_ms": [packet.get("p95"), TARGETS["mic_to_packet_p95_ms"]],
+    per_onset = _onset_breakdown(signal, player, recorded, sender, receiver, stream, block=block)
+    status = stream.status()
+    out["mic_to_packet_ms"] = _stats([o["total_ms"] for o in per_onset])
+    out["mic_to_packet_breakdown_ms"] = {
+        key: _stats([o[key] for o in per_onset]).get("median")
+        for key in ("needed_sound_ms", "capture_ms", "compute_ms", "send_ms")
     }
-    if "mic_to_pixel_ms" in out:
-        out["live_targets"]["mic_to_pixel_median_ms"] = [
-            out["mic_to_pixel_ms"].get("median"),
-            TARGETS["mic_to_pixel_median_ms"],
-        ]
+    out["live_readout_ms"] = {
+        "block": round(readout.block_ms, 1),
+        "device": round(readout.device_ms, 1),
+        "algorithmic": round(readout.algorithmic_ms, 1),
+        "compute": round(readout.compute_ms, 2),
+        "total": round(readout.total_ms, 1),
+    }
+    out["live_bench"] = {
+        "blocksize": block,
+        "onsets": len(signal.onsets),
+        "onsets_timed": len(per_onset),
+        "rise": RISE,
+        "input_xruns": status.xruns,
+        "output_underflows": player.underflows,
+        "frames_made": status.frames_made,
+        "frames_sent": inner.frames_sent,
+        "frames_dropped": inner.frames_dropped,
+        "frames_received": receiver.applies,
+    }
     return out
 
 
@@ -230,20 +255,36 @@ def pixel_bench(pipeline: Any, signal: OnsetSignal) -> dict[str, Any]:
     probe = json.loads(stdout.strip().splitlines()[-1])
     paints, jaw = np.asarray(probe["paint_times"]), np.asarray(probe["paint_jaw"])
     presented = np.asarray(probe["presented_times"])
-    pixel_ms, paint_ms = [], []
+    made, arrived = (np.asarray(probe[k]).reshape(-1, 2) for k in ("made", "arrived"))
+    parts: dict[str, list[float]] = {k: [] for k in ("total", "made", "to_gui", "to_paint", "to_present")}
     for onset in signal.onsets:
         t0 = player.sample_time(int(onset))
-        t = first_rise(paints, jaw, t0, until=t0 + SPEECH_SECONDS + 0.3)
-        if t is None:
+        until = t0 + SPEECH_SECONDS + 0.3
+        t_paint = first_rise(paints, jaw, t0, until=until)
+        t_made = first_rise(made[:, 0], made[:, 1], t0, until=until)
+        t_gui = first_rise(arrived[:, 0], arrived[:, 1], t0, until=until)
+        if t_paint is None or t_made is None or t_gui is None:
             continue
-        k = int(np.searchsorted(presented, t))
-        shown = float(presented[k]) if k < len(presented) else t
-        pixel_ms.append(1000 * (shown - t0))
-        paint_ms.append(1000 * (shown - t))
+        k = int(np.searchsorted(presented, t_paint))
+        shown = float(presented[k]) if k < len(presented) else t_paint
+        for key, ms in (("total", shown - t0), ("made", t_made - t0), ("to_gui", t_gui - t_made),
+                        ("to_paint", t_paint - t_gui), ("to_present", shown - t_paint)):  # fmt: skip
+            parts[key].append(1000 * ms)
     return {
-        "mic_to_pixel_ms": _stats(pixel_ms),
-        "mic_to_pixel_paint_to_present_ms": _stats(paint_ms).get("median"),
-        "mic_to_pixel_probe": {k: v for k, v in probe.items() if not k.startswith(("paint_", "presented_"))},
+        "mic_to_pixel_ms": _stats(parts["total"]),
+        "mic_to_pixel_breakdown_ms": {
+            "frame_made": _stats(parts["made"]).get("median"),
+            "queued_to_gui": _stats(parts["to_gui"]).get("median"),
+            "gui_to_paint": _stats(parts["to_paint"]).get("median"),
+            "paint_to_present": _stats(parts["to_present"]).get("median"),
+        },
+        "mic_to_pixel_probe": {
+            "paints": probe["paints"],
+            "input_xruns": probe["input_xruns"],
+            "paints_per_second": round(len(paints) / max(float(np.ptp(paints)), 1e-6), 1)
+            if len(paints) > 1
+            else 0,
+        },
     }
 
 
@@ -270,7 +311,7 @@ def soak_bench(pipeline: Any, *, minutes: float) -> dict[str, Any]:
     warm_up(pipeline)
     with null_sink():
         rescan_devices()
-        receiver = VmcReceiver()
+        receiver = VmcReceiver(log=False)
         sender = open_sender(StreamTarget(protocol="vmc", port=receiver.port), channel_names=pipeline.names)
         stream, stop, thread = start_microphone(pipeline, [sender], blocksize=BLOCK_FRAMES, wav=None)
         player = TimedPlayback(demo.samples, 16000, loop=True)

@@ -219,15 +219,16 @@ class VmcReceiver:
 
     Attributes
     ----------
-    times, values : arrival (``time.monotonic``) and value of every ``channel`` message
+    times, values : arrival (``time.monotonic``) and value of every ``channel`` message (only
+        with ``log``: a soak counts, so that its RSS is the live path's own)
     applies : ``/VMC/Ext/Blend/Apply`` messages received
     """
 
-    def __init__(self, channel: str = "jawOpen") -> None:
+    def __init__(self, channel: str = "jawOpen", *, log: bool = True) -> None:
         from pythonosc.dispatcher import Dispatcher
         from pythonosc.osc_server import BlockingOSCUDPServer
 
-        self.channel = channel
+        self.channel, self.log = channel, log
         self.times: list[float] = []
         self.values: list[float] = []
         self.applies = 0
@@ -241,7 +242,7 @@ class VmcReceiver:
         self._thread.start()
 
     def _value(self, _address: str, name: str, value: float) -> None:
-        if name == self.channel:
+        if self.log and name == self.channel:
             self.times.append(time.monotonic())
             self.values.append(float(value))
 

@@ -5,7 +5,8 @@ Run as ``python -m lipsync_studio.ui.live_probe --seconds S [--model M]``
 (``lipsync_studio.commands.live_bench`` starts it, since the CLI never imports the UI). Once the
 window records it prints ``recording``; after ``S`` seconds it prints one JSON object with, for
 every paint of the live head, ``time.monotonic`` at the end of ``paintGL`` and the jawOpen weight
-drawn, and the times of the buffer swaps that presented them (``frameSwapped``).
+drawn, and the times of the buffer swaps that presented them (``frameSwapped``); and, with
+their jawOpen, when the live worker made each frame and when the GUI thread received it.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from typing import Any
 
 
 def measure(model: str | None, seconds: float) -> dict[str, Any]:
-    from PySide6.QtCore import QSettings
+    from PySide6.QtCore import QSettings, Qt
     from PySide6.QtGui import QSurfaceFormat
     from PySide6.QtWidgets import QApplication
 
@@ -33,6 +34,8 @@ def measure(model: str | None, seconds: float) -> dict[str, Any]:
     paint_times: list[float] = []
     paint_jaw: list[float] = []
     presented: list[float] = []
+    made: list[tuple[float, float]] = []
+    arrived: list[tuple[float, float]] = []
     with tempfile.TemporaryDirectory() as tmp:
         settings = QSettings(str(Path(tmp) / "probe.ini"), QSettings.Format.IniFormat)
         window = MainWindow(
@@ -56,8 +59,14 @@ def measure(model: str | None, seconds: float) -> dict[str, Any]:
         surface.frameDrawn.connect(painted)
         surface.frameSwapped.connect(lambda: presented.append(time.monotonic()))
         window.state.input_device = "pulse"
+        # After the window's own slot: the frame has been handed to the head view.
+        window.state.liveFrame.connect(lambda w: arrived.append((time.monotonic(), float(w[jaw]))))
         if not window.start_recording(Path(tmp) / "probe.wav"):
             raise SystemExit("recording did not start: " + "; ".join(window.errors[-2:]))
+        # On the live worker's thread, as each frame is made.
+        window.live_worker.frames.connect(
+            lambda w, _ms: made.append((time.monotonic(), float(w[jaw]))), Qt.ConnectionType.DirectConnection
+        )
         print("recording", flush=True)
         _wait(app, lambda: False, seconds)
         window.stop_recording()
@@ -68,6 +77,8 @@ def measure(model: str | None, seconds: float) -> dict[str, Any]:
         "paint_times": paint_times,
         "paint_jaw": paint_jaw,
         "presented_times": presented,
+        "made": made,
+        "arrived": arrived,
         "paints": len(paint_times),
         "input_xruns": xruns,
     }
