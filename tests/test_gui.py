@@ -195,7 +195,7 @@ def test_compare_shows_truth_and_metrics(qtbot, window, utterance: Path) -> None
     assert f"{expected:.2f}" in window.controls.metrics.text()
     visible = [c for c in window.plots._pca_curves.values() if c.isVisible()]
     assert len(visible) == 3 * len(window.state.selected_pca)
-    # Heads are drawn one per paint in Compare mode into a canvas shown whole: after the
+    # Heads are drawn in Compare mode into a reduced canvas shown whole, magnified: after the
     # playhead moves, every head shows the frame at the playhead, on the screen itself (read
     # back from the X server) and in the app's own grab, and each third of the picture changed.
     surface = window.head_view.surface

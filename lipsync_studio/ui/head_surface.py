@@ -28,6 +28,7 @@ from lipsync_studio.errors import LipsyncError
 from lipsync_studio.render.camera import OrbitCamera
 from lipsync_studio.render.mesh_buffers import BlendshapeMesh
 from lipsync_studio.render.renderer import MAX_HEADS, HeadRenderer, prepare_mesh
+from lipsync_studio.ui.compare_canvas import CompareCanvas, draw_compare
 
 logger = logging.getLogger(__name__)
 
@@ -47,6 +48,10 @@ WARM_UP_SIZE = 64
 """Pixels a side of the off-screen target each renderer draws once into when it is built."""
 RENDER_SAMPLES = 0
 """MSAA samples of the widget's surface: llvmpipe draws 0 samples far faster than 4 (see report)."""
+HEADS_PER_PAINT = 3
+"""Changed heads of several side by side redrawn in one paint. Each paint also costs a swap (a
+copy of the whole window to the X server on Xvfb) and a blit of the canvas: three heads in one
+paint took 30 % less CPU a frame than one head a paint (measured, see ``compare_canvas``)."""
 
 
 def default_surface_format() -> QSurfaceFormat:
@@ -91,10 +96,9 @@ class HeadSurface(QOpenGLWindow):
         self._mesh_builder: ThreadPoolExecutor | None = ThreadPoolExecutor(
             max_workers=1, thread_name_prefix="lipsync-mesh"
         )
-        # Several heads are drawn one per paint into a persistent canvas, which each paint
-        # shows whole: a head's draw is what one event-loop turn costs, not all of them.
-        self._canvas: moderngl.Framebuffer | None = None
-        self._canvas_colour: moderngl.Framebuffer | None = None
+        # Several heads are drawn into a persistent canvas at a reduced scale, which each paint
+        # shows whole: only the heads whose weights changed are drawn again.
+        self._canvas: CompareCanvas | None = None
         self._pending: list[int] = []
         """Heads whose weights changed since they were last drawn, oldest first."""
         self._generation = 0
@@ -104,6 +108,12 @@ class HeadSurface(QOpenGLWindow):
         self._shown_generation = 0
         self._all_at_once = True
         """Draw every waiting head in the next paint (new layout or size: nothing to keep)."""
+        # Several heads' meshes are blended in an event-loop turn of their own, between the
+        # set_frame that changes them and the paint that draws them.
+        self._blend_timer = QTimer(self)
+        self._blend_timer.setSingleShot(True)
+        self._blend_timer.setInterval(0)
+        self._blend_timer.timeout.connect(self._blend_next)
 
     # -- what to draw (main thread) ------------------------------------------------------------
     def set_head(self, head: Head) -> None:
@@ -124,13 +134,22 @@ class HeadSurface(QOpenGLWindow):
         (``set_frame``) has only drawing left: the two halves then fit in separate event-loop
         turns (blending 3 heads is ~10-30 ms of numpy, drawing them as much again on llvmpipe)."""
         weights = weights[:MAX_HEADS]
+        self._blend(len(weights), dict(enumerate(weights)))
+
+    def _blend_next(self) -> None:
+        """Blend the heads the next paint will draw (see ``_next_slots``)."""
+        if self._weights:
+            self._blend(len(self._weights), {slot: self._weights[slot] for slot in self._next_slots()})
+
+    def _blend(self, n: int, weights: dict[int, np.ndarray]) -> None:
+        """Blend and upload the meshes of the ``n``-head renderer's ``weights`` (slot -> weights)."""
         if self.ctx is None or self.context() is None or not weights:
             return
         self.makeCurrent()
         try:
-            renderer = self._renderer(len(weights))
+            renderer = self._renderer(n)
             if renderer is not None:
-                for slot, w in enumerate(weights):
+                for slot, w in weights.items():
                     renderer.set_weights(slot, w)
         except LipsyncError as exc:
             self.glFailed.emit(str(exc))
@@ -171,6 +190,8 @@ class HeadSurface(QOpenGLWindow):
             self._pending_generation = {}
             self._all_at_once = True
         self._mark(changed)
+        if len(new) > 1:
+            self._blend_timer.start()
         self.update()
         return True
 
@@ -324,40 +345,42 @@ class HeadSurface(QOpenGLWindow):
     def _draw_next_head(
         self, renderer: HeadRenderer, fbo: moderngl.Framebuffer, viewport: tuple[int, int, int, int]
     ) -> None:
-        """Draw the oldest changed head into the canvas, then show the canvas; ask for another
-        paint while heads are still waiting."""
+        """Draw the changed heads (``_next_slots``) into the canvas (``compare_canvas``), then
+        show the canvas; ask for another paint while heads are still waiting."""
         assert self.ctx is not None
+        gl = self.context()
+        assert gl is not None
         size = (viewport[2], viewport[3])
-        if self._canvas is None or tuple(self._canvas.size) != size:
+        if self._canvas is None or not self._canvas.fits(size):
             self._release_canvas()
-            colour = self.ctx.renderbuffer(size, 4)
-            self._canvas = self.ctx.framebuffer(
-                color_attachments=[colour], depth_attachment=self.ctx.depth_renderbuffer(size)
-            )
-            # Blitting depth into the window's own depth buffer fails when the formats differ
-            # (GL_INVALID_OPERATION, measured): the canvas is shown through a colour-only view.
-            self._canvas_colour = self.ctx.framebuffer(color_attachments=[colour])
+            self._canvas = CompareCanvas(self.ctx, size)
             self._redraw_all()
-        count = len(self._pending) if self._all_at_once else min(len(self._pending), 1)
-        self._all_at_once = False
-        for _ in range(count):
-            slot = self._pending.pop(0)
+        for slot in self._next_slots():
+            self._pending.remove(slot)
             renderer.set_weights(slot, self._weights[slot])
-            renderer.draw(self._canvas, None, labels=self._labels, slots=[slot])
+            self._canvas.draw(renderer, [slot])
             self._slot_generation[slot] = self._pending_generation.pop(slot, self._generation)
             self.head_draws += 1
-        assert self._canvas_colour is not None
-        self.ctx.copy_framebuffer(fbo, self._canvas_colour)
+        self._all_at_once = False
+        self._canvas.show(gl, fbo, self._labels)
         if self._pending:
+            self._blend_timer.start()
             self.update()
 
+    def _next_slots(self) -> list[int]:
+        """Heads the next paint draws: every waiting one after a change of layout, size or
+        camera, else the ``HEADS_PER_PAINT`` that have waited longest."""
+        return list(self._pending if self._all_at_once else self._pending[:HEADS_PER_PAINT])
+
     def grab_image(self) -> QImage:
-        """The current frame [every head at its current weights], drawn again off screen.
+        """The current frame [every head at its current weights], drawn again off screen as the
+        window draws it (several heads through a ``CompareCanvas``).
 
         ``grabFramebuffer`` reads the back buffer, which after a swap holds an older frame (Qt
         says so for NoPartialUpdate windows; measured here: it showed one head in Compare mode).
         """
-        if self.ctx is None or self.context() is None or self.head is None or not self._weights:
+        gl = self.context()
+        if self.ctx is None or gl is None or self.head is None or not self._weights:
             return self.grabFramebuffer()
         ratio = self.devicePixelRatio()
         size = (max(round(self.width() * ratio), 1), max(round(self.height() * ratio), 1))
@@ -369,7 +392,10 @@ class HeadSurface(QOpenGLWindow):
             renderer = self._renderer(len(self._weights))
             if renderer is None:
                 return QImage()
-            renderer.draw(target, self._weights, labels=self._labels)
+            if len(self._weights) == 1:
+                renderer.draw(target, self._weights, labels=self._labels)
+            else:
+                draw_compare(self.ctx, gl, renderer, target, self._weights, self._labels)
             pixels = np.frombuffer(target.read(components=4, alignment=1), np.uint8)
         finally:
             for obj in (target, colour, depth):
@@ -381,13 +407,7 @@ class HeadSurface(QOpenGLWindow):
         return image
 
     def _release_canvas(self) -> None:
-        if self._canvas_colour is not None:
-            self._canvas_colour.release()
-            self._canvas_colour = None
         if self._canvas is not None:
-            for attachment in (*self._canvas.color_attachments, self._canvas.depth_attachment):
-                if attachment is not None:
-                    attachment.release()
             self._canvas.release()
             self._canvas = None
 
