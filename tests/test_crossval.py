@@ -49,6 +49,7 @@ def test_sweep_writes_its_table_and_resumes(grid_utts: Path, grid_names: list[st
         run_crossval(corpus, out, other)
 
 
+@pytest.mark.slow
 def test_sweep_on_a_local_cluster_equals_the_local_run(
     grid_utts: Path, grid_names: list[str], tmp_path: Path
 ) -> None:

@@ -37,13 +37,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from lipsync_studio.data.corpus import list_utterances, read_corpus
     from lipsync_studio.pipeline.cluster import SCHEDULERS, check_reachable, check_scheduler
-    from lipsync_studio.pipeline.crossval import CrossvalConfig, run_crossval
 
     # Before the corpus is read: an unreachable scheduler costs one line, not minutes of reading.
     if check_scheduler(args.scheduler) not in SCHEDULERS:
         check_reachable(args.scheduler)
+    from lipsync_studio.data.corpus import list_utterances, read_corpus
+    from lipsync_studio.pipeline.crossval import CrossvalConfig, run_crossval
 
     train = replace(
         TrainConfig(),
