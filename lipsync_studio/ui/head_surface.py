@@ -48,10 +48,6 @@ WARM_UP_SIZE = 64
 """Pixels a side of the off-screen target each renderer draws once into when it is built."""
 RENDER_SAMPLES = 0
 """MSAA samples of the widget's surface: llvmpipe draws 0 samples far faster than 4 (see report)."""
-HEADS_PER_PAINT = 3
-"""Changed heads of several side by side redrawn in one paint. Each paint also costs a swap (a
-copy of the whole window to the X server on Xvfb) and a blit of the canvas: three heads in one
-paint took 30 % less CPU a frame than one head a paint (measured, see ``compare_canvas``)."""
 
 
 def default_surface_format() -> QSurfaceFormat:
@@ -97,7 +93,8 @@ class HeadSurface(QOpenGLWindow):
             max_workers=1, thread_name_prefix="lipsync-mesh"
         )
         # Several heads are drawn into a persistent canvas at a reduced scale, which each paint
-        # shows whole: only the heads whose weights changed are drawn again.
+        # shows whole: only the heads whose weights changed are drawn again, all in one paint
+        # (each paint also costs a swap and a blit: one head a paint took 30 % more CPU a frame).
         self._canvas: CompareCanvas | None = None
         self._pending: list[int] = []
         """Heads whose weights changed since they were last drawn, oldest first."""
@@ -106,10 +103,9 @@ class HeadSurface(QOpenGLWindow):
         """For each head, the generation of ``set_frame`` whose weights it shows."""
         self._pending_generation: dict[int, int] = {}
         self._shown_generation = 0
-        self._all_at_once = True
-        """Draw every waiting head in the next paint (new layout or size: nothing to keep)."""
-        # Several heads' meshes are blended in an event-loop turn of their own, between the
-        # set_frame that changes them and the paint that draws them.
+        # Several heads' meshes are blended in an event-loop turn of their own, which then asks
+        # for the paint that draws them: set_frames that come faster than paints coalesce into
+        # one blend (the timer restarts), not one blend each.
         self._blend_timer = QTimer(self)
         self._blend_timer.setSingleShot(True)
         self._blend_timer.setInterval(0)
@@ -137,9 +133,10 @@ class HeadSurface(QOpenGLWindow):
         self._blend(len(weights), dict(enumerate(weights)))
 
     def _blend_next(self) -> None:
-        """Blend the heads the next paint will draw (see ``_next_slots``)."""
+        """Blend the heads the next paint will draw, then ask for it."""
         if self._weights:
-            self._blend(len(self._weights), {slot: self._weights[slot] for slot in self._next_slots()})
+            self._blend(len(self._weights), {slot: self._weights[slot] for slot in self._pending})
+        self.update()
 
     def _blend(self, n: int, weights: dict[int, np.ndarray]) -> None:
         """Blend and upload the meshes of the ``n``-head renderer's ``weights`` (slot -> weights)."""
@@ -188,11 +185,11 @@ class HeadSurface(QOpenGLWindow):
             self._slot_generation = [0] * len(new)
             self._pending = []
             self._pending_generation = {}
-            self._all_at_once = True
         self._mark(changed)
         if len(new) > 1:
             self._blend_timer.start()
-        self.update()
+        else:
+            self.update()
         return True
 
     def _mark(self, slots: list[int]) -> None:
@@ -211,7 +208,6 @@ class HeadSurface(QOpenGLWindow):
         if self._weights:
             self._generation += 1
             self._mark(list(range(len(self._weights))))
-        self._all_at_once = True
 
     @property
     def camera(self) -> OrbitCamera | None:
@@ -332,7 +328,7 @@ class HeadSurface(QOpenGLWindow):
                 self._pending.clear()
                 self.head_draws += 1
             else:
-                self._draw_next_head(renderer, fbo, viewport)
+                self._draw_changed_heads(renderer, fbo, viewport)
         except (LipsyncError, moderngl.Error) as exc:
             self.glFailed.emit(str(exc))
             return
@@ -342,11 +338,11 @@ class HeadSurface(QOpenGLWindow):
             self.frames_drawn += 1
             self.frameDrawn.emit()
 
-    def _draw_next_head(
+    def _draw_changed_heads(
         self, renderer: HeadRenderer, fbo: moderngl.Framebuffer, viewport: tuple[int, int, int, int]
     ) -> None:
-        """Draw the changed heads (``_next_slots``) into the canvas (``compare_canvas``), then
-        show the canvas; ask for another paint while heads are still waiting."""
+        """Draw the heads whose weights changed into the canvas (``compare_canvas``), then show
+        the canvas."""
         assert self.ctx is not None
         gl = self.context()
         assert gl is not None
@@ -355,22 +351,13 @@ class HeadSurface(QOpenGLWindow):
             self._release_canvas()
             self._canvas = CompareCanvas(self.ctx, size)
             self._redraw_all()
-        for slot in self._next_slots():
-            self._pending.remove(slot)
+        for slot in self._pending:
             renderer.set_weights(slot, self._weights[slot])
             self._canvas.draw(renderer, [slot])
             self._slot_generation[slot] = self._pending_generation.pop(slot, self._generation)
             self.head_draws += 1
-        self._all_at_once = False
+        self._pending.clear()
         self._canvas.show(gl, fbo, self._labels)
-        if self._pending:
-            self._blend_timer.start()
-            self.update()
-
-    def _next_slots(self) -> list[int]:
-        """Heads the next paint draws: every waiting one after a change of layout, size or
-        camera, else the ``HEADS_PER_PAINT`` that have waited longest."""
-        return list(self._pending if self._all_at_once else self._pending[:HEADS_PER_PAINT])
 
     def grab_image(self) -> QImage:
         """The current frame [every head at its current weights], drawn again off screen as the
