@@ -172,6 +172,9 @@ def measure(
     ``utterance`` (a corpus clip with its landmark track, so three heads; without one, the long
     clip with two heads): the worst stall while the playhead moves, the frames shown per second
     (paints after which every head shows a newer frame) and how often each head is redrawn.
+    With an utterance, one head is measured on it too (``playback_utterance``: the long clip's
+    plots cost more to repaint), and ``compare_vs_one_head`` is how often each head is redrawn
+    in Compare mode over how often one head is, on the same clip in the same run.
     """
     import soundfile as sf
     from PySide6.QtCore import QSettings
@@ -224,9 +227,13 @@ def measure(
             drawn.clear()
             window.open_audio(utterance)
             _wait(app, lambda: bool(drawn), 120)
+            _wait(app, lambda: False, 0.5)
+            out["playback_utterance"] = _play(app, window, PLAY_SECONDS)
         window.state.set_compare(True)
         _wait(app, lambda: False, 0.5)
         out["compare"] = _play(app, window, PLAY_SECONDS)
+        one_head = out.get("playback_utterance", out["playback"])["updates_per_s_per_head"]
+        out["compare_vs_one_head"] = round(out["compare"]["updates_per_s_per_head"] / max(one_head, 1e-9), 2)
         window.state.set_compare(False)
         histories = window.pipeline.model.histories if window.pipeline else ()
         new = next(h for h in range(2, 100) if h not in histories and h not in SHIPPED_HISTORIES)
@@ -245,9 +252,7 @@ def measure(
         out["retrain_history"] = new
         if not trained or not done:
             out["retrain_note"] = (
-                window.errors[-1]
-                if window.errors
-                else (f"cancelled after {retrain_cap:.0f} s of training")
+                window.errors[-1] if window.errors else (f"cancelled after {retrain_cap:.0f} s of training")
             )
         window.close()
         _delete(app, window)
