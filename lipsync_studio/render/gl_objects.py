@@ -12,7 +12,7 @@ import numpy as np
 
 from lipsync_studio.errors import RenderError
 from lipsync_studio.render.mesh_buffers import BlendshapeMesh
-from lipsync_studio.render.shading import shader_source, vertex_shader_source
+from lipsync_studio.render.shading import fragment_shader_source, shader_source, vertex_shader_source
 
 BLEND_MODES: tuple[str, ...] = ("cpu", "gpu")
 """Where blendshapes are blended: numpy (the default, see render/bench.py) or the vertex shader."""
@@ -62,7 +62,7 @@ class HeadGLObjects:
             vertex_shader=shader_source("label.vert"), fragment_shader=shader_source("label.frag")
         )
         self.label_vao = ctx.vertex_array(self.label, [])
-        fragment = shader_source("head.frag")
+        fragment = fragment_shader_source("head.frag")
         self._index = ctx.buffer(mesh.indices.tobytes())
         self._occlusion = ctx.buffer(mesh.occlusion.tobytes())
         self._buffers: list[moderngl.Buffer] = []

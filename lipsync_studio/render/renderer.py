@@ -25,7 +25,15 @@ from lipsync_studio.render.gl_objects import BLEND_MODES, MAX_GPU_ACTIVE, HeadGL
 from lipsync_studio.render.labels import LabelTextures
 from lipsync_studio.render.mesh_buffers import BlendshapeMesh
 from lipsync_studio.render.screen_bounds import Region, face_box, head_region, motion_bounds, union
-from lipsync_studio.render.shading import shading_of
+from lipsync_studio.render.shading import (
+    EYE_KINDS,
+    MODE_EYE,
+    MODE_UNIFORM,
+    MODE_VERTEX_ALBEDO,
+    SURFACE_KINDS,
+    shading_of,
+    vertex_shading,
+)
 
 log = logging.getLogger(__name__)
 
@@ -92,6 +100,25 @@ class HeadRenderer:
         except moderngl.Error as exc:
             raise RenderError(f"could not set up drawing for head {head.name!r}: {exc}") from exc
         self.labels = LabelTextures(ctx)
+        self._vertex_shading = vertex_shading(head)
+        self._vertex_texture = self._upload_vertex_data(self._vertex_shading.data)
+
+    def _upload_vertex_data(self, data: np.ndarray) -> moderngl.Texture:
+        """The per-vertex albedo and eye coordinates as an RGBA32F texture, rows of ``width``."""
+        width = min(int(self.ctx.info.get("GL_MAX_TEXTURE_SIZE", 4096)), 4096)
+        rows = max(-(-len(data) // width), 1)
+        padded = np.zeros((rows * width, 4), dtype=np.float32)
+        padded[: len(data)] = data
+        texture = self.ctx.texture((width, rows), 4, padded.tobytes(), dtype="f4")
+        texture.filter = (moderngl.NEAREST, moderngl.NEAREST)
+        return texture
+
+    def _mode(self, kind: str) -> int:
+        if kind in SURFACE_KINDS:
+            return MODE_VERTEX_ALBEDO
+        if kind in EYE_KINDS and self._vertex_shading.procedural_eyes:
+            return MODE_EYE
+        return MODE_UNIFORM
 
     def set_weights(self, slot: int, weights: np.ndarray) -> None:
         """Weights (J,) of head ``slot``; recomputes and uploads the mesh only if they changed."""
@@ -255,9 +282,19 @@ class HeadRenderer:
         if self.blend_mode == "gpu":
             self._gl.use_weights(self._last_weights[slot])
         vao = self._gl.vaos[slot]
+        # unit 2: units 0 and 1 hold the GPU path's delta textures
+        self._vertex_texture.use(2)
+        program["u_vertex_data"] = 2
+        eyes = self._vertex_shading
+        for name, color in zip(
+            ("u_sclera_color", "u_iris_color", "u_pupil_color"), eyes.eye_colors, strict=True
+        ):
+            program[name] = color
+        program["u_pupil_radius"] = eyes.pupil_radius
         for r in self.mesh.ranges:
             material = self.head.materials[r.material]
             shading = shading_of(material.kind)
+            program["u_mode"] = self._mode(material.kind)
             program["u_albedo"] = tuple(float(c) for c in material.color)
             program["u_specular"] = shading.specular
             program["u_shininess"] = shading.shininess
@@ -292,6 +329,7 @@ class HeadRenderer:
     def release(self) -> None:
         """Free every GL object this renderer made (call with its context current)."""
         self.labels.release()
+        self._vertex_texture.release()
         self._release_background_cache()
         self._gl.release()
 

@@ -16,6 +16,7 @@ in vec3 in_normal;
 in float in_occlusion;
 
 out vec3 v_color;
+out vec4 v_eye;
 
 void main() {
     int width = textureSize(u_position_deltas, 0).x;
@@ -29,6 +30,6 @@ void main() {
     }
     vec4 p = u_view * vec4(position, 1.0);
     vec3 n = normalize(mat3(u_view) * normal);
-    v_color = display_color(shade(p.xyz, facing_camera(p.xyz, n), in_occlusion));
+    shade_vertex(p.xyz, facing_camera(p.xyz, n), in_occlusion, v_color, v_eye);
     gl_Position = u_projection * p;
 }
