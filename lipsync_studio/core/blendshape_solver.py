@@ -10,21 +10,28 @@ With ``H = K^T K`` (computed once) and ``c = K^T d`` (per frame) this is
 
 Two solvers:
 
-* ``'paper'``: b = sigmoid(r theta) (eq. 13) turns the box into an unconstrained problem in theta,
-  minimised by our own L-BFGS with the analytic gradient of eq. 14, ``dE/dtheta = 2 G K^T (K b - d)
-  + 2 beta G b`` with ``G = diag(r b (1 - b))``. Each frame starts from the previous frame's theta
-  (the first from rest, b = 1.2e-4) and stops after ``SolverConfig.max_iter`` iterations, or
-  earlier once converged.
-* ``'qp'``: the exact box-constrained minimiser, by a projected Newton method (Bertsekas 1982)
-  vectorised over all frames at once. It is the reference and the fast batch path.
+* ``'paper'``: b = sigmoid(r theta) (eq. 13) turns the box into an unconstrained problem in theta
+  (held in ``|r theta| <= THETA_LIMIT``), whose gradient is eq. 14, ``dE/dtheta = 2 G K^T (K b -
+  d) + 2 beta G b`` with ``G = diag(r b (1 - b))``. It is minimised to convergence, frame by
+  frame, by a projected Newton method in theta (:class:`~lipsync_studio.core.theta_newton.
+  PaperNewton`): the Newton step of eq. 12 in b over the weights not held at a bound, carried
+  to theta through the inverse of eq. 13, with an Armijo search on E(sigmoid(r theta)). Each
+  frame starts from the previous frame's theta (the first from rest, b = 1.2e-4) and stops once
+  the KKT residual is below ``NEWTON_TOLERANCE`` (1e-10), or after ``SolverConfig.max_iter``
+  iterations. Eq. 12 on that box is strictly convex in b for beta > 0 and sigmoid is monotone, so
+  the minimiser is unique: it is the box QP over ``[B_MIN, 1 - B_MIN]``, which the solver reaches
+  to 1e-8 on real frames. The L-BFGS the paper cites (:func:`lbfgs_minimise`, diagonally
+  scaled, stopping at a residual of 1e-3) stays available; it stopped up to 0.05-0.08 short.
+* ``'qp'``: the exact box-constrained minimiser over [0, 1], by a projected Newton method
+  (Bertsekas 1982) vectorised over all frames at once. It is the reference and the fast batch
+  path; it differs from ``'paper'`` by at most 1.3e-4 plus what the clamp moves through coupling
+  (4.5e-4 on the bench's frames).
 
-About r. The sigmoid maps theta onto the open box, so at full convergence every r reaches the
-box-QP minimiser (to 1.3e-4 for weights the QP puts on a bound, as ``|r theta| <= THETA_LIMIT``).
-r could only change the path, and our diagonally scaled L-BFGS (:func:`lbfgs_minimise`) is
-invariant to rescaling theta, so after any budget the weights agree across r to rounding; over a
-clip, rounding can move where the tolerance stops a frame (on the bundled demo: 2e-4 mean, 0.05
-at most, for r from 0.01 to 10). ``max_iter`` and the warm start change the answer; why r is not
-given an effect of its own (it was measured) is in docs/solver.md.
+About r. The sigmoid maps theta onto the open box, so at convergence every r reaches the same
+minimiser. The Newton method works in u = r theta, so r changes the weights after any budget only
+by rounding (scaling r by a power of two gives identical weights). ``max_iter`` and the warm start
+change the answer only when the budget runs out; why r is not given an effect of its own (it was
+measured) is in docs/solver.md.
 
 Units: ``||K_j||^2`` is in px^2 of the aligned frame and beta is compared with it
 (see :mod:`lipsync_studio.core.key_shapes`).
@@ -342,7 +349,7 @@ class BlendshapeSolver:
         ----------
         deltas : np.ndarray [shape=(T, 136) or (T, 68, 2)], ``s_t - s_neutral``, aligned-frame px
         config : SolverConfig, ``solver='qp'`` for the exact batch solve, ``'paper'`` for the
-            warm-started per-frame L-BFGS of eq. 13-14 (the same numbers as :meth:`stream`)
+            warm-started per-frame Newton solve of eq. 13-14 (the same numbers as :meth:`stream`)
         tol : float, the paper solver's stopping KKT residual in weight units (``'qp'`` always
             solves to rounding)
         start : StreamingSolver or None, for ``'paper'``: continue from this solver's warm start
@@ -385,7 +392,7 @@ class BlendshapeSolver:
 
 
 class StreamingSolver:
-    """The paper's per-frame solve (eq. 13-14), warm-started from the previous frame's theta.
+    """The paper's per-frame solve (eq. 13-14, by ``PaperNewton``), warm-started frame to frame.
 
     Made by :meth:`BlendshapeSolver.stream`. The first frame, and the first after a :meth:`reset`,
     starts from rest: ``r theta = REST_THETA`` for every weight, so b = 1.2e-4 (the clamp's edge),

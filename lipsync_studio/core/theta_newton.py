@@ -14,16 +14,21 @@ the one every convergent method reaches. Each iteration of :meth:`PaperNewton.mi
    over the others, ``A_FF db_F = -e_F`` with ``A = K^T K + beta I`` and ``e = A b - K^T d``;
    held weights step to their bound;
 3. carries that target back to theta through the inverse of eq. 13, ``u' = logit(b + db)``, and
-   searches along the straight step from u to u' on F itself (Armijo with eq. 14's gradient,
-   halving from the full step). If that step is not a descent direction of F it falls back to
-   the diagonally scaled gradient.
+   searches on F itself along the curve ``u(step) = logit(b + step db)`` from u to u' (Armijo,
+   halving from the full step; the curve keeps a shortened step's weights in the proportions of
+   the Newton step, which a straight line in theta does not, and that costs convergence). If
+   that curve does not descend F, the step is the diagonally scaled gradient of eq. 14 instead.
+   The energy changes are computed as ``(b' - b)^T (A (b' + b) - 2 c)``, free of the
+   cancellation of ``d^T d``, so the search still resolves a frame's last digits.
 
 Near the minimiser the step is Newton's step on F in theta (the logit only differs at second
 order), so convergence is quadratic and a warm-started frame takes a few iterations; far from it
 the logit lets a weight parked near 0 reach its target in one step, where a method that is
-Newton-like in theta climbs one e-fold of b per iteration. The Cholesky factors of A_FF are kept
-for the last free sets, as consecutive iterations and frames mostly share one. Everything is done
-in u = r theta, so r changes nothing but the theta that is reported.
+Newton-like in theta climbs one e-fold of b per iteration. Said plainly: the step is the one the
+projected Newton method for the box QP would take in b; the iterates, the search and the
+descent test are on theta and F, with eq. 14's gradient. The Cholesky factors of A_FF are kept
+for the last few free sets (a frame often returns to one; about one factorisation in five is
+saved on speech). Everything is done in u = r theta, so r changes nothing but the theta reported.
 """
 
 from __future__ import annotations
@@ -33,7 +38,7 @@ from scipy.linalg import lapack
 
 from lipsync_studio.core.lbfgs import ARMIJO_C1, B_MIN, MAX_BACKTRACKS, THETA_LIMIT
 
-NEWTON_TOLERANCE = 1e-7
+NEWTON_TOLERANCE = 1e-10
 """Default KKT residual (weight units) at which the Newton solve stops: the weights are then within
 about 1e-8 of the minimiser (the residual falls quadratically, so this costs about one iteration
 more than 1e-3)."""
@@ -68,10 +73,9 @@ class PaperNewton:
         self.b = np.zeros(n)
         """The weights of eq. 13 at the theta :meth:`minimise` returned last."""
 
-    def _energy(self, u: np.ndarray, c: np.ndarray, dd: float) -> tuple[float, np.ndarray, np.ndarray]:
+    def _weights(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         b = 0.5 * (1.0 + np.tanh(0.5 * u))
-        ab = self._a @ b
-        return float(b @ ab - 2.0 * (c @ b) + dd), b, ab
+        return b, self._a @ b
 
     def _factor(self, free: np.ndarray) -> np.ndarray:
         """Cholesky factor of A with the held rows and columns replaced by the identity."""
@@ -90,6 +94,41 @@ class PaperNewton:
         del self._factors[FACTOR_CACHE:]
         return factor
 
+    def _search(
+        self,
+        u: np.ndarray,
+        b: np.ndarray,
+        ab: np.ndarray,
+        two_c: np.ndarray,
+        grad_u: np.ndarray,
+        origin: np.ndarray,
+        vector: np.ndarray,
+        tangent: float | None = None,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """Armijo backtracking from the full step: (u, b, A b) at the accepted point, or None.
+
+        With ``tangent`` (the slope of F at u along the path) the path is the arc
+        ``u(step) = 2 artanh(origin + step vector)`` and the sufficient decrease is ``ARMIJO_C1
+        step tangent``; without, it is the clamped line ``u + step vector`` (origin = u) and the
+        decrease is measured on the chord ``grad_u^T (trial - u)``."""
+        step = 1.0
+        for _ in range(MAX_BACKTRACKS):
+            trial = origin + step * vector
+            if tangent is not None:
+                trial = 2.0 * np.arctanh(trial)
+            else:
+                np.maximum(trial, -THETA_LIMIT, out=trial)
+                np.minimum(trial, THETA_LIMIT, out=trial)
+            t_b, t_ab = self._weights(trial)
+            # E(trial) - E(u) = (b' - b)^T (A (b' + b) - 2 c): no d^T d to cancel, so the test
+            # still resolves the last digits of a converging frame.
+            change = float((t_b - b) @ (t_ab + ab - two_c))
+            predicted = step * tangent if tangent is not None else float(grad_u @ (trial - u))
+            if change <= ARMIJO_C1 * predicted:
+                return trial, t_b, t_ab
+            step *= 0.5
+        return None
+
     def minimise(
         self,
         theta0: np.ndarray,
@@ -105,7 +144,8 @@ class PaperNewton:
         ----------
         theta0 : np.ndarray [shape=(J,)], the start (the previous frame's theta)
         projection : np.ndarray [shape=(J,)], ``c = K^T d``
-        delta_energy : float, ``d^T d`` (only shifts E)
+        delta_energy : float, ``d^T d``: it only shifts E, and the line search compares
+            energy changes, so it is not used (the argument matches ``PaperLBFGS.minimise``)
         max_iter : int, iteration budget
         tol : float, stop once the KKT residual of the box QP at b is at most this (weight units)
 
@@ -117,7 +157,8 @@ class PaperNewton:
         c = projection
         limit = THETA_LIMIT
         u = np.minimum(np.maximum(self._r * np.asarray(theta0, dtype=np.float64), -limit), limit)
-        energy, b, ab = self._energy(u, c, delta_energy)
+        b, ab = self._weights(u)
+        two_c = 2.0 * c
         diag_a = self._diag_a
         iterations = 0
         while iterations < max_iter:
@@ -145,30 +186,28 @@ class PaperNewton:
             # u = logit(b) = 2 artanh(2 b - 1), with 2 b - 1 = 2 (b - B_MIN) - (1 - 2 B_MIN).
             newton *= 2.0
             newton -= 1.0 - 2.0 * B_MIN
-            direction = 2.0 * np.arctanh(newton) - u
+            twice_b = 2.0 * b - 1.0
             slope = b * (1.0 - b)
             grad_u = 2.0 * slope * e
-            descent = float(grad_u @ direction)
-            if descent >= 0.0:
+            # The search path: the curve u(step) = logit(b + step (b_newton - b)), whose tangent
+            # at u has slope 2 e^T (b_newton - b) on F; a shortened step keeps the weights in
+            # proportion, as the Newton step in b has them.
+            arc = newton - twice_b
+            trial = None
+            tangent = float(e @ arc)
+            if tangent < 0.0:
+                trial = self._search(u, b, ab, two_c, grad_u, twice_b, arc, tangent)
+            if trial is None:
+                # Not a descent path for F (clipping at a bound can do that): the diagonally
+                # scaled gradient in u, with the clamp's outward-pushing coordinates held.
                 held_out = (np.abs(u) >= _U_EDGE) & (grad_u * u < 0.0)
                 curvature = 2.0 * slope * (slope * diag_a + np.abs((1.0 - 2.0 * b) * e)) + 1e-300
                 direction = -grad_u / curvature
                 direction[held_out] = 0.0
-                descent = float(grad_u @ direction)
-            step = 1.0
-            accepted = False
-            for _ in range(MAX_BACKTRACKS):
-                trial = u + step * direction
-                np.maximum(trial, -limit, out=trial)
-                np.minimum(trial, limit, out=trial)
-                t_energy, t_b, t_ab = self._energy(trial, c, delta_energy)
-                if t_energy <= energy + ARMIJO_C1 * float(grad_u @ (trial - u)):
-                    accepted = True
-                    break
-                step *= 0.5
+                trial = self._search(u, b, ab, two_c, grad_u, u, direction)
             iterations += 1
-            if not accepted:
+            if trial is None:
                 break
-            u, energy, b, ab = trial, t_energy, t_b, t_ab
+            u, b, ab = trial
         self.b = b
         return u / self._r, iterations
