@@ -272,3 +272,34 @@ def test_constant_rate_resampling_of_a_known_motion() -> None:
         out[[0, 1, 2, 3, 7], :, 0], np.array([[0.0, 4.0, 8.0, 12.0, 28.0]]).T.repeat(68, 1)
     )
     assert np.isnan(out[[4, 5, 6]]).all()  # on the NaN frame at 0.16 s, or beside it
+
+
+def test_frames_without_a_face_are_nan_rows(
+    grid_videos: Path, grid_utts: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A test card for 10 frames, 25 frames of a GRID video, then the card for 15 more: the card's
+    frames are NaN rows, the detector runs on each of them, and the face is followed in between."""
+    clip = tmp_path / "comes_and_goes.mp4"
+    card = "testsrc=size=360x288:rate=25:duration={}"
+    _ffmpeg("-f", "lavfi", "-i", card.format(0.4), "-i", str(grid_videos / "bbaf5a.mpg"),
+            "-f", "lavfi", "-i", card.format(0.6), "-f", "lavfi", "-i", "sine=frequency=200:duration=2",
+            "-filter_complex",
+            "[1:v]trim=end_frame=25,setpts=PTS-STARTPTS,format=yuv420p[face];[0:v]format=yuv420p[a];"
+            "[2:v]format=yuv420p[b];[a][face][b]concat=n=3:v=1:a=0[v]",
+            "-map", "[v]", "-map", "3:a", "-c:v", "libx264", "-preset", "ultrafast", "-crf", "10",
+            "-c:a", "aac", str(clip))  # fmt: skip
+    code, lines = _track(capsys, str(clip), "-o", str(tmp_path / "c"))
+    assert code == 0 and "50 frames, 50.0 % tracked" in lines[0]
+    data = np.load(tmp_path / "c" / "comes_and_goes.npz")
+    tracked = np.isfinite(data["landmarks"]).all(axis=(1, 2))
+    np.testing.assert_array_equal(np.flatnonzero(tracked), np.arange(10, 35))
+    assert np.isnan(data["landmarks"][~tracked]).all()
+    np.testing.assert_array_equal(
+        data["det_frames"], np.concatenate([np.arange(0, 11), np.arange(15, 35, 5), np.arange(35, 50)])
+    )
+    np.testing.assert_array_equal(data["det_hits"], np.r_[[0] * 10, [1] * 5, [0] * 15])
+    # The face frames are where the same frames of the original put them.
+    err = np.linalg.norm(
+        data["landmarks"][10:35] - np.load(grid_utts / "bbaf5a.npz")["landmarks"][:25], axis=-1
+    )
+    assert np.median(err) <= 1.0

@@ -2,10 +2,10 @@
 
 dlib's HOG face detector finds the face on the full frame every ``redetect`` frames, and its
 68-point iBUG shape predictor (from ``face_recognition_models``) places the points in every
-frame, inside the box of the last detection. Between detections nothing is detected, so the
-tracker follows the face the detector last confirmed; a frame where no face is being followed
-is a NaN row, never a guess. Both libraries are the optional ``[tracking]`` extra and are
-imported only when a tracker is made.
+frame, inside the box of the last detection. The tracker follows the face the detector last
+confirmed; when a re-detection cannot find it (after a closer look), it is gone, and every
+frame until the detector finds a face again is a NaN row, never a guess. Both libraries are
+the optional ``[tracking]`` extra and are imported only when a tracker is made.
 """
 
 from __future__ import annotations
@@ -28,8 +28,9 @@ DETECT_FULL_BELOW = 720
 """Frames this tall or taller are downscaled for the detector (it costs per pixel)."""
 DETECT_HEIGHT = 480
 """Height the detector sees of a downscaled frame; the points are placed at full resolution."""
-MAX_MISSED_REDETECTS = 2
-"""Re-detections in a row that may miss the followed face (a turn, a hand) before it counts as lost."""
+CLOSER_LOOK_MARGIN = 0.5
+"""When a re-detection misses the followed face, the detector looks again, upsampled, at its box
+widened by this share of its size on each side; a miss there too means the face is gone."""
 SAME_FACE_IOU = 0.3
 """A detection overlapping the followed face's box this much (intersection over union) is that face."""
 
@@ -151,42 +152,27 @@ class FaceTracker:
         hits: list[int] = []
         det_frames: list[int] = []
         nan_row = np.full((N_POINTS, 2), np.nan, dtype=np.float32)
-        points: np.ndarray | None = None
+        following = False
         box: np.ndarray | None = None
-        box_from_points = np.zeros(4)  # the detector box's edges relative to the points' extent
         anchor = 0
-        missed = 0
         for i, frame in enumerate(frames):
             gray = to_gray(frame)
-            if points is None or (i - anchor) % self.redetect == 0:
+            if not following or (i - anchor) % self.redetect == 0:
                 det_frames.append(i)
-                found = self._detect(detector, gray, points, box)
+                found = self._detect(detector, gray, box if following else None)
+                if found is None and following:
+                    assert box is not None
+                    found = self._look_closer(detector, gray, box)
                 hits.append(int(found is not None))
-                if found is not None:
-                    if points is None:
-                        anchor = i
-                    box, missed = found, 0
-                elif points is not None:
-                    missed += 1
-                    if missed > MAX_MISSED_REDETECTS:
-                        points, box = None, None
-            if points is not None and missed:
-                # The last detection is stale: place the box from where the points are now.
-                lo, hi = points.min(axis=0), points.max(axis=0)
-                size = np.maximum(hi - lo, 1.0)
-                box = np.concatenate([lo, hi]) + box_from_points * np.concatenate([size, size])
+                if found is not None and not following:
+                    anchor = i
+                following, box = found is not None, found
             if box is None:
                 rows.append(nan_row)
                 continue
             rect = dlib.rectangle(*(int(round(v)) for v in box))
             shape = predictor(gray, rect)
-            new = np.array([(p.x, p.y) for p in shape.parts()], dtype=np.float64)
-            if not missed:
-                lo, hi = new.min(axis=0), new.max(axis=0)
-                size = np.maximum(hi - lo, 1.0)
-                box_from_points = (box - np.concatenate([lo, hi])) / np.concatenate([size, size])
-            points = new
-            rows.append(new.astype(np.float32))
+            rows.append(np.array([(p.x, p.y) for p in shape.parts()], dtype=np.float32))
         landmarks = np.stack(rows) if rows else np.zeros((0, N_POINTS, 2), dtype=np.float32)
         return FaceTrack(
             landmarks=landmarks,
@@ -195,11 +181,27 @@ class FaceTracker:
         )
 
     @staticmethod
-    def _detect(
-        detector: Any, gray: np.ndarray, points: np.ndarray | None, box: np.ndarray | None
-    ) -> np.ndarray | None:
-        """The box of the followed face in this frame, or of the largest face when none is
-        followed; None when the detector does not find it."""
+    def _look_closer(detector: Any, gray: np.ndarray, box: np.ndarray) -> np.ndarray | None:
+        """The followed face's box from the detector upsampled on the region around ``box``
+        (it misses some faces on the whole frame that it finds larger), or None."""
+        size = box[2:] - box[:2]
+        lo = np.maximum(np.floor(box[:2] - CLOSER_LOOK_MARGIN * size), 0).astype(int)
+        hi = np.minimum(np.ceil(box[2:] + CLOSER_LOOK_MARGIN * size), gray.shape[::-1]).astype(int)
+        crop = np.ascontiguousarray(gray[lo[1] : hi[1], lo[0] : hi[0]])
+        if min(crop.shape) < 2:
+            return None
+        upsample = 0 if crop.shape[0] >= DETECT_FULL_BELOW else 1
+        offset = np.concatenate([lo, lo]).astype(np.float64)
+        boxes = [_box_array(r) + offset for r in detector(crop, upsample)]
+        overlap = [_iou(b, box) for b in boxes]
+        if not overlap or max(overlap) < SAME_FACE_IOU:
+            return None
+        return boxes[int(np.argmax(overlap))]
+
+    @staticmethod
+    def _detect(detector: Any, gray: np.ndarray, box: np.ndarray | None) -> np.ndarray | None:
+        """The box of the followed face (whose last box is ``box``) in this frame, or of the
+        largest face when none is followed; None when the detector does not find it."""
         height = gray.shape[0]
         scale = 1.0
         image = gray
@@ -212,7 +214,7 @@ class FaceTracker:
         boxes = [_box_array(r) / scale for r in detector(image, 0)]
         if not boxes:
             return None
-        if points is None or box is None:
+        if box is None:
             return max(boxes, key=lambda b: (b[2] - b[0]) * (b[3] - b[1]))
         overlap = [_iou(b, box) for b in boxes]
         best = int(np.argmax(overlap))
