@@ -154,9 +154,10 @@ def test_killed_worker_loses_nothing_and_bad_file_is_reported(
             killed.append(victim)
 
     out = tmp_path / "out"
+    # Scattered: the model goes to both workers once, the audio with its line (no shared files).
     result = run_batch(
-        read_lines(tmp_path / "m.csv", SETTINGS), out, scheduler=address, progress=kill_once,
-        report=out / "report.csv",
+        read_lines(tmp_path / "m.csv", SETTINGS), out, scheduler=address, ship="scatter",
+        progress=kill_once, report=out / "report.csv",
     )  # fmt: skip
     assert killed, "the batch finished before a worker could be killed"
     assert not psutil.pid_exists(victim) or psutil.Process(victim).status() == psutil.STATUS_ZOMBIE
