@@ -68,19 +68,27 @@ EYE_CENTRE_X = 3.15
 EYE_CENTRE_Y = 3.45
 
 
-EYE_CENTRE_Z = 8.25
+EYE_CENTRE_Z = 8.1
 
 
 EYE_RADIUS = 1.22
 
 
-FISSURE_HALF_WIDTH = 1.32
+FISSURE_HALF_WIDTH = 1.48
 
 
-FISSURE_UPPER = 0.43
+FISSURE_UPPER = 0.66
 
 
-FISSURE_LOWER = 0.40
+FISSURE_LOWER = 0.46
+
+
+LID_RADII = (2.45, 2.05)
+"""Frontal half-axes (cm) of the lids' surface round each eye, an ellipsoid about the eye's centre."""
+
+
+LID_DEPTH = 1.45
+"""How far (cm) in front of the eye's centre the closed lids' surface stands."""
 
 
 JAW_HINGE = np.array([0.0, 2.4, -0.6])
@@ -89,7 +97,35 @@ JAW_HINGE = np.array([0.0, 2.4, -0.6])
 JAW_OPEN_DEGREES = 16.0
 
 
-MATERIALS: tuple[Material, ...] = tuple(Material(kind, kind, KIND_COLORS[kind]) for kind in MATERIAL_KINDS)
+def _skin_towards(color: tuple[float, float, float], share: float) -> tuple[float, float, float]:
+    skin = KIND_COLORS["skin"]
+    r, g, b = ((1.0 - share) * s + share * c for s, c in zip(skin, color, strict=True))
+    return (r, g, b)
 
 
-MAT = {m.kind: i for i, m in enumerate(MATERIALS)}
+BROW_COLOR = (0.12, 0.07, 0.045)
+
+
+HAIR_COLOR = (0.10, 0.055, 0.035)
+
+
+HAIR_BANDS: tuple[tuple[str, float], ...] = (("hair", 0.6), ("hair_edge", 0.25))
+"""(material, least mean hair cover of a triangle): the hairline in two steps of colour."""
+
+
+BROW_BANDS: tuple[tuple[str, float], ...] = (("brows", 0.72), ("brows_mid", 0.42), ("brows_edge", 0.16))
+"""(material, least mean brow density of a triangle) from the brow's middle out: the brow is
+painted in steps of colour between the brow's and the skin's, so it fades into the skin."""
+
+
+MATERIALS: tuple[Material, ...] = (
+    *(Material(kind, kind, BROW_COLOR if kind == "brows" else KIND_COLORS[kind]) for kind in MATERIAL_KINDS),
+    Material("brows_mid", "brows", _skin_towards(BROW_COLOR, 0.62)),
+    Material("brows_edge", "brows", _skin_towards(BROW_COLOR, 0.28)),
+    # a clay cap, shaded as skin is
+    Material("hair", "skin", HAIR_COLOR),
+    Material("hair_edge", "skin", _skin_towards(HAIR_COLOR, 0.5)),
+)
+
+
+MAT = {m.name: i for i, m in enumerate(MATERIALS)}

@@ -1,6 +1,6 @@
-"""Putting it together: snap the lip and brow outlines onto the grid, paint their materials,
-add the separate parts, blend the fields into blendshapes and pick the landmarks; and the
-command that writes the npz."""
+"""Putting it together: snap the lip outlines onto the grid, raise the hair cap, paint the
+lips, brows and hair, add the separate parts, blend the fields into blendshapes and pick the
+landmarks; and the command that writes the npz."""
 
 from __future__ import annotations
 
@@ -12,10 +12,19 @@ import numpy as np
 
 from lipsync_studio.core.head import Head, vertex_normals
 from lipsync_studio.data.heads import save_npz_head
-from lipsync_studio.headgen.anatomy import BLENDSHAPE_NAMES, MAT, MATERIALS, MOUTH_HALF_WIDTH, MOUTH_Y
-from lipsync_studio.headgen.blendshapes import blendshape_deltas
+from lipsync_studio.headgen.anatomy import (
+    BLENDSHAPE_NAMES,
+    BROW_BANDS,
+    HAIR_BANDS,
+    MAT,
+    MATERIALS,
+    MOUTH_HALF_WIDTH,
+    MOUTH_Y,
+)
+from lipsync_studio.headgen.blendshapes import blendshape_deltas, teeth_clearance
 from lipsync_studio.headgen.fields import skin_fields
 from lipsync_studio.headgen.geometry import smoothstep
+from lipsync_studio.headgen.hair import brow_density, raise_hair
 from lipsync_studio.headgen.landmarks import landmark_vertices
 from lipsync_studio.headgen.mesh import Mesh, Skin, build_skin
 from lipsync_studio.headgen.parts import add_ears, add_eyeballs, add_lip_lining, add_mouth
@@ -53,46 +62,33 @@ def _snap_lip_borders(skin: Skin) -> np.ndarray:
     return red
 
 
-def _brow_band(bx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Lower and upper edge (y, cm) of a brow at distance ``bx`` from the mid-line: an arch that
-    peaks two thirds of the way out and thins towards its tail."""
-    t = np.clip((bx - 1.0) / 5.0, 0.0, 1.0)
-    centre = 5.85 + 0.45 * np.sin(np.pi * t**0.8) - 0.25 * smoothstep(4.5, 6.0, bx)
-    half = 0.34 - 0.16 * t
-    return centre - half, centre + half
-
-
-def _snap_brows(skin: Skin) -> np.ndarray:
-    """Snap, per grid column over each brow, the vertices nearest its two edges onto them and
-    return the vertices on or inside the brows, so the brows have clean outlines."""
-    v = skin.vertices
-    n_grid = len(skin.theta) - len(skin.seam_lower) - 2
-    inside = np.zeros(len(v), dtype=bool)
-    grid = np.arange(len(v)) < n_grid
-    for t in np.unique(skin.theta[:n_grid][np.abs(skin.theta[:n_grid]) < 45.0]):
-        col = np.nonzero(grid & (skin.theta == t) & (v[:, 2] > 6.0) & (v[:, 1] > 4.0) & (v[:, 1] < 8.0))[0]
-        if col.size == 0:
-            continue
-        bx = float(np.abs(v[col, 0]).mean())
-        if not 0.95 < bx < 6.0:
-            continue
-        lo, hi = (float(e[0]) for e in _brow_band(np.array([bx])))
-        taken: set[int] = set()
-        for edge in (lo, hi):
-            order = np.argsort(np.abs(v[col, 1] - edge))
-            k = next(int(c) for c in col[order] if int(c) not in taken)
-            taken.add(k)
-            v[k, 1] = edge
-        inside[col[(v[col, 1] >= lo - 1e-6) & (v[col, 1] <= hi + 1e-6)]] = True
-    return inside
-
-
-def _skin_materials(tris: np.ndarray, red: np.ndarray, brows: np.ndarray) -> np.ndarray:
-    """Lips and brows painted on the skin's triangles from their vertex masks."""
+def _skin_materials(tris: np.ndarray, red: np.ndarray, brows: np.ndarray, hair: np.ndarray) -> np.ndarray:
+    """Lips, brows (in bands by their mean density) and hair painted on the skin's triangles."""
     mat = np.full(len(tris), MAT["skin"])
+    cover = hair[tris].mean(axis=1)
+    for name, least in HAIR_BANDS[::-1]:
+        mat[cover >= least] = MAT[name]
+    density = brows[tris].mean(axis=1)
+    for name, least in BROW_BANDS[::-1]:
+        mat[density >= least] = MAT[name]
     mat[red[tris].all(axis=1)] = MAT["lips"]
-    mat[brows[tris].all(axis=1)] = MAT["brows"]
     return mat
+
+
+def _keep_the_slit_closed(deltas: np.ndarray, upper: np.ndarray, lower: np.ndarray) -> None:
+    """Where a shape would lift the lower lip's edge above the upper lip's, move both edges to
+    the height between, so no shape (and no sum of shapes at positive weights) crosses the lips.
+
+    mouthClose is left alone: it undoes jawOpen on the lower lip and is only used under it.
+    """
+    for j, name in enumerate(BLENDSHAPE_NAMES):
+        if name == "mouthClose":
+            continue
+        du, dl = deltas[j, upper, 1], deltas[j, lower, 1]
+        crossing = dl > du
+        middle = 0.5 * (du + dl)
+        deltas[j, upper[crossing], 1] = middle[crossing]
+        deltas[j, lower[crossing], 1] = middle[crossing]
 
 
 def build_default_head() -> Head:
@@ -100,10 +96,11 @@ def build_default_head() -> Head:
     skin = build_skin()
     sculpt_eyes(skin)
     red = _snap_lip_borders(skin)
-    brows = _snap_brows(skin)
     sculpt_lips(skin)
+    hair = raise_hair(skin)
+    brows = brow_density(skin.vertices)
     mesh = Mesh()
-    skin_mat = _skin_materials(skin.triangles, red, brows)
+    skin_mat = _skin_materials(skin.triangles, red, brows, hair)
     skin_idx = mesh.add("skin", skin.vertices, skin.triangles, skin_mat)
     lining = add_lip_lining(mesh, skin, skin_idx)
     add_eyeballs(mesh)
@@ -122,10 +119,18 @@ def build_default_head() -> Head:
     bag = mesh.parts["mouth_bag"]
     jaw_weight[bag] = smoothstep(MOUTH_Y + 0.4, MOUTH_Y - 0.6, verts[bag, 1])
 
-    shapes = blendshape_deltas(verts, skin_idx, fields, rigid_jaw, jaw_weight)
+    teeth_front = float(verts[mesh.parts["teeth_upper"], 2].max())
+    shapes = blendshape_deltas(verts, skin_idx, fields, rigid_jaw, jaw_weight, teeth_front=teeth_front)
     deltas = np.stack([shapes[name] for name in BLENDSHAPE_NAMES]).astype(np.float32)
+    _keep_the_slit_closed(deltas, skin_idx[skin.seam_upper], skin_idx[skin.seam_lower])
     for tag in ("upper", "lower"):
-        deltas[:, lining[f"{tag}_index"]] = deltas[:, skin_idx[lining[tag]]]
+        index = lining[f"{tag}_index"]
+        deltas[:, index] = deltas[:, skin_idx[lining[tag]]]
+        # the lining lies behind the slit it follows: under the lips' own shapes it goes back
+        # no further than the teeth (the jaw's carry the lower teeth along with it)
+        room = teeth_clearance(verts[index], teeth_front).astype(np.float32)
+        for j in (j for j, name in enumerate(BLENDSHAPE_NAMES) if not name.startswith("jaw")):
+            deltas[j, index, 2] = np.maximum(deltas[j, index, 2], -room)
     normals = vertex_normals(verts, tris)
     landmarks = landmark_vertices(verts, skin, skin_idx, normals)
     return Head(

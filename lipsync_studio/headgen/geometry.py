@@ -31,9 +31,7 @@ def ellipsoid(
     return k0 * (k0 - 1.0) / np.maximum(k1, 1e-9)
 
 
-def gauss(
-    p: np.ndarray, centre: tuple[float, float, float], sigma: tuple[float, float, float]
-) -> np.ndarray:
+def gauss(p: np.ndarray, centre: tuple[float, float, float], sigma: tuple[float, float, float]) -> np.ndarray:
     q = (p - np.asarray(centre)) / np.asarray(sigma)
     return np.exp(-0.5 * np.sum(q * q, axis=-1))
 

@@ -85,10 +85,10 @@ class Skin:
 def build_skin() -> Skin:
     # Mirror-symmetric columns with one on the mid-sagittal plane, and a row exactly at the ray
     # origin's height for the mouth slit, so left and right shapes are exact mirror images.
-    half = graded_samples(0.0, 180.0, theta_density, 83)
+    half = graded_samples(0.0, 180.0, theta_density, 86)
     theta = np.concatenate([-half[::-1][:-1], half[:-1]])
     phi = np.concatenate(
-        [graded_samples(-86.0, 0.0, phi_density, 45), graded_samples(0.0, 86.0, phi_density, 57)[1:]]
+        [graded_samples(-86.0, 0.0, phi_density, 46), graded_samples(0.0, 86.0, phi_density, 59)[1:]]
     )
     n_rows, n_cols = len(phi), len(theta)
     tt, pp = np.meshgrid(np.radians(theta), np.radians(phi))
@@ -151,7 +151,8 @@ def build_skin() -> Skin:
     lower_side[bottom_pole] = True
     lower_side[n_grid + 2 :] = True
     parts = face_parts(verts)
-    neck = parts["neck"] < np.minimum.reduce([parts[k] for k in ("face", "jaw", "chin", "cranium")]) - 0.05
+    body = np.minimum(parts["neck"], parts["torso"])
+    neck = body < np.minimum.reduce([parts[k] for k in ("face", "jaw", "chin", "cranium")]) - 0.05
     return Skin(
         vertices=verts,
         triangles=tris_arr,

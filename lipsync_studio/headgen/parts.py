@@ -14,7 +14,7 @@ from lipsync_studio.headgen.anatomy import (
     MOUTH_HALF_WIDTH,
     MOUTH_Y,
 )
-from lipsync_studio.headgen.geometry import gauss, rotation_y
+from lipsync_studio.headgen.geometry import gauss, rotation_y, smoothstep
 from lipsync_studio.headgen.mesh import Mesh, Skin, uv_sphere
 
 
@@ -182,15 +182,18 @@ def add_lip_lining(mesh: Mesh, skin: Skin, skin_idx: np.ndarray) -> dict[str, np
 
 
 def add_ears(mesh: Mesh) -> None:
-    verts, tris, _ = uv_sphere(14, 18)
+    verts, tris, _ = uv_sphere(18, 24)
     for side, tag in ((1.0, "L"), (-1.0, "R")):
-        v = verts * np.array([0.55, 3.0, 1.75])
+        # from the brow's height down to the nose base's, as ears are
+        v = verts * np.array([0.6, 3.2, 1.9])
         outer = v[:, 0] > 0
-        # the concha: a hollow on the outer face, above the lobe
-        v[:, 0] -= outer * 0.5 * gauss(v, (0.5, -0.2, 0.2), (1.0, 1.1, 0.8))
-        v[:, 0] += outer * 0.25 * gauss(v, (0.5, 0.0, 0.0), (1.0, 2.2, 1.4)) * (np.abs(v[:, 1]) > 2.0)
-        v = v @ rotation_y(-18.0).T
+        # a rolled rim (the helix) round a hollow concha, the lobe left plain
+        r = np.hypot(v[:, 1] / 3.2, v[:, 2] / 1.9)
+        rim = np.exp(-(((r - 0.8) / 0.12) ** 2)) * smoothstep(-2.2, -1.0, v[:, 1])
+        v[:, 0] += outer * 0.35 * rim
+        v[:, 0] -= outer * 0.55 * gauss(v, (0.6, -0.1, 0.2), (1.0, 1.0, 0.7))
+        v = v @ rotation_y(-26.0).T
         v[:, 0] *= side
-        v += np.array([side * 6.95, 2.2, -0.9])
+        v += np.array([side * 7.05, 2.4, -0.9])
         t = tris if side > 0 else tris[:, ::-1]
         mesh.add(f"ear_{tag}", v, t, MAT["skin"])

@@ -12,6 +12,8 @@ from lipsync_studio.headgen.anatomy import (
     FISSURE_HALF_WIDTH,
     FISSURE_LOWER,
     FISSURE_UPPER,
+    LID_DEPTH,
+    LID_RADII,
     MOUTH_HALF_WIDTH,
     MOUTH_Y,
 )
@@ -72,12 +74,6 @@ def fissure(dx: np.ndarray, dy: np.ndarray, side: float) -> tuple[np.ndarray, np
     return y_up, y_lo, inside
 
 
-LID_RADII = (2.45, 2.05)
-
-
-_LID_DEPTH = 1.45
-
-
 _RECESS_DEPTH = 0.25
 
 
@@ -85,7 +81,7 @@ def eye_surface_z(dx: np.ndarray, dy: np.ndarray, inside: np.ndarray) -> np.ndar
     """Depth (relative to the eye centre) of the lid skin: in front of the eyeball outside the
     fissure, behind it inside, with a short smooth wall that forms the lid margin."""
     rho2 = (dx / LID_RADII[0]) ** 2 + (dy / LID_RADII[1]) ** 2
-    depth = _LID_DEPTH + (_RECESS_DEPTH - _LID_DEPTH) * smoothstep(-0.05, 0.07, inside)
+    depth = LID_DEPTH + (_RECESS_DEPTH - LID_DEPTH) * smoothstep(-0.05, 0.07, inside)
     return depth * np.sqrt(np.clip(1.0 - rho2, 0.02, None))
 
 
@@ -108,6 +104,8 @@ def _snap_eye_margins(skin: Skin) -> None:
         near &= v[:n_grid, 2] > EYE_CENTRE_Z
         for t in np.unique(skin.theta[:n_grid][near]):
             col = np.nonzero(near & (skin.theta[:n_grid] == t))[0]
+            if col.size < 2:
+                continue
             dx = v[col, 0] - side * EYE_CENTRE_X
             dy = v[col, 1] - EYE_CENTRE_Y
             y_up, y_lo, _ = fissure(dx, dy, side)
@@ -128,6 +126,10 @@ def sculpt_eyes(skin: Skin) -> dict[str, np.ndarray]:
         dx, dy, blend = eye_region(v, side)
         _, _, inside = fissure(dx, dy, side)
         z_eye = EYE_CENTRE_Z + eye_surface_z(dx, dy, inside)
+        # Towards the rim the lid surface gives way to the skin wherever the skin stands in
+        # front of it, so the lids do not sit in a groove that reads as a dark ring.
+        rho = np.sqrt((dx / LID_RADII[0]) ** 2 + (dy / LID_RADII[1]) ** 2)
+        z_eye = z_eye + smoothstep(0.25, 0.8, rho) * np.maximum(v[:, 2] - z_eye, 0.0)
         v[:, 2] = v[:, 2] + blend * (z_eye - v[:, 2])
         out[tag] = blend
     return out

@@ -9,7 +9,7 @@ from collections.abc import Callable
 import numpy as np
 import scipy.sparse as sp
 
-from lipsync_studio.headgen.anatomy import EYE_CENTRE_X, EYE_CENTRE_Y, EYE_CENTRE_Z
+from lipsync_studio.headgen.anatomy import EYE_CENTRE_X, EYE_CENTRE_Y, EYE_CENTRE_Z, LID_DEPTH, LID_RADII
 from lipsync_studio.headgen.geometry import ellipsoid, smin, smoothstep
 
 
@@ -20,27 +20,38 @@ def face_parts(p: np.ndarray) -> dict[str, np.ndarray]:
     taper = 1.0 - 0.36 * smoothstep(0.0, -8.5, y)
     pf = np.stack([x / taper, y, z], axis=-1)
     parts = {
-        "cranium": ellipsoid(p, (0.0, 4.9, -0.4), (7.3, 8.9, 10.0)),
+        "cranium": ellipsoid(p, (0.0, 5.0, -0.4), (7.3, 9.3, 10.0)),
         "face": ellipsoid(pf, (0.0, -0.4, 2.6), (6.3, 7.2, 7.9)),
-        "jaw": ellipsoid(pf, (0.0, -4.4, 4.4), (5.0, 2.7, 5.6)),
-        "chin": ellipsoid(p, (0.0, -6.4, 8.3), (2.5, 1.95, 1.9)),
+        "jaw": ellipsoid(pf, (0.0, -4.4, 4.2), (4.7, 2.6, 5.5)),
+        "chin": ellipsoid(p, (0.0, -6.3, 8.3), (2.4, 1.85, 1.8)),
         "muzzle": ellipsoid(p, (0.0, -2.9, 7.9), (3.3, 2.9, 3.2)),
         "cheek_l": ellipsoid(p, (4.4, 1.2, 6.6), (2.2, 2.0, 2.2)),
         "cheek_r": ellipsoid(p, (-4.4, 1.2, 6.6), (2.2, 2.0, 2.2)),
+        # the fuller cheeks of a young face, below the cheekbones
+        "cheek_fat_l": ellipsoid(p, (3.3, -2.0, 7.0), (2.3, 2.0, 2.2)),
+        "cheek_fat_r": ellipsoid(p, (-3.3, -2.0, 7.0), (2.3, 2.0, 2.2)),
         "brow": ellipsoid(p, (0.0, 5.7, 7.6), (5.6, 1.6, 2.6)),
         "nose_bridge": ellipsoid(
             np.stack(
-                [x, (y - 1.7) * 0.94 - (z - 11.3) * 0.34, (y - 1.7) * 0.34 + (z - 11.3) * 0.94], axis=-1
+                [x, (y - 1.7) * 0.94 - (z - 11.05) * 0.34, (y - 1.7) * 0.34 + (z - 11.05) * 0.94], axis=-1
             ),
             (0.0, 0.0, 0.0),
             (0.72, 2.55, 1.0),
         ),
-        "nose_tip": ellipsoid(p, (0.0, 0.2, 12.15), (0.95, 0.78, 0.85)),
-        "ala_l": ellipsoid(p, (1.0, -0.5, 11.0), (0.72, 0.5, 0.8)),
-        "ala_r": ellipsoid(p, (-1.0, -0.5, 11.0), (0.72, 0.5, 0.8)),
-        "neck": np.maximum(np.hypot(x / 5.3, (z + 0.9) / 5.0) * 5.0 - 5.0, np.maximum(y - 0.5, -(y + 19.0))),
-        "socket_l": ellipsoid(p, (EYE_CENTRE_X, EYE_CENTRE_Y + 0.1, EYE_CENTRE_Z + 0.4), (1.9, 1.35, 1.3)),
-        "socket_r": ellipsoid(p, (-EYE_CENTRE_X, EYE_CENTRE_Y + 0.1, EYE_CENTRE_Z + 0.4), (1.9, 1.35, 1.3)),
+        "nose_tip": ellipsoid(p, (0.0, 0.2, 11.75), (0.84, 0.74, 0.8)),
+        "ala_l": ellipsoid(p, (0.9, -0.4, 10.75), (0.6, 0.46, 0.72)),
+        "ala_r": ellipsoid(p, (-0.9, -0.4, 10.75), (0.6, 0.46, 0.72)),
+        # the neck leans forward a little as it rises, and narrows below the jaw
+        "neck": np.maximum(
+            np.hypot(x / 4.5, (z + 1.0 - 0.12 * (y + 8.0)) / 4.5) * 4.5 - 4.5,
+            np.maximum(y - 0.5, -(y + 20.0)),
+        ),
+        # shoulders and upper chest, cut flat below as a bust is
+        "torso": np.maximum(ellipsoid(p, (0.0, -19.8, -1.2), (16.0, 5.6, 6.8)), -(y + 23.5)),
+        # the lids' own surface (sculpt.eye_surface_z outside the fissure): the skin round each
+        # eye rises to meet it, so the lids do not stand off the face on a dark rim
+        "orbit_l": ellipsoid(p, (EYE_CENTRE_X, EYE_CENTRE_Y, EYE_CENTRE_Z), (*LID_RADII, LID_DEPTH)),
+        "orbit_r": ellipsoid(p, (-EYE_CENTRE_X, EYE_CENTRE_Y, EYE_CENTRE_Z), (*LID_RADII, LID_DEPTH)),
     }
     return parts
 
@@ -53,11 +64,13 @@ def skin_field(p: np.ndarray) -> np.ndarray:
     f = smin(f, d["chin"], 1.9)
     f = smin(f, d["muzzle"], 1.0)
     f = smin(f, smin(d["cheek_l"], d["cheek_r"], 0.1), 1.4)
+    f = smin(f, smin(d["cheek_fat_l"], d["cheek_fat_r"], 0.1), 1.6)
     f = smin(f, d["brow"], 1.2)
+    f = smin(f, smin(d["orbit_l"], d["orbit_r"], 0.1), 0.9)
     f = smin(f, d["nose_bridge"], 0.8)
-    f = smin(f, d["nose_tip"], 0.45)
-    f = smin(f, smin(d["ala_l"], d["ala_r"], 0.1), 0.5)
-    f = smin(f, d["neck"], 1.6)
+    f = smin(f, d["nose_tip"], 0.6)
+    f = smin(f, smin(d["ala_l"], d["ala_r"], 0.1), 0.8)
+    f = smin(f, smin(d["neck"], d["torso"], 3.2), 1.6)
     return f
 
 
@@ -70,9 +83,7 @@ def field_normal(p: np.ndarray, h: float = 1e-3) -> np.ndarray:
     return g / np.maximum(np.linalg.norm(g, axis=1, keepdims=True), 1e-12)
 
 
-def cast_rays(
-    origin: np.ndarray, dirs: np.ndarray, *, r_max: float = 24.0, step: float = 0.04
-) -> np.ndarray:
+def cast_rays(origin: np.ndarray, dirs: np.ndarray, *, r_max: float = 30.0, step: float = 0.04) -> np.ndarray:
     """Outermost crossing of the skin along each ray from ``origin``: distances (R,)."""
     r_out = np.full(dirs.shape[0], r_max)
     inside_found = np.zeros(dirs.shape[0], dtype=bool)
@@ -109,7 +120,7 @@ def _project_to_surface(p: np.ndarray, steps: int = 4) -> np.ndarray:
 
 
 def relax_onto_surface(
-    verts: np.ndarray, tris: np.ndarray, fixed: np.ndarray, iterations: int = 12
+    verts: np.ndarray, tris: np.ndarray, fixed: np.ndarray, iterations: int = 20
 ) -> np.ndarray:
     """Even out a ray-cast mesh: Laplacian smoothing, each step projected back onto the skin.
 
@@ -135,9 +146,10 @@ def graded_samples(lo: float, hi: float, density: Callable[[np.ndarray], np.ndar
 
 
 def theta_density(t: np.ndarray) -> np.ndarray:
-    return 1.0 / 4.5 + (1.0 / 1.25 - 1.0 / 4.5) * smoothstep(68.0, 52.0, np.abs(t))
+    # the back of the head and the shoulders are smooth: most columns go to the face
+    return 1.0 / 7.0 + (1.0 / 1.25 - 1.0 / 7.0) * smoothstep(68.0, 52.0, np.abs(t))
 
 
 def phi_density(p: np.ndarray) -> np.ndarray:
     face = smoothstep(-48.0, -36.0, p) * smoothstep(60.0, 48.0, p)
-    return 1.0 / 3.5 + (1.0 / 1.2 - 1.0 / 3.5) * face
+    return 1.0 / 5.0 + (1.0 / 1.2 - 1.0 / 5.0) * face
