@@ -62,9 +62,10 @@ def clamped_box_qp(solver: BlendshapeSolver, deltas: np.ndarray, *, beta: float)
     return out
 
 
-class _LbfgsStream:
+class LbfgsStream:
     """The paper's per-frame solve as it was before the Newton method: warm-started L-BFGS with a
-    diagonal initial Hessian, stopping at a KKT residual of ``KKT_TOLERANCE`` (1e-3)."""
+    diagonal initial Hessian, stopping at a KKT residual of ``KKT_TOLERANCE`` (1e-3). It has
+    ``StreamingSolver``'s ``step`` and ``reset``, so a streaming session can run it for the bench."""
 
     def __init__(self, solver: BlendshapeSolver, config: SolverConfig) -> None:
         self._K = solver.key_shapes[:, solver.active]
@@ -72,6 +73,10 @@ class _LbfgsStream:
         self._theta = np.full(self._K.shape[1], REST_THETA / config.r)
         self._config = config
         self._active = solver.active
+        self.last_iterations = 0
+
+    def reset(self) -> None:
+        self._theta = np.full(self._K.shape[1], REST_THETA / self._config.r)
         self.last_iterations = 0
 
     def step(self, delta: np.ndarray) -> np.ndarray:
@@ -172,7 +177,7 @@ def solver_bench(
     paper_seconds = best_of(lambda: solver.solve(d, paper_cfg), 1)
 
     stream = solver.stream(paper_cfg)
-    lbfgs_stream = _LbfgsStream(solver, paper_cfg)
+    lbfgs_stream = LbfgsStream(solver, paper_cfg)
     scipy_stream = _ScipyStream(solver, paper_cfg)
     m = min(n, SCIPY_FRAMES)
     paper = np.zeros_like(qp)

@@ -94,6 +94,26 @@ class PaperNewton:
         del self._factors[FACTOR_CACHE:]
         return factor
 
+    def _newton_arc(
+        self, held: np.ndarray, b: np.ndarray, e: np.ndarray, projected: np.ndarray, twice_b: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """``2 (b_newton - b)`` and which weights the clamp's box clipped, for a held set.
+
+        Free weights aim at the Newton point of eq. 12 over them, held ones at their bound (the
+        projected gradient step, which is zero on held rows of the Newton solve)."""
+        free = ~held
+        newton, _ = lapack.dpotrs(self._factor(free), -e * free, lower=1)
+        newton += (b - B_MIN) + projected * held
+        # newton is now the target minus B_MIN; keep it inside the clamp's box.
+        clipped = (newton < 0.0) | (newton > 1.0 - 2.0 * B_MIN)
+        np.maximum(newton, 0.0, out=newton)
+        np.minimum(newton, 1.0 - 2.0 * B_MIN, out=newton)
+        # u = logit(b) = 2 artanh(2 b - 1), with 2 b - 1 = 2 (b - B_MIN) - (1 - 2 B_MIN).
+        newton *= 2.0
+        newton -= 1.0 - 2.0 * B_MIN
+        newton -= twice_b
+        return newton, clipped
+
     def _search(
         self,
         u: np.ndarray,
@@ -175,28 +195,24 @@ class PaperNewton:
             # Held: within eps of a bound, with the gradient pushing outwards (e and centred of
             # opposite signs there).
             held = (np.abs(centred) >= 0.5 - min(kkt, 1e-3)) & (e * centred < 0.0)
-            free = ~held
-            newton, _ = lapack.dpotrs(self._factor(free), -e * free, lower=1)
-            # Free weights aim at the Newton point, held ones at their bound (the projected
-            # gradient step, which is zero on held rows of the Newton solve).
-            newton += (b - B_MIN) + projected * held
-            # newton is now the target minus B_MIN; keep it inside the clamp's box.
-            np.maximum(newton, 0.0, out=newton)
-            np.minimum(newton, 1.0 - 2.0 * B_MIN, out=newton)
-            # u = logit(b) = 2 artanh(2 b - 1), with 2 b - 1 = 2 (b - B_MIN) - (1 - 2 B_MIN).
-            newton *= 2.0
-            newton -= 1.0 - 2.0 * B_MIN
             twice_b = 2.0 * b - 1.0
             slope = b * (1.0 - b)
             grad_u = 2.0 * slope * e
-            # The search path: the curve u(step) = logit(b + step (b_newton - b)), whose tangent
-            # at u has slope 2 e^T (b_newton - b) on F; a shortened step keeps the weights in
-            # proportion, as the Newton step in b has them.
-            arc = newton - twice_b
             trial = None
-            tangent = float(e @ arc)
-            if tangent < 0.0:
-                trial = self._search(u, b, ab, two_c, grad_u, twice_b, arc, tangent)
+            for _attempt in range(2):
+                arc, clipped = self._newton_arc(held, b, e, projected, twice_b)
+                # The search path: the curve u(step) = logit(b + step (b_newton - b)), whose
+                # tangent at u has slope 2 e^T (b_newton - b) on F; a shortened step keeps the
+                # weights in proportion, as the Newton step in b has them.
+                tangent = float(e @ arc)
+                if tangent < 0.0:
+                    trial = self._search(u, b, ab, two_c, grad_u, twice_b, arc, tangent)
+                # Clipping at a bound can spoil the step: hold the weights that the Newton step
+                # pushed past their bound, and solve once more for the others.
+                pushed = clipped & ~held & (e * centred < 0.0)
+                if trial is not None or not pushed.any():
+                    break
+                held = held | pushed
             if trial is None:
                 # Not a descent path for F (clipping at a bound can do that): the diagonally
                 # scaled gradient in u, with the clamp's outward-pushing coordinates held.

@@ -2,7 +2,9 @@
 
 - realtime_factor: audio seconds over compute seconds for file -> MFCC -> proposed, on 60 s.
 - stream_frame_ms: median cost of one 10 ms frame of streaming MFCC + proposed conversion.
-- stream_frame_ms_with_solve: the same plus the paper solver (eq. 13-14) for the frame.
+- stream_frame_ms_with_solve: the same plus the paper solver (eq. 13-14) for the frame, and
+  stream_frame_ms_with_lbfgs_solve: the same frames with the L-BFGS the paper solver was before,
+  the two sessions fed block by block in turn (stream_solve_lbfgs_vs_newton is their ratio).
 - <method>_frames_per_s beside sklearn_predict_proba_frames_per_s on the same GMM.
 - solver: the blendshape solvers on 30 s of proposed shapes (core/solver_bench.py): batch box-QP
   and per-frame paper solver rates, the streaming step, the gap to the exact minimiser, and the
@@ -20,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from lipsync_studio.config import ConvertConfig
-from lipsync_studio.core.solver_bench import solver_bench
+from lipsync_studio.core.solver_bench import LbfgsStream, solver_bench
 from lipsync_studio.core.stopwatch import best_of
 from lipsync_studio.io.audio import load_audio
 from lipsync_studio.pipeline.pipeline import Pipeline
@@ -76,24 +78,36 @@ def conversion_bench(pipeline: Pipeline, audio_path: str | Path, *, seconds: flo
 def stream_bench(pipeline: Pipeline, y: np.ndarray) -> dict[str, float]:
     """Median per-frame cost of the streaming path, fed one 10 ms hop at a time."""
     hop = pipeline.model.feature_config.hop_length
+    config = ConvertConfig(method="proposed")
     result: dict[str, float] = {}
-    for key, with_solve in (("stream_frame_ms", False), ("stream_frame_ms_with_solve", True)):
-        if with_solve and pipeline.solver is None:
-            continue
-        session = pipeline.stream(ConvertConfig(method="proposed"))
-        times = []
+    plain = pipeline.stream(config)
+    times = []
+    for start in range(0, len(y) - hop, hop):
+        block = y[start : start + hop]
+        t0 = time.perf_counter()
+        for row in plain.features.push(block):
+            plain.converter.step(row)
+        times.append(time.perf_counter() - t0)
+    # The first frames fill the window; time the steady state.
+    result["stream_frame_ms"] = float(np.median(times[5:]) * 1000.0)
+    if pipeline.solver is not None:
+        sessions = {"stream_frame_ms_with_solve": pipeline.stream(config)}
+        before = pipeline.stream(config)
+        # The same session with the previous solver in place of the paper solver's stream.
+        before._solver = LbfgsStream(pipeline.solver_for(config.solver), config.solver)  # type: ignore[assignment]
+        sessions["stream_frame_ms_with_lbfgs_solve"] = before
+        timings: dict[str, list[float]] = {key: [] for key in sessions}
         for start in range(0, len(y) - hop, hop):
             block = y[start : start + hop]
-            t0 = time.perf_counter()
-            if with_solve:
+            for key, session in sessions.items():
+                t0 = time.perf_counter()
                 session.push(block)
-            else:
-                mfcc = session.features.push(block)
-                for row in mfcc:
-                    session.converter.step(row)
-            times.append(time.perf_counter() - t0)
-        # The first frames fill the window; time the steady state.
-        result[key] = float(np.median(times[5:]) * 1000.0)
+                timings[key].append(time.perf_counter() - t0)
+        for key, values in timings.items():
+            result[key] = float(np.median(values[5:]) * 1000.0)
+        result["stream_solve_lbfgs_vs_newton"] = result["stream_frame_ms_with_lbfgs_solve"] / max(
+            result["stream_frame_ms_with_solve"], 1e-12
+        )
     result["frame_period_ms"] = 1000.0 * hop / pipeline.model.feature_config.sample_rate
     result["stream_frame_fraction_of_period"] = result["stream_frame_ms"] / result["frame_period_ms"]
     return result
