@@ -28,7 +28,7 @@ BATCH_SOLVER = "qp"
 """The solver ``lipsync batch`` uses unless told (``--solver``): the exact box QP of eq. 12.
 Measured with the solvers alternating line by line in one process (``lipsync bench --batch``),
 it never cost more CPU per line than the paper's sigmoid solver: on 3 s lines at 30 fps from
-about the same (1.5 %) to 30 % less, at 100 fps 15 to 46 % less, over runs on a shared 2-core
+about the same (1.5 %) to 35 % less, at 100 fps 15 to 46 % less, over runs on a shared 2-core
 machine. Its weights are the minimiser the paper's solver approaches. ``lipsync convert`` keeps
 the paper solver, so a file converted there matches the GUI."""
 
