@@ -112,7 +112,8 @@ class TrainConfig:
     principal GMM (paper, "Audio-visual model training") uses all frames. ``random_state``
     seeds EM's k-means++ start, the split into held-out or cross-validation folds, and the
     draws of the ``augment_copies`` multi-condition copies of each training utterance
-    (``core.augment``; read by ``data.corpus.read_corpus``).
+    (``core.augment``; read by ``data.corpus.read_corpus``). ``feature_scaling`` is how a
+    features corpus's channels are scaled before PCA (``core.shape_model.FeatureModel``).
     """
 
     mixtures: int = 32
@@ -125,6 +126,7 @@ class TrainConfig:
     tol: float = 1e-3
     random_state: int = 0
     augment_copies: int = 0
+    feature_scaling: str = "common"
     methods: tuple[str, ...] = METHODS
     histories: tuple[int, ...] = SHIPPED_HISTORIES
 

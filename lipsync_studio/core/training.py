@@ -78,13 +78,14 @@ class Segment:
 
 
 def fit_visual_model(
-    utterances: Sequence[UtteranceLike], kind: str, n_components: int
+    utterances: Sequence[UtteranceLike], kind: str, n_components: int, *, scaling: str = "common"
 ) -> ShapeModel | FeatureModel:
-    """Fit the shape model (landmarks) or feature model (features) on all finite visual frames."""
+    """Fit the shape model (landmarks) or feature model (features, its channels scaled by
+    ``scaling``: see ``FeatureModel``) on all finite visual frames."""
     frames = np.concatenate([u.visual[u.valid] for u in utterances])
     if kind == "landmarks":
         return ShapeModel(n_components).fit(frames)
-    return FeatureModel(min(n_components, frames.shape[1])).fit(frames)
+    return FeatureModel(min(n_components, frames.shape[1]), scaling=scaling).fit(frames)
 
 
 def make_segments(
@@ -177,7 +178,7 @@ def prepare(
     feature_names: tuple[str, ...] = (),
 ) -> tuple[AudioVisualModel, list[Segment], TrainingSet]:
     """Fit the visual model, standardisations and neutral; the model has no GMMs yet."""
-    visual = fit_visual_model(utterances, kind, train_config.pca_dims)
+    visual = fit_visual_model(utterances, kind, train_config.pca_dims, scaling=train_config.feature_scaling)
     segments = make_segments(utterances, visual, feature_config)
     if not segments:
         raise ParameterError("no frames lie inside both the audio and the visual streams")
@@ -312,6 +313,7 @@ def train_model(
         "tol": cfg.tol,
         "random_state": cfg.random_state,
         "augment_copies": cfg.augment_copies,
+        "feature_scaling": cfg.feature_scaling if kind == "features" else "",
         "train_utterances": sorted({u.name for u in utterances}),
         "held_out": sorted(held_out),
         "fits": {
