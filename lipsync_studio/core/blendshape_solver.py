@@ -20,12 +20,13 @@ Two solvers:
   the KKT residual is below ``NEWTON_TOLERANCE`` (1e-10), or after ``SolverConfig.max_iter``
   iterations. Eq. 12 on that box is strictly convex in b for beta > 0 and sigmoid is monotone, so
   the minimiser is unique: it is the box QP over ``[B_MIN, 1 - B_MIN]``, which the solver reaches
-  to 1e-8 on real frames. The L-BFGS the paper cites (:func:`lbfgs_minimise`, diagonally
-  scaled, stopping at a residual of 1e-3) stays available; it stopped up to 0.05-0.08 short.
+  to 1e-9 on real frames (about one frame in 1500 exhausts the budget and stops within 6e-5).
+  The L-BFGS the paper cites (:func:`lbfgs_minimise`, diagonally scaled, stopping at a residual
+  of 1e-3) stays available; it stopped up to 0.05-0.08 short.
 * ``'qp'``: the exact box-constrained minimiser over [0, 1], by a projected Newton method
   (Bertsekas 1982) vectorised over all frames at once. It is the reference and the fast batch
-  path; it differs from ``'paper'`` by at most 1.3e-4 plus what the clamp moves through coupling
-  (4.5e-4 on the bench's frames).
+  path; it differs from ``'paper'`` by what the clamp's 1.2e-4 moves through coupling (6e-4 at
+  most on the bench's frames).
 
 About r. The sigmoid maps theta onto the open box, so at convergence every r reaches the same
 minimiser. The Newton method works in u = r theta, so r changes the weights after any budget only

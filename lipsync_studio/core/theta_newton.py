@@ -17,7 +17,9 @@ the one every convergent method reaches. Each iteration of :meth:`PaperNewton.mi
    searches on F itself along the curve ``u(step) = logit(b + step db)`` from u to u' (Armijo,
    halving from the full step; the curve keeps a shortened step's weights in the proportions of
    the Newton step, which a straight line in theta does not, and that costs convergence). If
-   that curve does not descend F, the step is the diagonally scaled gradient of eq. 14 instead.
+   that curve does not descend F (clipping at a bound can do that), the weights the step pushed
+   past their bound are held and the step solved once more; failing that, the step is the
+   diagonally scaled gradient of eq. 14.
    The energy changes are computed as ``(b' - b)^T (A (b' + b) - 2 c)``, free of the
    cancellation of ``d^T d``, so the search still resolves a frame's last digits.
 
