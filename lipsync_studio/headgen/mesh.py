@@ -88,7 +88,7 @@ def build_skin() -> Skin:
     half = graded_samples(0.0, 180.0, theta_density, 86)
     theta = np.concatenate([-half[::-1][:-1], half[:-1]])
     phi = np.concatenate(
-        [graded_samples(-86.0, 0.0, phi_density, 46), graded_samples(0.0, 86.0, phi_density, 59)[1:]]
+        [graded_samples(-86.0, 0.0, phi_density, 46), graded_samples(0.0, 86.0, phi_density, 64)[1:]]
     )
     n_rows, n_cols = len(phi), len(theta)
     tt, pp = np.meshgrid(np.radians(theta), np.radians(phi))

@@ -66,7 +66,7 @@ def skin_field(p: np.ndarray) -> np.ndarray:
     f = smin(f, smin(d["cheek_l"], d["cheek_r"], 0.1), 1.4)
     f = smin(f, smin(d["cheek_fat_l"], d["cheek_fat_r"], 0.1), 1.6)
     f = smin(f, d["brow"], 1.2)
-    f = smin(f, smin(d["orbit_l"], d["orbit_r"], 0.1), 0.9)
+    f = smin(f, smin(d["orbit_l"], d["orbit_r"], 0.1), 1.4)
     f = smin(f, d["nose_bridge"], 0.8)
     f = smin(f, d["nose_tip"], 0.6)
     f = smin(f, smin(d["ala_l"], d["ala_r"], 0.1), 0.8)
@@ -151,5 +151,6 @@ def theta_density(t: np.ndarray) -> np.ndarray:
 
 
 def phi_density(p: np.ndarray) -> np.ndarray:
-    face = smoothstep(-48.0, -36.0, p) * smoothstep(60.0, 48.0, p)
+    # the face, up to the hairline
+    face = smoothstep(-48.0, -36.0, p) * smoothstep(74.0, 62.0, p)
     return 1.0 / 5.0 + (1.0 / 1.2 - 1.0 / 5.0) * face
