@@ -74,58 +74,21 @@ def track_videos(
     return len(summaries) - failed, failed
 
 
-def is_video_folder(path: Path) -> bool:
-    """True for a folder of videos with no corpus (``.npz``) in it."""
-    from lipsync_studio.io.video import VIDEO_SUFFIXES
-
-    if not path.is_dir() or any(path.glob("*.npz")):
-        return False
-    return any(p.suffix.lower() in VIDEO_SUFFIXES for p in path.iterdir())
-
-
-def tracked_corpus_dir(videos: Path) -> Path:
-    """Where the corpus tracked from the folder ``videos`` is kept: the user cache, one folder
-    per video folder (its name and a hash of its full path)."""
-    import hashlib
-
-    import platformdirs
-
-    key = hashlib.sha1(str(videos.resolve()).encode("utf-8")).hexdigest()[:10]
-    return (
-        Path(platformdirs.user_cache_dir("lipsync-studio", appauthor=False))
-        / "tracked"
-        / f"{videos.name}-{key}"
-    )
-
-
 def corpus_from_videos(
     path: Path, *, cache: Path | None = None, jobs: int = 2, command: str = "train"
 ) -> Path:
-    """The corpus for ``path``: ``path`` itself, or for a folder of videos the corpus tracked
-    from them (in ``cache``, or :func:`tracked_corpus_dir`), tracking what is not up to date.
+    """``pipeline.tracking.corpus_from_videos`` with the command's progress bar and lines."""
+    from lipsync_studio.pipeline.tracking.corpus import corpus_from_videos as from_videos
+    from lipsync_studio.pipeline.tracking.corpus import is_video_folder, tracked_corpus_dir
 
-    Raises
-    ------
-    TrackingError
-        when no video of the folder could be tracked.
-    """
-    from lipsync_studio.errors import TrackingError
-    from lipsync_studio.io.video import find_videos
+    if is_video_folder(path):
+        out = cache if cache is not None else tracked_corpus_dir(path)
+        print(f"lipsync {command}: {path} holds videos; tracking them into {out}", file=sys.stderr)
 
-    if not is_video_folder(path):
-        return path
-    out = cache if cache is not None else tracked_corpus_dir(path)
-    print(f"lipsync {command}: {path} holds videos; tracking them into {out}", file=sys.stderr)
-    videos = find_videos([path])
-    done, _ = track_videos(videos, out, jobs=jobs, command=command)
-    if done == 0:
-        raise TrackingError(f"{path}: none of its videos could be tracked (reasons above)")
-    # The cache mirrors the folder: a video taken out of it leaves the corpus too.
-    stems = {v.stem for v in videos}
-    for old in out.iterdir():
-        if old.suffix in (".wav", ".npz", ".png", ".align") and old.stem not in stems:
-            old.unlink()
-    return out
+    def track(videos: list[Path], out: Path) -> int:
+        return track_videos(videos, out, jobs=jobs, command=command)[0]
+
+    return from_videos(path, cache=cache, track=track)
 
 
 def run(args: argparse.Namespace) -> int:
