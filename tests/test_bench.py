@@ -101,9 +101,12 @@ def test_gui_bench_measures_the_real_window_and_exits_cleanly() -> None:
     assert isinstance(figures["retrain_completed"], bool)
     assert len(figures["load_average"]) == 2
     assert figures["playback"]["heads"] == 1 and figures["compare"]["heads"] == 3
-    for mode in ("playback", "compare"):
+    assert figures["playback_utterance"]["heads"] == 1
+    for mode in ("playback", "playback_utterance", "compare"):
         # Heads drew while the playhead moved: a count over time, not a speed bound.
         _finite_positive(figures[mode], "updates_per_s_per_head", "frames_per_s")
+    one_head, compare = (figures[m]["updates_per_s_per_head"] for m in ("playback_utterance", "compare"))
+    assert figures["compare_vs_one_head"] == pytest.approx(compare / one_head, abs=0.006)
     cost = figures["playhead_update_cost"]
     for host in ("qopenglwidget", "qopenglwindow"):
         _finite_positive(cost[host], "median_ms", "max_ms")

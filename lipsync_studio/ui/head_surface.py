@@ -94,7 +94,8 @@ class HeadSurface(QOpenGLWindow):
         )
         # Several heads are drawn into a persistent canvas at a reduced scale, which each paint
         # shows whole: only the heads whose weights changed are drawn again, all in one paint
-        # (each paint also costs a swap and a blit: one head a paint took 30 % more CPU a frame).
+        # (each paint also costs a swap and a blit: one head a paint took 93 ms of CPU a frame
+        # of three heads against 70 ms, measured under Xvfb on a busy machine).
         self._canvas: CompareCanvas | None = None
         self._pending: list[int] = []
         """Heads whose weights changed since they were last drawn, oldest first."""
@@ -103,13 +104,6 @@ class HeadSurface(QOpenGLWindow):
         """For each head, the generation of ``set_frame`` whose weights it shows."""
         self._pending_generation: dict[int, int] = {}
         self._shown_generation = 0
-        # Several heads' meshes are blended in an event-loop turn of their own, which then asks
-        # for the paint that draws them: set_frames that come faster than paints coalesce into
-        # one blend (the timer restarts), not one blend each.
-        self._blend_timer = QTimer(self)
-        self._blend_timer.setSingleShot(True)
-        self._blend_timer.setInterval(0)
-        self._blend_timer.timeout.connect(self._blend_next)
 
     # -- what to draw (main thread) ------------------------------------------------------------
     def set_head(self, head: Head) -> None:
@@ -130,23 +124,13 @@ class HeadSurface(QOpenGLWindow):
         (``set_frame``) has only drawing left: the two halves then fit in separate event-loop
         turns (blending 3 heads is ~10-30 ms of numpy, drawing them as much again on llvmpipe)."""
         weights = weights[:MAX_HEADS]
-        self._blend(len(weights), dict(enumerate(weights)))
-
-    def _blend_next(self) -> None:
-        """Blend the heads the next paint will draw, then ask for it."""
-        if self._weights:
-            self._blend(len(self._weights), {slot: self._weights[slot] for slot in self._pending})
-        self.update()
-
-    def _blend(self, n: int, weights: dict[int, np.ndarray]) -> None:
-        """Blend and upload the meshes of the ``n``-head renderer's ``weights`` (slot -> weights)."""
         if self.ctx is None or self.context() is None or not weights:
             return
         self.makeCurrent()
         try:
-            renderer = self._renderer(n)
+            renderer = self._renderer(len(weights))
             if renderer is not None:
-                for slot, w in weights.items():
+                for slot, w in enumerate(weights):
                     renderer.set_weights(slot, w)
         except LipsyncError as exc:
             self.glFailed.emit(str(exc))
@@ -186,10 +170,9 @@ class HeadSurface(QOpenGLWindow):
             self._pending = []
             self._pending_generation = {}
         self._mark(changed)
-        if len(new) > 1:
-            self._blend_timer.start()
-        else:
-            self.update()
+        # The meshes are blended in the paint, not here: the playhead moves more often than
+        # heads are drawn, and a blend per move would be work no paint shows.
+        self.update()
         return True
 
     def _mark(self, slots: list[int]) -> None:
