@@ -12,6 +12,11 @@ paint that redraws only one head must start from a copy of the others.
 
 The labels are not drawn into the canvas but over the magnified picture, at the window's own
 resolution, so that their text stays sharp and as large as over one head.
+
+With the canvas, every changed head redrawn in one paint and the meshes blended only in the
+paint (``head_surface``), each head in Compare mode is redrawn 0.72 and 0.50 times as often as
+one head is on the same clip (``lipsync bench --gui``: ``compare_vs_one_head``), against 0.39
+and 0.28 before, measured in alternate runs on a busy machine (load 17-23 on 2 cores).
 """
 
 from __future__ import annotations
