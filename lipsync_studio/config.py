@@ -162,16 +162,22 @@ MOUTH_PREFIXES: tuple[str, ...] = ("jaw", "mouth")
 """Names (ARKit style, any case) of the shapes in the ``"mouth"`` set start with these."""
 
 
+SOLVERS: tuple[str, ...] = ("paper", "lbfgs", "qp")
+"""How eq. 12 is minimised (``SolverConfig.solver``): ``"paper"``, eq. 13-14 solved per frame to
+convergence by projected Newton in theta; ``"lbfgs"``, the same per-frame problem by the L-BFGS
+the paper names, stopping at a KKT residual of 1e-3; ``"qp"``, the exact box QP, batched."""
+
+
 @dataclass(frozen=True)
 class SolverConfig:
     """Blendshape weights from a landmark shape (eq. 12-14).
 
-    ``beta`` weights the ridge term of eq. 12 and ``max_iter`` is the L-BFGS budget per frame,
-    warm-started from the previous frame: a small budget lags behind fast mouth movements.
-    ``r`` is the sigmoid slope of eq. 13, kept for the paper's form: our L-BFGS is invariant to
-    rescaling theta, so r changes no weight beyond rounding at any budget, and at full
-    convergence every r reaches the box-QP minimiser (docs/solver.md says why and what was
-    measured). ``solver`` is ``"paper"`` (eq. 13-14, per frame) or ``"qp"`` (exact, batched).
+    ``beta`` weights the ridge term of eq. 12 and ``max_iter`` is the per-frame iteration budget
+    (Newton or L-BFGS), warm-started from the previous frame: a small budget lags behind fast
+    mouth movements. ``r`` is the sigmoid slope of eq. 13, kept for the paper's form: both
+    per-frame solvers are invariant to rescaling theta, so r changes no weight beyond rounding at
+    any budget, and at full convergence every r reaches the box-QP minimiser (docs/solver.md says
+    why and what was measured). ``solver`` is one of ``SOLVERS``.
     """
 
     beta: float = 10.0
@@ -189,7 +195,7 @@ class SolverConfig:
         )
         _require(math.isfinite(self.r) and self.r > 0, f"r must be finite and > 0, got {self.r}")
         _require(self.max_iter >= 1, f"max_iter must be at least 1, got {self.max_iter}")
-        _require(self.solver in ("paper", "qp"), f"solver must be 'paper' or 'qp', got {self.solver!r}")
+        _require(self.solver in SOLVERS, f"solver must be one of {', '.join(SOLVERS)}, got {self.solver!r}")
         _require(
             self.shapes in SHAPE_SETS,
             f"shapes must be one of {', '.join(SHAPE_SETS)}, got {self.shapes!r}",

@@ -423,3 +423,33 @@ def test_lbfgs_workspace_runs_the_documented_energy_and_gradient(rng: np.random.
         np.testing.assert_allclose(w_grad, grad, rtol=1e-12, atol=1e-14 * np.abs(grad).max())
         np.testing.assert_allclose(w_curvature, curvature, rtol=1e-12)
         assert w_kkt == pytest.approx(kkt, rel=1e-12)
+
+
+def test_lbfgs_choice_runs_the_paper_lbfgs_and_stops_near_the_newton_answer(
+    ict_setup: tuple[KeyShapes, list[str], np.ndarray],
+) -> None:
+    """solver='lbfgs' is the published L-BFGS (eq. 13-14) with its own 1e-3 stopping rule, on real
+    GRID shape deltas: the same numbers as lbfgs_minimise frame by frame, streaming equal to
+    batch, and near the converged 'paper' solve without being it."""
+    ks, _, all_deltas = ict_setup
+    deltas = all_deltas[:60].reshape(60, -1)
+    solver = BlendshapeSolver(ks.K)
+    lbfgs = SolverConfig(solver="lbfgs")
+    batch = solver.solve(deltas, lbfgs)
+    stream = solver.stream(lbfgs)
+    np.testing.assert_array_equal(np.stack([stream.step(d) for d in deltas]), batch)
+    theta = np.full(int(solver.active.sum()), REST_THETA / lbfgs.r)
+    projection = np.ascontiguousarray(solver.key_shapes[:, solver.active]).T
+    for t in range(len(deltas)):
+        theta, _ = lbfgs_minimise(
+            theta,
+            solver.gram,
+            projection @ deltas[t],
+            float(deltas[t] @ deltas[t]),
+            beta=lbfgs.beta,
+            r=lbfgs.r,
+            max_iter=lbfgs.max_iter,
+        )
+        np.testing.assert_allclose(batch[t, solver.active], sigmoid_weights(theta, lbfgs.r), atol=1e-12)
+    gap = np.abs(batch - solver.solve(deltas, SolverConfig(solver="paper"))).max()
+    assert 1e-6 < gap < 0.2, gap

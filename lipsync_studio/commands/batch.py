@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 
 from lipsync_studio.commands.common import name_list, progress_bar
-from lipsync_studio.config import EXPORT_FPS, METHODS, SHAPE_SETS, ConvertConfig, SolverConfig
+from lipsync_studio.config import EXPORT_FPS, METHODS, SHAPE_SETS, SOLVERS, ConvertConfig, SolverConfig
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -71,13 +71,16 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--history", type=int, default=None, help="L of the proposed method")
     p.add_argument("--articulation", type=float, default=d.articulation)
     p.add_argument("--beta", type=float, default=s.beta, help="regularisation beta of eq. 12")
-    p.add_argument("--max-iter", type=int, default=s.max_iter, help="L-BFGS iterations per frame")
+    p.add_argument(
+        "--max-iter", type=int, default=s.max_iter, help="solver iterations per frame (paper, lbfgs)"
+    )
     p.add_argument(
         "--solver",
-        choices=("paper", "qp"),
+        choices=SOLVERS,
         default=BATCH_SOLVER,
-        help=f"paper: sigmoid + L-BFGS; qp: exact box QP (default for batches: {BATCH_SOLVER}, "
-        "the faster on dialogue lines as measured by `lipsync bench --batch`)",
+        help="paper: sigmoid form, Newton; lbfgs: sigmoid form, L-BFGS; qp: exact box QP "
+        f"(default for batches: {BATCH_SOLVER}, the faster on dialogue lines as measured by "
+        "`lipsync bench --batch`)",
     )
     p.add_argument("--shapes", choices=SHAPE_SETS, default=s.shapes)
     p.set_defaults(run=run)

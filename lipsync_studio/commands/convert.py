@@ -8,7 +8,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from lipsync_studio.config import EXPORT_FPS, METHODS, SHAPE_SETS, ConvertConfig, SolverConfig
+from lipsync_studio.config import EXPORT_FPS, METHODS, SHAPE_SETS, SOLVERS, ConvertConfig, SolverConfig
 
 if TYPE_CHECKING:
     from lipsync_studio.core.track import WeightTrack
@@ -55,12 +55,15 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         default=d.articulation,
         help="0..1: scale the mouth's movement towards the training truth's variance (GMMs under-open)",
     )
-    p.add_argument("--max-iter", type=int, default=s.max_iter, help="L-BFGS iterations per frame")
+    p.add_argument(
+        "--max-iter", type=int, default=s.max_iter, help="solver iterations per frame (paper, lbfgs)"
+    )
     p.add_argument(
         "--solver",
-        choices=("paper", "qp"),
+        choices=SOLVERS,
         default=s.solver,
-        help="paper: sigmoid + L-BFGS; qp: exact box QP",
+        help="paper: sigmoid form (eq. 13-14), Newton to convergence; lbfgs: the same by L-BFGS, as "
+        "published; qp: exact box QP",
     )
     p.add_argument(
         "--shapes",

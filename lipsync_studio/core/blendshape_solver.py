@@ -350,7 +350,8 @@ class BlendshapeSolver:
         ----------
         deltas : np.ndarray [shape=(T, 136) or (T, 68, 2)], ``s_t - s_neutral``, aligned-frame px
         config : SolverConfig, ``solver='qp'`` for the exact batch solve, ``'paper'`` for the
-            warm-started per-frame Newton solve of eq. 13-14 (the same numbers as :meth:`stream`)
+            warm-started per-frame Newton solve of eq. 13-14, ``'lbfgs'`` for the same problem by
+            the paper's L-BFGS (both the same numbers as :meth:`stream`)
         tol : float, the paper solver's stopping KKT residual in weight units (``'qp'`` always
             solves to rounding)
         start : StreamingSolver or None, for ``'paper'``: continue from this solver's warm start
@@ -414,6 +415,11 @@ class StreamingSolver:
         self.last_iterations = 0
         # Built once: A, its diagonal and the cached factors carry from frame to frame.
         self._newton = PaperNewton(solver._gram, beta=config.beta, r=config.r) if self._n_active else None
+        self._lbfgs = (
+            PaperLBFGS(solver._gram, beta=config.beta, r=config.r)
+            if self._n_active and config.solver == "lbfgs"
+            else None
+        )
 
     @property
     def theta(self) -> np.ndarray:
@@ -444,6 +450,13 @@ class StreamingSolver:
             out[self._solver.active] = solve_box_qp(
                 self._solver._gram, (d @ self._solver._K)[None, :], beta=cfg.beta
             )[0]
+            return out
+        if self._lbfgs is not None:
+            # The paper's L-BFGS keeps its own stopping rule (a KKT residual of 1e-3).
+            self._theta, self.last_iterations = self._lbfgs.minimise(
+                self._theta, self._solver._K.T @ d, float(d @ d), max_iter=cfg.max_iter, tol=KKT_TOLERANCE
+            )
+            out[self._solver.active] = self._lbfgs.b
             return out
         self._theta, self.last_iterations = newton.minimise(
             self._theta, self._solver._K.T @ d, float(d @ d), max_iter=cfg.max_iter, tol=self.tol

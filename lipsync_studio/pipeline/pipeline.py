@@ -204,7 +204,7 @@ class Pipeline:
         # In chunks, so an hour of frames never holds more than a chunk of shapes; the paper
         # solver's warm start carries across chunk boundaries.
         solver_obj = self.solver_for(solver)
-        stream = solver_obj.stream(solver) if solver.solver == "paper" else None
+        stream = solver_obj.stream(solver) if solver.solver != "qp" else None
         out = np.empty((len(pca), solver_obj.n_blendshapes))
         for start in range(0, len(pca), WEIGHT_CHUNK):
             shapes = self.model.visual_model.inverse_transform(pca[start : start + WEIGHT_CHUNK])
@@ -370,8 +370,8 @@ class Pipeline:
 class StreamingSession:
     """Live causal conversion: ``push(block)`` returns the PCA and weights of completed frames.
 
-    Frames come at the MFCC rate (100 fps). The solver is the paper's per-frame L-BFGS,
-    warm-started from the previous frame, unless ``config.solver.solver == 'qp'``.
+    Frames come at the MFCC rate (100 fps). The ``'paper'`` and ``'lbfgs'`` solvers are
+    warm-started from the previous frame; ``'qp'`` solves each frame alone.
     """
 
     def __init__(self, pipeline: Pipeline, config: ConvertConfig) -> None:

@@ -31,7 +31,7 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
-from lipsync_studio.config import SHAPE_SETS
+from lipsync_studio.config import SHAPE_SETS, SOLVERS
 from lipsync_studio.errors import ParameterError
 from lipsync_studio.ui.state import AppState
 from lipsync_studio.ui.stream import StreamPanel
@@ -179,8 +179,11 @@ class ControlsPanel(QWidget):
         self.max_iter = QSpinBox()
         self.max_iter.setRange(1, 1000)
         self.solver = QComboBox()
-        self.solver.addItems(["paper", "qp"])
-        self.solver.setToolTip("paper: per-frame L-BFGS on the sigmoid form (eq. 13-14); qp: the box QP")
+        self.solver.addItems(list(SOLVERS))
+        self.solver.setToolTip(
+            "paper: the sigmoid form (eq. 13-14) per frame, Newton to convergence; lbfgs: the same by "
+            "the paper's L-BFGS (stops at 1e-3); qp: the box QP"
+        )
         self.shapes = QComboBox()
         self.shapes.addItems(list(SHAPE_SETS))
         self.shapes.setToolTip(
