@@ -113,7 +113,8 @@ class TrainConfig:
     seeds EM's k-means++ start, the split into held-out or cross-validation folds, and the
     draws of the ``augment_copies`` multi-condition copies of each training utterance
     (``core.augment``; read by ``data.corpus.read_corpus``). ``feature_scaling`` is how a
-    features corpus's channels are scaled before PCA (``core.shape_model.FeatureModel``).
+    features corpus's channels are scaled before PCA (``core.shape_model.FeatureModel``), and
+    ``feature_channels`` which channels its PCA spans (``core.training.mouth_channels``).
     """
 
     mixtures: int = 32
@@ -127,6 +128,7 @@ class TrainConfig:
     random_state: int = 0
     augment_copies: int = 0
     feature_scaling: str = "common"
+    feature_channels: str = "auto"
     methods: tuple[str, ...] = METHODS
     histories: tuple[int, ...] = SHIPPED_HISTORIES
 

@@ -1,11 +1,12 @@
 """Leave-one-sequence-out cross-validation on a features corpus (a rig-weight capture), with the
-feature model's two channel scalings side by side (``core.shape_model.FeatureModel``).
+feature model's variants side by side: channel scaling and the channels its PCA spans
+(``core.shape_model.FeatureModel``, ``core.training.mouth_channels``).
 
-For each scaling and each utterance (sequence) in turn: train on the others, evaluate on it.
+For each variant and each utterance (sequence) in turn: train on the others, evaluate on it.
 Two measures, each as a ratio to the training-mean baseline of the same fold:
 - RMSE (eq. 15) in the model's own PCA coefficients, what ``lipsync evaluate`` reports;
 - RMSE of the weights themselves over every channel, in weight units, which does not depend on
-  the scaling, so the two scalings compare on it directly.
+  the variant, so the variants compare on it directly.
 
     python packaging/rig_crossval.py [CORPUS] [--mixtures 32] [--aux-mixtures 40] ...
 
@@ -46,7 +47,11 @@ def _weights_rmse(model: AudioVisualModel, u: Utterance, method: str) -> float:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("corpus", nargs="?", default=None)
-    p.add_argument("--scalings", default="channel,common")
+    p.add_argument(
+        "--variants",
+        default="channel:all,common:auto",
+        help="SCALING:CHANNELS pairs (FeatureModel scaling, TrainConfig.feature_channels)",
+    )
     p.add_argument("--methods", default="conventional,proposed,trajectory")
     p.add_argument("--mixtures", type=int, default=32)
     p.add_argument("--aux-mixtures", type=int, default=40)
@@ -68,7 +73,8 @@ def main(argv: list[str] | None = None) -> int:
         "sequences": [u.name for u in utts],
         "settings": {k: v for k, v in vars(args).items() if k != "corpus"},
     }
-    for scaling in args.scalings.split(","):
+    for variant in args.variants.split(","):
+        scaling, _, channels = variant.partition(":")
         cfg = TrainConfig(
             mixtures=args.mixtures,
             aux_mixtures=args.aux_mixtures,
@@ -80,6 +86,7 @@ def main(argv: list[str] | None = None) -> int:
             random_state=args.seed,
             methods=methods,
             feature_scaling=scaling,
+            feature_channels=channels or "auto",
         )
         folds = []
         for k, held in enumerate(utts):
@@ -97,7 +104,7 @@ def main(argv: list[str] | None = None) -> int:
                     "weights_rmse": {m: _weights_rmse(model, held, m) for m in (*methods, TRAINING_MEAN)},
                 }
             )
-            print(f"{scaling} fold {k}: {json.dumps(folds[-1])}", file=sys.stderr)
+            print(f"{variant} fold {k}: {json.dumps(folds[-1])}", file=sys.stderr)
         summary = {}
         for measure in ("pca_rmse", "weights_rmse"):
             base = np.array([f[measure][TRAINING_MEAN] for f in folds])
@@ -114,7 +121,7 @@ def main(argv: list[str] | None = None) -> int:
                     for m in methods
                 },
             }
-        result[scaling] = {"folds": folds, "summary": summary}
+        result[variant] = {"folds": folds, "summary": summary}
     result["wall_seconds"] = round(time.perf_counter() - start, 1)
     print(json.dumps(result, indent=1))
     return 0

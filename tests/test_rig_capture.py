@@ -16,6 +16,7 @@ from shared_data import require_shared
 from lipsync_studio.cli import main as cli_main
 from lipsync_studio.commands.import_take import read_take_csv, resample_curves
 from lipsync_studio.core.shape_model import FeatureModel, inner_lip_gap
+from lipsync_studio.core.training import mouth_channels
 from lipsync_studio.errors import ParameterError
 from lipsync_studio.io.export.name_map import ARKIT_52
 
@@ -38,6 +39,27 @@ def test_common_scaling_keeps_rounding_noise_small(rng: np.random.Generator) -> 
     assert np.max(np.abs(channel.components_[:, 2])) > 0.5
     with pytest.raises(ParameterError, match="scaling"):
         FeatureModel(2, scaling="unit").fit(data)
+
+
+def test_pca_over_the_mouth_holds_the_rest_at_rest(rng: np.random.Generator) -> None:
+    """A whole-face rig's PCA spans its jaw and mouth channels; a blinking eye is held at its
+    median (open) whatever the coefficients."""
+    names = ["jawOpen", "mouthSmileLeft", "eyeBlinkLeft", "browInnerUp"]
+    mask = mouth_channels(names)
+    assert mask is not None and mask.tolist() == [True, True, False, False]
+    assert mouth_channels(["open", "wide", "jaw"]) is None  # a few speech features: all kept
+    assert mouth_channels(names, "all") is None
+    with pytest.raises(ParameterError, match="jaw or mouth"):
+        mouth_channels(["open", "wide"], "mouth")
+    t = np.linspace(0, 30, 3000)
+    blink = (rng.random(t.size) < 0.03).astype(float)
+    data = np.stack([0.4 + 0.3 * np.sin(t), 0.2 + 0.1 * np.cos(t), blink, 0.05 * rng.random(t.size)], 1)
+    model = FeatureModel(2, channels=mask).fit(data)
+    back = model.inverse_transform(model.transform(data))
+    np.testing.assert_allclose(back[:, :2], data[:, :2], atol=1e-9)
+    np.testing.assert_allclose(back[:, 2], 0.0)
+    np.testing.assert_allclose(back[:, 3], np.median(data[:, 3]))
+    assert np.all(model.components_[:, 2:] == 0)
 
 
 def test_facegood_pca_spends_its_components_on_what_moves() -> None:
@@ -156,8 +178,10 @@ def test_import_take_then_train_and_convert(grid_utts: Path, grid_names: list[st
     assert doc["names"] == list(ARKIT_52)
     weights = np.array(doc["weights"])
     assert weights.shape[1] == 52 and 0 <= weights.min() and weights.max() <= 1
-    # The jaw opens and closes with the speech, as in the takes it learned from.
+    # The jaw opens and closes with the speech, as in the takes it learned from; the eyes are
+    # outside the mouth's PCA and stay at their rest value.
     assert np.ptp(weights[:, ARKIT_52.index("jawOpen")]) > 0.05
+    np.testing.assert_allclose(weights[:, ARKIT_52.index("eyeBlinkLeft")], 0.1, atol=1e-6)
 
 
 def test_bad_takes(

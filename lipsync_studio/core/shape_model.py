@@ -168,13 +168,19 @@ class FeatureModel(_PCA):
         features in mixed units; it blows a channel of rounding noise up to the size of the
         jaw, and on rig captures its PCA is taken up by such channels (FACEGOOD: held-out
         RMSE within 2 % of the training mean's).
+    channels : np.ndarray [shape=(D,), bool] or None
+        The channels PCA spans (the paper's PCA over the mouth only); the others are held at
+        rest, their median, whatever the coefficients (None: every channel).
     """
 
     kind = "features"
 
-    def __init__(self, n_components: int = 10, *, scaling: str = "common") -> None:
+    def __init__(
+        self, n_components: int = 10, *, scaling: str = "common", channels: np.ndarray | None = None
+    ) -> None:
         self.n_components = n_components
         self.scaling = scaling
+        self.channels = channels
 
     def fit(self, features: np.ndarray) -> FeatureModel:
         """Fit on features [shape=(T, D)]."""
@@ -183,14 +189,25 @@ class FeatureModel(_PCA):
                 f"unknown feature scaling {self.scaling!r}; choose from {', '.join(FEATURE_SCALINGS)}"
             )
         features = self._check(features)
-        self.feature_mean_ = features.mean(axis=0)
+        spanned = np.ones(features.shape[1], dtype=bool) if self.channels is None else self.channels
+        spanned = np.asarray(spanned, dtype=bool)
+        if spanned.shape != (features.shape[1],) or not spanned.any():
+            raise ParameterError(
+                f"channels must be a (D,) = ({features.shape[1]},) mask selecting at least one channel"
+            )
         std = features.std(axis=0)
+        # A channel outside the PCA has zero loadings, so the reconstruction gives it its
+        # feature_mean_, which for those channels is their rest value.
+        self.feature_mean_ = np.where(spanned, features.mean(axis=0), np.median(features, axis=0))
         if self.scaling == "channel":
             self.feature_scale_ = np.where(std > 1e-12, std, 1.0)
         else:
-            common = float(np.sqrt(np.mean(std**2)))
+            common = float(np.sqrt(np.mean(std[spanned] ** 2)))
             self.feature_scale_ = np.full_like(std, common if common > 1e-12 else 1.0)
-        self._fit_pca((features - self.feature_mean_) / self.feature_scale_, self.n_components)
+        scaled = (features - self.feature_mean_) / self.feature_scale_
+        scaled[:, ~spanned] = 0.0
+        self._fit_pca(scaled, self.n_components)
+        self.channels_ = spanned
         return self
 
     def _check(self, features: np.ndarray) -> np.ndarray:

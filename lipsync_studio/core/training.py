@@ -77,15 +77,51 @@ class Segment:
     silent: np.ndarray
 
 
+FACE_REGION_PREFIXES: tuple[str, ...] = ("eye", "brow", "cheek", "nose", "tongue", "tooth", "teeth")
+"""Name prefixes (any case) of a face rig's channels outside the mouth and jaw."""
+
+
+def mouth_channels(names: Sequence[str], choice: str = "auto") -> np.ndarray | None:
+    """The channels a features model's PCA spans, as a (D,) mask, or None for all of them.
+
+    "mouth": the jaw and mouth channels (names starting with ``config.MOUTH_PREFIXES``);
+    "all": every channel; "auto": the mouth when the names are a whole face rig's (mouth or
+    jaw channels beside eye, brow, cheek, nose or tongue ones: ARKit, FACEGOOD), else all,
+    so a corpus of a few speech features keeps them all.
+    """
+    from lipsync_studio.config import MOUTH_PREFIXES
+
+    if choice not in ("auto", "all", "mouth"):
+        raise ParameterError(f"unknown feature channels {choice!r}; choose from auto, all, mouth")
+    folded = [n.lower() for n in names]
+    mouth = np.array([n.startswith(MOUTH_PREFIXES) for n in folded], dtype=bool)
+    other_face = any(n.startswith(FACE_REGION_PREFIXES) for n in folded)
+    if choice == "all":
+        return None
+    if not mouth.any():
+        if choice == "mouth":
+            raise ParameterError("no channel is named for the jaw or mouth (jaw*, mouth*); use all channels")
+        return None
+    if choice == "mouth" or other_face:
+        return mouth
+    return None
+
+
 def fit_visual_model(
-    utterances: Sequence[UtteranceLike], kind: str, n_components: int, *, scaling: str = "common"
+    utterances: Sequence[UtteranceLike],
+    kind: str,
+    n_components: int,
+    *,
+    scaling: str = "common",
+    channels: np.ndarray | None = None,
 ) -> ShapeModel | FeatureModel:
-    """Fit the shape model (landmarks) or feature model (features, its channels scaled by
-    ``scaling``: see ``FeatureModel``) on all finite visual frames."""
+    """Fit the shape model (landmarks) or feature model (features: its channels scaled by
+    ``scaling``, PCA over ``channels``; see ``FeatureModel``) on all finite visual frames."""
     frames = np.concatenate([u.visual[u.valid] for u in utterances])
     if kind == "landmarks":
         return ShapeModel(n_components).fit(frames)
-    return FeatureModel(min(n_components, frames.shape[1]), scaling=scaling).fit(frames)
+    k = min(n_components, frames.shape[1] if channels is None else int(np.sum(channels)))
+    return FeatureModel(k, scaling=scaling, channels=channels).fit(frames)
 
 
 def make_segments(
@@ -178,7 +214,10 @@ def prepare(
     feature_names: tuple[str, ...] = (),
 ) -> tuple[AudioVisualModel, list[Segment], TrainingSet]:
     """Fit the visual model, standardisations and neutral; the model has no GMMs yet."""
-    visual = fit_visual_model(utterances, kind, train_config.pca_dims, scaling=train_config.feature_scaling)
+    channels = mouth_channels(feature_names, train_config.feature_channels) if kind == "features" else None
+    visual = fit_visual_model(
+        utterances, kind, train_config.pca_dims, scaling=train_config.feature_scaling, channels=channels
+    )
     segments = make_segments(utterances, visual, feature_config)
     if not segments:
         raise ParameterError("no frames lie inside both the audio and the visual streams")
@@ -314,6 +353,11 @@ def train_model(
         "random_state": cfg.random_state,
         "augment_copies": cfg.augment_copies,
         "feature_scaling": cfg.feature_scaling if kind == "features" else "",
+        "feature_channels": (
+            [n for n, keep in zip(feature_names, model.visual_model.channels_, strict=True) if keep]
+            if isinstance(model.visual_model, FeatureModel) and feature_names
+            else []
+        ),
         "train_utterances": sorted({u.name for u in utterances}),
         "held_out": sorted(held_out),
         "fits": {
