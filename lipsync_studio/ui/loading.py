@@ -13,6 +13,7 @@ from PySide6.QtWidgets import QFileDialog
 
 from lipsync_studio.core.gmm import JointGMM
 from lipsync_studio.errors import LipsyncError
+from lipsync_studio.pipeline.new_speaker import user_models
 from lipsync_studio.pipeline.pipeline import Pipeline
 from lipsync_studio.pipeline.retrain import load_cached_histories
 
@@ -157,7 +158,10 @@ class LoadingController(QObject):
 
     def choose_model(self) -> None:
         w = self.window
-        path, _ = QFileDialog.getOpenFileName(w, "Open a model", "", "Models (*.npz)")
+        # The picker opens on the user's own models (those File > New speaker made), if any.
+        mine = user_models(w.new_speaker.data_dir)
+        folder = str(mine[0].parent) if mine else ""
+        path, _ = QFileDialog.getOpenFileName(w, "Open a model", folder, "Models (*.npz)")
         if path:
             head = w.pipeline.head if w.pipeline else None
             self.load_pipeline(path, head.source if head is not None and head.source else None)

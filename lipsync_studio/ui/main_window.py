@@ -41,6 +41,7 @@ from lipsync_studio.ui.export import ExportController
 from lipsync_studio.ui.head_view import HeadView
 from lipsync_studio.ui.loading import LoadingController
 from lipsync_studio.ui.logging_setup import StatusLogBridge
+from lipsync_studio.ui.new_speaker import NewSpeakerController
 from lipsync_studio.ui.pacing import RedrawPacer
 from lipsync_studio.ui.playback import PlaybackController
 from lipsync_studio.ui.plots import PlotPanel
@@ -144,6 +145,7 @@ class MainWindow(QMainWindow):
         self.exporter.finished.connect(self.exportFinished)
         self.voice = VoiceController(self)
         self.voice.add_menu(self.menuBar())
+        self.new_speaker = NewSpeakerController(self)
 
         self.clock = QTimer(self)
         self.clock.setInterval(CLOCK_MS)
@@ -207,6 +209,7 @@ class MainWindow(QMainWindow):
             ("Open &model…", None, self.choose_model),
             ("Open &head…", None, self.choose_head),
             ("&Export…", QKeySequence("Ctrl+E"), self.export_dialog),
+            ("&New speaker from videos…", None, lambda: self.new_speaker.open_dialog()),
         ):
             action = QAction(text, self)
             if key is not None:
@@ -471,6 +474,7 @@ class MainWindow(QMainWindow):
         self.playback.stop()
         self.stream.shutdown()
         self.training.shutdown()
+        self.new_speaker.shutdown()
         self.loading.shutdown()
         self.worker.stop()
         self.settings.save_geometry(self.saveGeometry(), self.saveState())
