@@ -28,6 +28,7 @@ def gui_bench(
     seconds: float = 60.0,
     utterance: str | Path | None = None,
     retrain_cap: float = 60.0,
+    new_speaker_videos: int | None = None,
 ) -> dict[str, Any]:
     """Worst event-loop stall of the window while a ``seconds`` clip converts and a new L trains,
     and while the playhead moves with one head and in Compare mode (``utterance``, default
@@ -38,7 +39,9 @@ def gui_bench(
     dict with ``gui_max_stall_ms`` (the figure the app keeps under 50 ms: the worst of
     ``convert_stall_ms`` and ``retrain_stall_ms``), ``startup_stall_ms`` (window shown and the
     worker's warm-up, outside that budget), ``convert_seconds``, ``retrain_seconds``,
-    ``load_average`` (1-minute load at start and end) and notes.
+    ``load_average`` (1-minute load at start and end) and notes; and ``new_speaker_stall_ms``, the
+    worst stall while File > New speaker makes a model from ``new_speaker_videos`` videos
+    (default ``NEW_SPEAKER_VIDEOS``; 0 leaves it out; see ``new_speaker_bench``).
     """
     env = dict(os.environ)
     xvfb = None
@@ -60,6 +63,8 @@ def gui_bench(
         command += ["--utterance", str(utterance)]
     try:
         done = subprocess.run(command, env=env, capture_output=True, text=True, timeout=TIMEOUT_SECONDS)
+        count = NEW_SPEAKER_VIDEOS if new_speaker_videos is None else new_speaker_videos
+        speaker = new_speaker_bench(env, count) if done.returncode == 0 and count > 0 else {}
     finally:
         if xvfb is not None:
             xvfb.terminate()
@@ -68,4 +73,27 @@ def gui_bench(
         tail = done.stderr.strip().splitlines()[-5:]
         raise LipsyncError("the GUI benchmark failed: " + " | ".join(tail))
     result: dict[str, Any] = json.loads(done.stdout.strip().splitlines()[-1])
+    result.update(speaker)
     return result
+
+
+NEW_SPEAKER_VIDEOS = 6
+"""GRID videos under $LIPSYNC_DATA/grid_s1/video that File > New speaker is measured on."""
+
+
+def new_speaker_bench(env: dict[str, str], count: int = 6) -> dict[str, Any]:
+    """The window's worst stall while File > New speaker tracks and trains ``count`` GRID
+    videos and loads the model (``new_speaker_stall_ms``, kept under 50 ms; the work is in a
+    child process), run as ``python -m lipsync_studio.ui.new_speaker`` on the display in ``env``."""
+    from lipsync_studio.resources import shared_data_dir
+
+    videos = sorted((shared_data_dir() / "grid_s1" / "video").glob("*.mpg"))[:count]
+    if not videos:
+        return {"new_speaker_note": f"no videos in {shared_data_dir() / 'grid_s1' / 'video'}; not measured"}
+    command = [sys.executable, "-m", "lipsync_studio.ui.new_speaker", *map(str, videos)]
+    done = subprocess.run(command, env=env, capture_output=True, text=True, timeout=TIMEOUT_SECONDS)
+    if done.returncode != 0:
+        tail = done.stderr.strip().splitlines()[-5:]
+        raise LipsyncError("the New speaker benchmark failed: " + " | ".join(tail))
+    figures: dict[str, Any] = json.loads(done.stdout.strip().splitlines()[-1])
+    return figures
