@@ -61,10 +61,11 @@ def measure(model: str | None, seconds: float) -> dict[str, Any]:
         window.state.input_device = "pulse"
         # After the window's own slot: the frame has been handed to the head view.
         window.state.liveFrame.connect(lambda w: arrived.append((time.monotonic(), float(w[jaw]))))
-        if not window.start_recording(Path(tmp) / "probe.wav"):
+        worker = window.live_worker if window.start_recording(Path(tmp) / "probe.wav") else None
+        if worker is None:
             raise SystemExit("recording did not start: " + "; ".join(window.errors[-2:]))
         # On the live worker's thread, as each frame is made.
-        window.live_worker.frames.connect(
+        worker.frames.connect(
             lambda w, _ms: made.append((time.monotonic(), float(w[jaw]))), Qt.ConnectionType.DirectConnection
         )
         print("recording", flush=True)
