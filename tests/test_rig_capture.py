@@ -148,6 +148,7 @@ def _assert_take_weights(written: np.ndarray, w60: np.ndarray) -> None:
     np.testing.assert_allclose(written[:n][~kept], w60[:n][~kept], atol=0.03)
 
 
+@pytest.mark.slow
 def test_import_take_then_train_and_convert(grid_utts: Path, grid_names: list[str], tmp_path: Path) -> None:
     """Three takes (one with the GRID video as the take's video) to a corpus with ARKit names;
     a model trained on it converts speech to the 52 ARKit weights directly."""

@@ -88,6 +88,7 @@ def test_empty_and_bad_input() -> None:
         VADConfig(speech_db=0.0)
 
 
+@pytest.mark.slow
 def test_grid_neutral_without_alignments(grid_utts: Path, grid_names: list[str]) -> None:
     """The neutral with the .align files hidden: its mouth within 0.5 px RMS of the one the
     alignments give (the issue's bound), on 40 real utterances."""
