@@ -44,6 +44,12 @@ def _blink_delta(v: np.ndarray, side: float) -> np.ndarray:
     z_new = EYE_CENTRE_Z + eye_surface_z(
         dx, dy_new, np.where(moved, np.minimum(inside_new, -0.2), inside_new)
     )
+    # the recessed skin inside the fissure folds in behind the closed upper lid: left where it
+    # was, its triangles to the lid's margin cut through the lid as dark dashes
+    fold = (inside > 0.02) & ~moved & (np.abs(dx) < LID_RADII[0])
+    dy_new = np.where(fold, y_lo + 0.01, dy_new)
+    z_new = np.where(fold, EYE_CENTRE_Z + eye_surface_z(dx, dy_new, np.full_like(dx, -0.2)) - 0.15, z_new)
+    moved = moved | fold
     d = np.zeros_like(v)
     d[:, 1] = (dy_new - dy) * blend * moved
     d[:, 2] = (z_new - z_old) * blend * moved

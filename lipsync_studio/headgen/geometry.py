@@ -17,7 +17,7 @@ def smin(a: np.ndarray, b: np.ndarray, k: float) -> np.ndarray:
     return b * (1.0 - h) + a * h - k * h * (1.0 - h)
 
 
-def _smax(a: np.ndarray, b: np.ndarray, k: float) -> np.ndarray:
+def smax(a: np.ndarray, b: np.ndarray, k: float) -> np.ndarray:
     return -smin(-a, -b, k)
 
 

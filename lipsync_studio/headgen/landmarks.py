@@ -44,7 +44,10 @@ def landmark_vertices(v: np.ndarray, skin: Skin, skin_idx: np.ndarray, normals: 
         # at the sides the outline is the silhouette; round the chin it is where the front of
         # the chin turns under, not the underside of the jaw further back
         min_nz = -0.25 + 0.6 * max(0.0, -np.sin(np.radians(a)))
-        face = on_skin & ~neck & (z > 1.0) & (normals[:, 2] > min_nz)
+        # and below the chin it is the chin's front, not the fillet where the floor under the
+        # jaw meets the neck (which faces forward too)
+        min_z = 1.0 + 5.0 * max(0.0, -np.sin(np.radians(a))) ** 4
+        face = on_skin & ~neck & (z > min_z) & (normals[:, 2] > min_nz)
         close = face & (np.abs(((ang - a) + 180.0) % 360.0 - 180.0) < 2.0)
         idx = np.nonzero(close)[0]
         lm[k] = idx[np.argmax(rad[idx])]

@@ -152,7 +152,7 @@ def build_skin() -> Skin:
     lower_side[n_grid + 2 :] = True
     parts = face_parts(verts)
     body = np.minimum(parts["neck"], parts["torso"])
-    neck = body < np.minimum.reduce([parts[k] for k in ("face", "jaw", "chin", "cranium")]) - 0.05
+    neck = body < np.minimum.reduce([parts[k] for k in ("face", "jaw", "chin", "mandible", "cranium")]) - 0.05
     return Skin(
         vertices=verts,
         triangles=tris_arr,

@@ -10,7 +10,40 @@ import numpy as np
 import scipy.sparse as sp
 
 from lipsync_studio.headgen.anatomy import EYE_CENTRE_X, EYE_CENTRE_Y, EYE_CENTRE_Z, LID_DEPTH, LID_RADII
-from lipsync_studio.headgen.geometry import ellipsoid, smin, smoothstep
+from lipsync_studio.headgen.geometry import ellipsoid, smax, smin, smoothstep
+
+JAW_FLOOR_SLOPE = 0.25
+"""How much (cm per cm back) the floor under the jaw rises from the chin towards the jaw angles."""
+
+JAW_FLOOR_CHIN = (9.0, -7.35)
+"""(z, y) in cm where the floor under the jaw passes below the chin."""
+
+NECK_FILLET = 0.9
+"""Fillet (cm) where the floor under the jaw meets the neck: small, so the two read as planes."""
+
+
+def jaw_floor(p: np.ndarray) -> np.ndarray:
+    """Signed distance to the half-space above the floor under the jaw (negative above), (...,)."""
+    z0, y0 = JAW_FLOOR_CHIN
+    floor = y0 + JAW_FLOOR_SLOPE * (z0 - p[..., 2])
+    return (floor - p[..., 1]) / np.hypot(1.0, JAW_FLOOR_SLOPE)
+
+
+def mandible(p: np.ndarray, *, half_width: float = 5.1, front: float = 8.4, back: float = -0.2) -> np.ndarray:
+    """The jaw's body: a squared U seen from above, from the chin back to the jaw angles below
+    the ears, cut off behind by the ramus (leaning back as it rises), above the mouth and
+    below by the floor under the jaw; signed distance about in cm (...,)."""
+    x, y, z = p[..., 0], p[..., 1], p[..., 2]
+    zc = 0.3
+    az = front - zc
+    ax, e = half_width, 3.0
+    ux, uz = np.abs(x) / ax, (z - zc) / az
+    u = ux**e + uz**2
+    grad = np.hypot(e * ux ** (e - 1.0) / ax, 2.0 * uz / az)
+    d = (u - 1.0) / np.maximum(grad, 1e-6)
+    ramus = back - 0.25 * (y + 5.0) - z
+    top = y + 1.8
+    return smax(smax(smax(d, ramus, 0.8), top, 1.5), jaw_floor(p), 0.7)
 
 
 def face_parts(p: np.ndarray) -> dict[str, np.ndarray]:
@@ -23,7 +56,8 @@ def face_parts(p: np.ndarray) -> dict[str, np.ndarray]:
         "cranium": ellipsoid(p, (0.0, 5.0, -0.4), (7.3, 9.3, 10.0)),
         "face": ellipsoid(pf, (0.0, -0.4, 2.6), (6.3, 7.2, 7.9)),
         "jaw": ellipsoid(pf, (0.0, -4.4, 4.2), (4.7, 2.6, 5.5)),
-        "chin": ellipsoid(p, (0.0, -6.3, 8.3), (2.4, 1.85, 1.8)),
+        "chin": ellipsoid(p, (0.0, -6.0, 8.2), (2.6, 1.7, 1.7)),
+        "mandible": mandible(p),
         "muzzle": ellipsoid(p, (0.0, -2.9, 7.9), (3.3, 2.9, 3.2)),
         "cheek_l": ellipsoid(p, (4.4, 1.2, 6.6), (2.2, 2.0, 2.2)),
         "cheek_r": ellipsoid(p, (-4.4, 1.2, 6.6), (2.2, 2.0, 2.2)),
@@ -59,18 +93,21 @@ def face_parts(p: np.ndarray) -> dict[str, np.ndarray]:
 def skin_field(p: np.ndarray) -> np.ndarray:
     """The skin solid: negative inside, about a signed distance in cm, for p (..., 3)."""
     d = face_parts(p)
-    f = smin(d["cranium"], d["face"], 2.5)
-    f = smin(f, d["jaw"], 1.5)
-    f = smin(f, d["chin"], 1.9)
-    f = smin(f, d["muzzle"], 1.0)
+    lower = smin(d["face"], d["mandible"], 1.2)
+    lower = smin(lower, d["jaw"], 1.5)
+    lower = smin(lower, d["chin"], 1.2)
+    lower = smin(lower, d["muzzle"], 1.0)
+    lower = smin(lower, smin(d["cheek_fat_l"], d["cheek_fat_r"], 0.1), 1.6)
+    # the lower face ends on the floor under the jaw, so it cannot hang over the neck
+    lower = smax(lower, jaw_floor(p), 0.9)
+    f = smin(d["cranium"], lower, 2.5)
     f = smin(f, smin(d["cheek_l"], d["cheek_r"], 0.1), 1.4)
-    f = smin(f, smin(d["cheek_fat_l"], d["cheek_fat_r"], 0.1), 1.6)
     f = smin(f, d["brow"], 1.2)
     f = smin(f, smin(d["orbit_l"], d["orbit_r"], 0.1), 1.4)
     f = smin(f, d["nose_bridge"], 0.8)
     f = smin(f, d["nose_tip"], 0.6)
     f = smin(f, smin(d["ala_l"], d["ala_r"], 0.1), 0.8)
-    f = smin(f, smin(d["neck"], d["torso"], 3.2), 1.6)
+    f = smin(f, smin(d["neck"], d["torso"], 3.2), NECK_FILLET)
     return f
 
 
