@@ -23,7 +23,6 @@ child can be cancelled at any moment by terminating it.
 from __future__ import annotations
 
 import logging
-import multiprocessing
 import os
 import re
 import shutil
@@ -42,6 +41,7 @@ from lipsync_studio.errors import (
     TrackingError,
     VideoFileError,
 )
+from lipsync_studio.pipeline.child_job import raise_child_error, run_in_child
 
 logger = logging.getLogger(__name__)
 
@@ -49,10 +49,6 @@ STAGES: tuple[str, ...] = ("tracking", "reading corpus", "EM", "evaluating", "sa
 """The stages ``progress`` reports, in order."""
 HOLD_OUT = 0.1
 """Share of the utterances kept out of training and evaluated on."""
-CHILD_NICE = 10
-"""How much lower the child's CPU priority is (POSIX nice), so the app stays smooth."""
-POLL_SECONDS = 0.1
-"""How often the parent checks ``should_stop`` while the child works."""
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9 _.-]{0,63}$")
 
 SpeakerProgress = Callable[[str, int, int], None]
@@ -350,7 +346,7 @@ def build_speaker_in_child(
 ) -> SpeakerResult:
     """``build_speaker`` done by a child process; this one only waits on its pipe.
 
-    Cancelling (``should_stop`` turning True, polled every ``POLL_SECONDS``) terminates the
+    Cancelling (``should_stop`` turning True, polled every ``child_job.POLL_SECONDS``) terminates the
     child at once, removes what it had made, and raises ``SpeakerCancelled``; errors in the
     child are raised here as the same ``LipsyncError`` subclass with its message.
     """
@@ -364,77 +360,34 @@ def build_speaker_in_child(
         "redetect": redetect,
         "data_dir": str(folder),
     }
-    # Spawn, not fork: a forked copy of a GUI process (Qt, GL, threads) is unsafe.
-    context = multiprocessing.get_context("spawn")
-    receiver, sender = context.Pipe(duplex=False)
-    child = context.Process(target=_build_in_child, args=(spec, sender), name="lipsync-new-speaker")
-    child.start()
-    sender.close()
     outcome: dict[str, Any] = {}
     try:
-        while True:
-            if should_stop is not None and should_stop():
-                raise SpeakerCancelled(f"making speaker {name!r} was cancelled")
-            if not receiver.poll(POLL_SECONDS):
-                if not child.is_alive() and not receiver.poll(0):
-                    break
-                continue
-            try:
-                message = receiver.recv()
-            except EOFError:
-                break
-            if "stage" in message:
-                if progress:
-                    progress(str(message["stage"]), int(message["done"]), int(message["total"]))
-            else:
-                outcome = message
-                break
+        outcome = run_in_child(
+            _build_job,
+            spec,
+            name="lipsync-new-speaker",
+            what=f"making speaker {name!r}",
+            progress=progress,
+            should_stop=should_stop,
+            cancelled=lambda: SpeakerCancelled(f"making speaker {name!r} was cancelled"),
+        )
     finally:
-        if outcome:
-            child.join(10)  # it has reported; let it exit by itself
-        if child.is_alive():
-            child.terminate()
-        child.join(10)
-        if child.is_alive():
-            child.kill()
-            child.join()
-        receiver.close()
         if "result" not in outcome:
             discard_partial(name, data_dir=folder)
-    if "error" in outcome:
-        raise _ERRORS.get(str(outcome.get("kind")), LipsyncError)(str(outcome["error"]))
-    if "result" not in outcome:
-        raise LipsyncError(
-            f"making speaker {name!r} stopped unexpectedly (exit status {child.exitcode}); "
-            "see the log file and the app's standard error"
-        )
+    raise_child_error(outcome, _ERRORS)
     result: SpeakerResult = outcome["result"]
     return result
 
 
-def _build_in_child(spec: dict[str, Any], sender: Any) -> None:
-    """The child: ``build_speaker`` as ``spec`` says, reporting through ``sender``."""
-    logging.basicConfig(level=logging.WARNING)
-    if hasattr(os, "nice"):
-        try:
-            os.nice(CHILD_NICE)
-        except OSError:
-            logger.info("could not lower the new speaker process's priority")
-    try:
-        result = build_speaker(
-            [Path(v) for v in spec["videos"]],
-            spec["name"],
-            train_config=spec["train_config"],
-            hold_out=float(spec["hold_out"]),
-            redetect=int(spec["redetect"]),
-            data_dir=Path(spec["data_dir"]),
-            progress=lambda stage, done, total: sender.send({"stage": stage, "done": done, "total": total}),
-        )
-    except LipsyncError as exc:
-        sender.send({"error": str(exc), "kind": type(exc).__name__})
-        return
-    except Exception as exc:  # noqa: BLE001 - reported to the parent, which raises it
-        logger.exception("making a new speaker failed")
-        sender.send({"error": f"making the new speaker failed: {exc!r}", "kind": "LipsyncError"})
-        return
-    sender.send({"result": result})
+def _build_job(spec: dict[str, Any], progress: SpeakerProgress) -> dict[str, Any]:
+    """The child's job (``child_job.run_in_child``): ``build_speaker`` as ``spec`` says."""
+    result = build_speaker(
+        [Path(v) for v in spec["videos"]],
+        spec["name"],
+        train_config=spec["train_config"],
+        hold_out=float(spec["hold_out"]),
+        redetect=int(spec["redetect"]),
+        data_dir=Path(spec["data_dir"]),
+        progress=progress,
+    )
+    return {"result": result}

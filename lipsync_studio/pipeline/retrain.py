@@ -19,8 +19,6 @@ loop blocked it for up to 1.2 s), and a child can be cancelled at any moment by 
 from __future__ import annotations
 
 import logging
-import multiprocessing
-import os
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -29,16 +27,13 @@ from lipsync_studio.core.gmm import JointGMM
 from lipsync_studio.core.model import AudioVisualModel
 from lipsync_studio.core.training import train_principal
 from lipsync_studio.errors import CorpusError, LipsyncError, ModelFileError, ParameterError
+from lipsync_studio.pipeline.child_job import raise_child_error, run_in_child
 
 logger = logging.getLogger(__name__)
 
 CACHE_FORMAT = "lipsync-studio.principal-gmm"
 CACHE_VERSION = 1
 
-CHILD_NICE = 10
-"""How much lower the training child's CPU priority is (POSIX nice), so the app stays smooth."""
-POLL_SECONDS = 0.1
-"""How often the parent checks ``should_stop`` while the child trains."""
 
 RetrainProgress = Callable[[str, int, int], None]
 """progress(stage, done, total): stage is "reading corpus" or "EM"."""
@@ -217,8 +212,8 @@ def ensure_history_in_child(
     ``model`` must be the model read from ``model_path`` (the child reads the file; the cache
     file it writes is keyed by the model's fingerprint and is read back here; ``model`` is
     not changed).
-    Cancelling (``should_stop`` turning True, polled every ``POLL_SECONDS``) terminates the
-    child at once and raises ``RetrainCancelled``; errors in the child are raised here as the
+    Cancelling (``should_stop`` turning True, polled every ``child_job.POLL_SECONDS``) terminates
+    the child at once and raises ``RetrainCancelled``; errors in the child are raised here as the
     same ``LipsyncError`` subclass with its message.
 
     Returns
@@ -245,52 +240,16 @@ def ensure_history_in_child(
         "root": str(root) if root is not None else None,
         "names": list(names) if names is not None else None,
     }
-    # Spawn, not fork: a forked copy of a GUI process (Qt, GL, threads) is unsafe, and spawn
-    # also works in the frozen app (its entry point calls multiprocessing.freeze_support()).
-    context = multiprocessing.get_context("spawn")
-    receiver, sender = context.Pipe(duplex=False)
-    child = context.Process(
-        target=_train_in_child, args=(spec, sender), name=f"lipsync-retrain-L{history}"
+    outcome = run_in_child(
+        _train_job,
+        spec,
+        name=f"lipsync-retrain-L{history}",
+        what=f"training L={history}",
+        progress=progress,
+        should_stop=should_stop,
+        cancelled=lambda: RetrainCancelled(f"training L={history} was cancelled"),
     )
-    child.start()
-    sender.close()
-    outcome: dict[str, Any] = {}
-    try:
-        while True:
-            if should_stop is not None and should_stop():
-                raise RetrainCancelled(f"training L={history} was cancelled")
-            if not receiver.poll(POLL_SECONDS):
-                if not child.is_alive() and not receiver.poll(0):
-                    break
-                continue
-            try:
-                message = receiver.recv()
-            except EOFError:
-                break
-            if "stage" in message:
-                if progress:
-                    progress(str(message["stage"]), int(message["done"]), int(message["total"]))
-            else:
-                outcome = message
-                break
-    finally:
-        if outcome:
-            child.join(10)  # it has reported; let it exit by itself
-        if child.is_alive():
-            child.terminate()
-        child.join(10)
-        if child.is_alive():
-            child.kill()
-            child.join()
-        receiver.close()
-    if "error" in outcome:
-        cls = _ERRORS.get(str(outcome.get("kind")), LipsyncError)
-        raise cls(str(outcome["error"]))
-    if not outcome.get("done"):
-        raise LipsyncError(
-            f"training L={history} stopped unexpectedly (exit status {child.exitcode}); "
-            "see the log file and the app's standard error"
-        )
+    raise_child_error(outcome, _ERRORS)
     if not cache_path(model, history, cache_dir).is_file():
         raise ModelFileError(
             f"{model_path}: the file no longer matches the model in memory (it changed on disk?); "
@@ -300,31 +259,17 @@ def ensure_history_in_child(
     return gmm, bool(outcome.get("trained"))
 
 
-def _train_in_child(spec: dict[str, Any], sender: Any) -> None:
-    """The training process: train and cache as ``spec`` says, reporting through ``sender``."""
-    logging.basicConfig(level=logging.WARNING)
-    if hasattr(os, "nice"):
-        try:
-            os.nice(CHILD_NICE)
-        except OSError:
-            logger.info("could not lower the training process's priority")
+def _train_job(spec: dict[str, Any], progress: RetrainProgress) -> dict[str, Any]:
+    """The child's job (``child_job.run_in_child``): train and cache as ``spec`` says."""
     from lipsync_studio.io.model_file import load_model
 
-    try:
-        model = load_model(spec["model"])
-        _, trained = ensure_history(
-            model,
-            int(spec["history"]),
-            cache_dir=Path(spec["cache_dir"]),
-            root=Path(spec["root"]) if spec.get("root") else None,
-            names=spec.get("names"),
-            progress=lambda stage, done, total: sender.send({"stage": stage, "done": done, "total": total}),
-        )
-    except LipsyncError as exc:
-        sender.send({"error": str(exc), "kind": type(exc).__name__})
-        return
-    except Exception as exc:  # noqa: BLE001 - reported to the parent, which raises it
-        logger.exception("training failed")
-        sender.send({"error": f"training failed: {exc!r}", "kind": "LipsyncError"})
-        return
-    sender.send({"done": True, "trained": trained})
+    model = load_model(spec["model"])
+    _, trained = ensure_history(
+        model,
+        int(spec["history"]),
+        cache_dir=Path(spec["cache_dir"]),
+        root=Path(spec["root"]) if spec.get("root") else None,
+        names=spec.get("names"),
+        progress=progress,
+    )
+    return {"done": True, "trained": trained}
