@@ -46,9 +46,12 @@ def _blink_delta(v: np.ndarray, side: float) -> np.ndarray:
     )
     # the recessed skin inside the fissure folds in behind the closed upper lid: left where it
     # was, its triangles to the lid's margin cut through the lid as dark dashes
+    # (its upper half goes down with the upper lid's margin, its lower half with the lower lid)
     fold = (inside > 0.02) & ~moved & (np.abs(dx) < LID_RADII[0])
-    dy_new = np.where(fold, y_lo + 0.01, dy_new)
-    z_new = np.where(fold, EYE_CENTRE_Z + eye_surface_z(dx, dy_new, np.full_like(dx, -0.2)) - 0.15, z_new)
+    fold_up = fold & (dy > 0.5 * (y_up + y_lo))
+    dy_new = np.where(fold, np.where(fold_up, closed, y_lo + 0.01), dy_new)
+    on_lid = EYE_CENTRE_Z + eye_surface_z(dx, dy_new, np.full_like(dx, -0.2))
+    z_new = np.where(fold, on_lid - 0.15 * ~fold_up, z_new)
     moved = moved | fold
     d = np.zeros_like(v)
     d[:, 1] = (dy_new - dy) * blend * moved
