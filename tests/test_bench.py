@@ -88,7 +88,7 @@ def test_gui_bench_measures_the_real_window_and_exits_cleanly() -> None:
     require_shared(*COMPARE_UTTERANCE.split("/"))  # Compare mode with ground truth: three heads
     env = {k: os.environ.pop(k) for k in ("DISPLAY", "WAYLAND_DISPLAY") if k in os.environ}
     try:
-        figures = gui_bench(seconds=5.0, retrain_cap=5.0)
+        figures = gui_bench(seconds=5.0, retrain_cap=5.0, new_speaker_videos=3)
     finally:
         os.environ.update(env)
     assert figures["convert_ok"]
@@ -97,6 +97,10 @@ def test_gui_bench_measures_the_real_window_and_exits_cleanly() -> None:
     for phase in phases:
         assert isinstance(figures[phase], int | float) and math.isfinite(figures[phase]), phase
     assert figures["gui_max_stall_ms"] == max(figures["convert_stall_ms"], figures["retrain_stall_ms"])
+    # File > New speaker ran on three videos (its table and model are checked in test_gui_new_speaker).
+    speaker = ("new_speaker_work_stall_ms", "new_speaker_load_stall_ms", "new_speaker_stall_ms")
+    _finite_positive(figures, *speaker)
+    assert figures["new_speaker_stall_ms"] == max(figures[k] for k in speaker[:2])
     _finite_positive(figures, "startup_seconds", "convert_seconds")
     assert isinstance(figures["retrain_completed"], bool)
     assert len(figures["load_average"]) == 2
