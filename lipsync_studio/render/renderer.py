@@ -31,8 +31,8 @@ from lipsync_studio.render.shading import (
     MODE_UNIFORM,
     MODE_VERTEX_ALBEDO,
     SURFACE_KINDS,
+    mesh_shading,
     shading_of,
-    vertex_shading,
 )
 
 log = logging.getLogger(__name__)
@@ -100,7 +100,7 @@ class HeadRenderer:
         except moderngl.Error as exc:
             raise RenderError(f"could not set up drawing for head {head.name!r}: {exc}") from exc
         self.labels = LabelTextures(ctx)
-        self._vertex_shading = vertex_shading(head)
+        self._vertex_shading = mesh_shading(self.mesh)
         self._vertex_texture = self._upload_vertex_data(self._vertex_shading.data)
 
     def _upload_vertex_data(self, data: np.ndarray) -> moderngl.Texture:
@@ -339,6 +339,7 @@ def prepare_mesh(head: Head) -> BlendshapeMesh:
     that needs no GL, for a thread to do ahead (pass the result as ``HeadRenderer(mesh=...)``)."""
     mesh = BlendshapeMesh(head)
     motion_bounds(mesh)
+    mesh_shading(mesh)
     return mesh
 
 

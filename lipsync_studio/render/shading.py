@@ -4,6 +4,7 @@ albedo, and where each eye vertex lies about its eye's axis for the procedural i
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass
 from importlib import resources
 
@@ -12,6 +13,7 @@ import numpy as np
 from lipsync_studio.core.head import Head
 from lipsync_studio.data.heads import KIND_COLORS, fit_sphere
 from lipsync_studio.errors import HeadError
+from lipsync_studio.render.mesh_buffers import BlendshapeMesh
 
 
 @dataclass(frozen=True)
@@ -98,6 +100,18 @@ class VertexShading:
     pupil_radius: float
     eye_colors: tuple[tuple[float, float, float], ...]
     procedural_eyes: bool
+
+
+_SHADING: weakref.WeakKeyDictionary[BlendshapeMesh, VertexShading] = weakref.WeakKeyDictionary()
+
+
+def mesh_shading(mesh: BlendshapeMesh) -> VertexShading:
+    """:func:`vertex_shading` of ``mesh``'s head, computed once per mesh: renderers sharing a mesh
+    share it, and ``prepare_mesh`` computes it on the mesh-builder thread, off the GUI's."""
+    cached = _SHADING.get(mesh)
+    if cached is None:
+        cached = _SHADING[mesh] = vertex_shading(mesh.head)
+    return cached
 
 
 def vertex_shading(head: Head) -> VertexShading:
