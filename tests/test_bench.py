@@ -36,6 +36,7 @@ def test_bench_reports_conversion_and_batch_figures() -> None:
     _finite_positive(
         figures,
         "realtime_factor",
+        "realtime_factor_blas_threads",
         "stream_frame_ms",
         "stream_frame_ms_with_solve",
         "conventional_frames_per_s",

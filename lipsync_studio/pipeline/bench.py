@@ -1,6 +1,8 @@
 """Conversion benchmarks, measured side by side in one run and reported as ratios.
 
-- realtime_factor: audio seconds over compute seconds for file -> MFCC -> proposed, on 60 s.
+- realtime_factor: audio seconds over compute seconds for file -> MFCC -> proposed, on 60 s,
+  with BLAS on one thread as conversion runs (``pipeline.one_blas_thread``), and
+  realtime_factor_blas_threads: the same with BLAS's own threads, in the same run.
 - stream_frame_ms: median cost of one 10 ms frame of streaming MFCC + proposed conversion.
 - stream_frame_ms_with_solve: the same plus the paper solver (eq. 13-14) for the frame, and
   stream_frame_ms_with_lbfgs_solve: the same frames with the L-BFGS the paper solver was before,
@@ -25,7 +27,7 @@ from lipsync_studio.config import ConvertConfig
 from lipsync_studio.core.solver_bench import LbfgsStream, solver_bench
 from lipsync_studio.core.stopwatch import best_of
 from lipsync_studio.io.audio import load_audio
-from lipsync_studio.pipeline.pipeline import Pipeline
+from lipsync_studio.pipeline.pipeline import Pipeline, one_blas_thread
 
 
 def long_audio(samples: np.ndarray, seconds: float, rate: int) -> np.ndarray:
@@ -52,7 +54,9 @@ def conversion_bench(pipeline: Pipeline, audio_path: str | Path, *, seconds: flo
             audio = load_audio(wav, rate)
             model.convert(pipeline.mfcc(audio), "proposed")
 
-        out["realtime_factor"] = seconds / best_of(file_to_pca)
+        with one_blas_thread():
+            out["realtime_factor"] = seconds / best_of(file_to_pca)
+        out["realtime_factor_blas_threads"] = seconds / best_of(file_to_pca)
     mfcc = pipeline.extractor(y)
     x = model.source_features(mfcc)
     frames = len(x)

@@ -10,6 +10,7 @@ same frame, so eq. 12 reads ||K b - (s_t - s_neutral)||^2 + beta ||b||^2 in pixe
 
 from __future__ import annotations
 
+import contextlib
 import logging
 from dataclasses import dataclass
 from pathlib import Path
@@ -35,6 +36,17 @@ logger = logging.getLogger(__name__)
 WEIGHT_CHUNK = 4096
 LONG_AUDIO_SECONDS = 300.0
 """Files longer than this are read block by block: their MFCCs, not their samples, are kept."""
+
+
+def one_blas_thread() -> contextlib.AbstractContextManager[Any]:
+    """BLAS limited to one thread, for conversion. Its products are small ((T, D) by (D, D) per
+    mixture component, D at most a few tens), so BLAS's worker threads mostly wait on each other;
+    and when the other core is busy (the app drawing, another job) they made a 60 s conversion
+    about 8 times slower (``lipsync bench``: realtime_factor against
+    realtime_factor_blas_threads)."""
+    from threadpoolctl import threadpool_limits
+
+    return threadpool_limits(limits=1, user_api="blas")
 
 
 def output_frame_times(seconds: float, fps: float) -> np.ndarray:
@@ -224,6 +236,10 @@ class Pipeline:
 
     def convert_mfcc(self, mfcc: np.ndarray, seconds: float, config: ConvertConfig) -> Conversion:
         """Convert MFCCs to PCA and weights at ``config.fps`` (with the rest gate if enabled)."""
+        with one_blas_thread():
+            return self._convert_mfcc(mfcc, seconds, config)
+
+    def _convert_mfcc(self, mfcc: np.ndarray, seconds: float, config: ConvertConfig) -> Conversion:
         pca100 = self.model.convert(mfcc, config.method, config.history, articulation=config.articulation)
         if config.rest_gate.enabled and len(mfcc):
             pca100 = self.gate_towards_neutral(pca100, self.rest_gate(config.rest_gate)(mfcc[:, 0]))
