@@ -45,8 +45,9 @@ def test_bench_reports_conversion_and_batch_figures() -> None:
         "our_posterior_frames_per_s",
         "conventional_vs_sklearn_predict_proba",
         "batch_files_per_s",
-        "single_files_per_s",
+        "batch_cluster_files_per_s",
         "batch_speedup_vs_single",
+        "batch_cluster_speedup_vs_single",
     )
     assert figures["conventional_vs_sklearn_predict_proba"] == pytest.approx(
         figures["conventional_frames_per_s"] / figures["sklearn_predict_proba_frames_per_s"]
@@ -66,16 +67,20 @@ def test_bench_reports_conversion_and_batch_figures() -> None:
         assert 0.0 <= side_by_side[key] <= 1.0, key  # weights are in [0, 1]
 
     batch = figures["batch"]
-    assert batch["files"] == 6 and batch["outputs_written"] == 6 and batch["exit_code"] == 0
-    assert batch["jobs"] >= 1
-    assert 6 * 1.5 - 0.1 <= batch["audio_seconds"] <= 6 * 3.5 + 0.1  # six 1.5-3.5 s lines
-    _finite_positive(batch, "batch_seconds", "single_seconds_per_file")
-    # The rates are the rounded reciprocals of the measured times.
-    assert figures["batch_files_per_s"] == pytest.approx(6 / batch["batch_seconds"], rel=0.05, abs=0.1)
-    assert figures["single_files_per_s"] == pytest.approx(
-        1 / batch["single_seconds_per_file"], rel=0.05, abs=0.1
-    )
-    assert "converted 6 of 6 files" in proc.stderr
+    assert batch["lines"] == 6 and batch["workers"] >= 1 and batch["solver"] in ("paper", "qp")
+    assert 6 * 2.5 - 0.1 <= batch["audio_seconds"] <= 6 * 3.5 + 0.1  # six 2.5-3.5 s lines
+    for solver_name in ("paper", "qp"):
+        _finite_positive(batch["single"][solver_name], "seconds_per_line", "cpu_seconds_per_line")
+    per_line = batch["single"][batch["solver"]]["seconds_per_line"]
+    for name, key in (("local_processes", "batch"), ("local_cluster", "batch_cluster")):
+        run = batch[name]
+        assert run["converted"] == 6 and run["failed"] == 0, (name, run)
+        _finite_positive(run, "wall_seconds")
+        # The rates are the rounded reciprocals of the measured times, the speed-up their ratio.
+        assert figures[f"{key}_files_per_s"] == pytest.approx(6 / run["wall_seconds"], rel=0.05, abs=0.1)
+        assert figures[f"{key}_speedup_vs_single"] == pytest.approx(
+            per_line * 6 / run["wall_seconds"], rel=0.05, abs=0.02
+        )
 
 
 def test_gui_bench_measures_the_real_window_and_exits_cleanly() -> None:
