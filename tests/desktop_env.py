@@ -7,7 +7,6 @@ skips: a missing program or a server that does not come up fails the test with w
 
 from __future__ import annotations
 
-import os
 import shutil
 import subprocess
 import time
@@ -18,6 +17,7 @@ from typing import Any
 
 import pytest
 
+from lipsync_studio.commands.live_rig import start_pulseaudio
 from lipsync_studio.commands.virtual_display import start_xvfb
 from lipsync_studio.errors import LipsyncError
 
@@ -72,41 +72,7 @@ def pulseaudio_null_sink(folder: Path) -> Iterator[str]:
 def pulseaudio_server(folder: Path) -> Iterator[tuple[str, subprocess.Popen[bytes]]]:
     """``pulseaudio_null_sink``, also yielding the server's process, for a test that kills it."""
     program = _need("pulseaudio", "pulseaudio")
-    folder.mkdir(parents=True, exist_ok=True)
-    socket = folder / "native"
-    config = folder / "lipsync.pa"
-    config.write_text(
-        f"load-module module-native-protocol-unix auth-anonymous=1 socket={socket}\n"
-        f"load-module module-null-sink sink_name={NULL_SINK} rate=48000\n"
-        f"set-default-sink {NULL_SINK}\n"
-        f"set-default-source {NULL_SINK}.monitor\n"
-    )
-    env = dict(
-        os.environ,
-        HOME=str(folder),
-        XDG_RUNTIME_DIR=str(folder),
-        PULSE_RUNTIME_PATH=str(folder / "rt"),
-        XDG_CONFIG_HOME=str(folder / "config"),
-    )
-    log = folder / "pulseaudio.log"
-    with open(log, "wb") as out:
-        # -n: no system default.pa; -F: only our modules. Works as root without --system.
-        proc = subprocess.Popen(
-            [
-                program,
-                "-n",
-                "-F",
-                str(config),
-                "--exit-idle-time=-1",
-                "--daemonize=no",
-                "--disallow-exit",
-                "--disable-shm=yes",
-                "--log-target=stderr",
-            ],
-            stdout=out,
-            stderr=subprocess.STDOUT,
-            env=env,
-        )
+    proc, socket, log = start_pulseaudio(folder, program=program, sink=NULL_SINK)
     try:
         _wait(lambda: socket.exists() or proc.poll() is not None, 15, "PulseAudio", log)
         if proc.poll() is not None:

@@ -79,6 +79,49 @@ def onset_signal(*, count: int = ONSETS, rate: int = 16000) -> OnsetSignal:
 
 
 # -- the sound server --------------------------------------------------------------------------
+def start_pulseaudio(folder: Path, *, program: str, sink: str) -> tuple[subprocess.Popen[bytes], Path, Path]:
+    """Start a private PulseAudio in ``folder`` whose default sink is the null sink ``sink`` and
+    default source its monitor; PortAudio's ALSA ``pulse`` device then plays into the sink and
+    records from its monitor. Returns the process, its socket (for ``PULSE_SERVER=unix:...``;
+    it appears once the server is up) and its log file. The caller waits and stops it."""
+    folder.mkdir(parents=True, exist_ok=True)
+    socket = folder / "native"
+    config = folder / "lipsync.pa"
+    config.write_text(
+        f"load-module module-native-protocol-unix auth-anonymous=1 socket={socket}\n"
+        f"load-module module-null-sink sink_name={sink} rate=48000\n"
+        f"set-default-sink {sink}\n"
+        f"set-default-source {sink}.monitor\n"
+    )
+    env = dict(
+        os.environ,
+        HOME=str(folder),
+        XDG_RUNTIME_DIR=str(folder),
+        PULSE_RUNTIME_PATH=str(folder / "rt"),
+        XDG_CONFIG_HOME=str(folder / "config"),
+    )
+    log = folder / "pulseaudio.log"
+    with open(log, "wb") as out:
+        # -n: no system default.pa; -F: only our modules. Works as root without --system.
+        proc = subprocess.Popen(
+            [
+                program,
+                "-n",
+                "-F",
+                str(config),
+                "--exit-idle-time=-1",
+                "--daemonize=no",
+                "--disallow-exit",
+                "--disable-shm=yes",
+                "--log-target=stderr",
+            ],
+            stdout=out,
+            stderr=subprocess.STDOUT,
+            env=env,
+        )
+    return proc, socket, log
+
+
 @contextmanager
 def null_sink() -> Iterator[str]:
     """A private PulseAudio whose default sink is a null sink and default source its monitor;
@@ -91,33 +134,7 @@ def null_sink() -> Iterator[str]:
         )
     with tempfile.TemporaryDirectory(prefix="lipsync-pulse-") as tmp:
         folder = Path(tmp)
-        socket = folder / "native"
-        config = folder / "bench.pa"
-        config.write_text(
-            f"load-module module-native-protocol-unix auth-anonymous=1 socket={socket}\n"
-            f"load-module module-null-sink sink_name={NULL_SINK} rate=48000\n"
-            f"set-default-sink {NULL_SINK}\n"
-            f"set-default-source {NULL_SINK}.monitor\n"
-        )
-        env = dict(os.environ, HOME=tmp, XDG_RUNTIME_DIR=tmp, PULSE_RUNTIME_PATH=str(folder / "rt"))
-        log = folder / "pulseaudio.log"
-        with open(log, "wb") as out:
-            proc = subprocess.Popen(
-                [
-                    program,
-                    "-n",
-                    "-F",
-                    str(config),
-                    "--exit-idle-time=-1",
-                    "--daemonize=no",
-                    "--disallow-exit",
-                    "--disable-shm=yes",
-                    "--log-target=stderr",
-                ],
-                stdout=out,
-                stderr=subprocess.STDOUT,
-                env=env,
-            )
+        proc, socket, log = start_pulseaudio(folder, program=program, sink=NULL_SINK)
         deadline = time.monotonic() + 15
         while not socket.exists() and proc.poll() is None and time.monotonic() < deadline:
             time.sleep(0.05)
