@@ -92,6 +92,40 @@ def test_player_clock_follows_the_frames_played() -> None:
         player.stop()
 
 
+def test_player_clock_never_runs_backwards_when_a_late_block_arrives() -> None:
+    """The clock is the last block's start plus the time since its first sample's DAC time,
+    capped at the block's end. When callbacks run late, the clock reaches that cap; the next
+    block's anchor then has its first sample still in the device buffer (negative elapsed
+    time), which used to put the clock back by up to a block, and the Stream panel sent a frame
+    it had already sent. Driven here with known stream times and 10 ms blocks."""
+    from types import SimpleNamespace
+
+    player = Player(sine(300, 3.0), device="pulse")
+    rate = player.sample_rate
+    block = rate // 100
+    stream = SimpleNamespace(time=0.0)
+    player._stream = stream  # the clock's inputs only; nothing plays
+    try:
+        player._anchor = (0, 1.000, block)  # block 0 reaches the DAC at t = 1.000 s
+        stream.time = 1.020  # 20 ms later: capped at the block's end
+        assert player.position_seconds() == pytest.approx(block / rate)
+        player._anchor = (block, 1.015, block)  # a late callback: block 1 was due at 1.015 s
+        stream.time = 1.021  # 6 ms into block 1
+        held = (block + 0.006 * rate) / rate
+        assert player.position_seconds() == pytest.approx(held)
+        player._anchor = (2 * block, 1.030, block)
+        stream.time = 1.0215  # block 2 is 8.5 ms away: the clock used to read 1.5 ms into block 1
+        assert player.position_seconds() == pytest.approx(held)
+        stream.time = 1.031  # once block 2 plays, the clock moves on from it
+        assert player.position_seconds() == pytest.approx((2 * block + 0.001 * rate) / rate)
+        player.loop = True
+        player._anchor = (0, 1.040, block)  # a loop's wrap to the start is not held back
+        stream.time = 1.041
+        assert player.position_seconds() == pytest.approx(0.001)
+    finally:
+        player._stream = None
+
+
 def test_seek_moves_the_clock() -> None:
     player = Player(sine(300, 3.0), device="pulse")
     player.seek(2.0)

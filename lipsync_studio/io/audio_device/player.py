@@ -58,6 +58,8 @@ class Player:
         self._next = 0
         self._seek_to: int | None = None
         self._anchor: tuple[int, float, int] | None = None
+        self._floor: float | None = None
+        """The last frame ``position_seconds`` gave since the stream (re)started or sought."""
         self._finished = threading.Event()
         self._stream: Any = None
 
@@ -99,7 +101,7 @@ class Player:
         if self._next >= len(self.samples):
             self._next = 0
         self._finished.clear()
-        self._anchor = None
+        self._anchor, self._floor = None, None
         try:
             self._stream = start_stream(sd.OutputStream, self)
         except sd.PortAudioError as exc:
@@ -119,7 +121,7 @@ class Player:
         except Exception as exc:  # noqa: BLE001 - closing a dead device must not crash the app
             logger.warning("closing the output stream failed: %s", exc)
         self._next = min(int(round(here * self.sample_rate)), len(self.samples))
-        self._anchor = None
+        self._anchor, self._floor = None, None
 
     @property
     def playing(self) -> bool:
@@ -145,7 +147,7 @@ class Player:
         if self._stream is None:
             self._next = frame
         else:
-            self._anchor = None
+            self._anchor, self._floor = None, None
             self._seek_to = frame
         self._finished.clear()
 
@@ -161,6 +163,13 @@ class Player:
         # so a late callback cannot run the clock ahead of the frames handed to the device.
         elapsed = float(stream.time) - dac_time
         frame = start + min(elapsed * self.sample_rate, frames)
+        # A new block's anchor puts the clock back a little while its first sample still waits
+        # in the device buffer (the previous block's cap had it at that sample): hold the clock
+        # there, so it never runs backwards. A jump back of more than a block is a loop's wrap.
+        floor = self._floor
+        if floor is not None and floor - frames <= frame < floor:
+            frame = floor
+        self._floor = frame
         if self.loop:
             frame %= n
         return float(np.clip(frame, 0, n)) / self.sample_rate
