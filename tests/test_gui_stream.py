@@ -93,7 +93,10 @@ def test_playback_streams_the_frames_on_the_audio_clock(qtbot, window, receiver:
     qtbot.waitUntil(lambda: packets_per_second(panel.status.text()) > 0, timeout=3000)
     window.stop_playback()
     assert f"packets/s to VMC 127.0.0.1:{receiver.port}" in panel.status.text()
-    qtbot.waitUntil(lambda: len(receiver.frames) == window.stream.live_sender.frames_sent, timeout=3000)
+    sender = window.stream.live_sender
+    # The sender's thread may still hold frames on a busy machine: let it drain first.
+    qtbot.waitUntil(lambda: sender.frames_sent + sender.frames_dropped == sender.frames_queued, timeout=5000)
+    qtbot.waitUntil(lambda: len(receiver.frames) == sender.frames_sent, timeout=3000)
 
     results = window.state.results
     names = window.pipeline.names

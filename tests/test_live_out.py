@@ -395,6 +395,7 @@ def test_full_queue_drops_the_oldest_frame() -> None:
     release.set()
     sender.close()
     assert sent == [0.0, 8.0, 9.0, 10.0] and sender.frames_sent == 4 and sender.packets_sent == 4
+    assert sender.frames_queued == 11 == sender.frames_sent + sender.frames_dropped
     with pytest.raises(Exception, match="closed"):
         sender.send(np.zeros(2), frame_time=11.0)
     with pytest.raises(Exception, match="2 weights"):

@@ -64,6 +64,7 @@ class LiveSender:
         self._packets_sent = 0
         self._frames_sent = 0
         self._frames_dropped = 0
+        self._frames_queued = 0
         self._send_errors = 0
         self._closed = False
         self._thread = threading.Thread(target=self._run, name="lipsync-live-sender", daemon=True)
@@ -83,6 +84,12 @@ class LiveSender:
     def frames_dropped(self) -> int:
         """Frames dropped from a full queue (the oldest waiting one each time)."""
         return self._frames_dropped
+
+    @property
+    def frames_queued(self) -> int:
+        """Frames handed to :meth:`send` so far; once the queue has drained, this is
+        ``frames_sent + frames_dropped`` (a frame that fails to encode is logged and skipped)."""
+        return self._frames_queued
 
     @property
     def send_errors(self) -> int:
@@ -109,6 +116,7 @@ class LiveSender:
             while True:
                 try:
                     self._queue.put_nowait(item)
+                    self._frames_queued += 1
                     return
                 except queue.Full:
                     try:
