@@ -87,7 +87,11 @@ def test_playback_streams_the_frames_on_the_audio_clock(qtbot, window, receiver:
     start = 0.8  # GRID clips open with silence: play from where the speech is
     window.seek(start)
     assert window.play()
-    qtbot.waitUntil(lambda: len(receiver.frames) >= 60, timeout=15000)
+    # Until the clock has moved through the speech: on a loaded machine the null sink can hold
+    # the clock for a second or more before it pulls on, so a count of frames is not enough.
+    qtbot.waitUntil(
+        lambda: window.state.position >= start + 0.8 and len(receiver.frames) >= 30, timeout=30000
+    )
     # The status line counts once a second: packets per second and the receiver.
     panel = window.controls.stream
     qtbot.waitUntil(lambda: packets_per_second(panel.status.text()) > 0, timeout=3000)
