@@ -50,6 +50,10 @@ class FeatureConfig:
     ``power_floor`` is added to every mel band's power before the log: about -100 dB below a
     full-scale sine, under a studio's silence even 20 dB quieter, so a quieter input keeps its
     shape instead of sinking into the floor. (Models from before this setting used 1e-7.)
+
+    ``context_past`` (P) and ``context_ahead`` (D) frames around each normalised frame are
+    stacked with it and reduced by PCA to ``context_dims`` features (``core.context``); P = D = 0
+    leaves the frame alone. D > 0 adds D x 10 ms of latency, so such models convert files only.
     """
 
     sample_rate: int = SAMPLE_RATE
@@ -66,6 +70,9 @@ class FeatureConfig:
     normalisation: str = "running_cmvn"
     cmvn_window: float = 3.0
     cmvn_prior_frames: int = 30
+    context_past: int = 0
+    context_ahead: int = 0
+    context_dims: int = 13
 
     def __post_init__(self) -> None:
         _require(
@@ -82,6 +89,22 @@ class FeatureConfig:
         )
         _require(self.cmvn_window * self.frame_rate >= 1, "cmvn_window must cover at least one frame")
         _require(self.cmvn_prior_frames >= 1, "cmvn_prior_frames must be at least 1")
+        _require(
+            0 <= self.context_past <= 20 and 0 <= self.context_ahead <= 10,
+            "context frames must be 0-20 past and 0-10 ahead, "
+            f"got {self.context_past} and {self.context_ahead}",
+        )
+        width = (1 + self.context_past + self.context_ahead) * self.n_mfcc
+        _require(
+            1 <= self.context_dims <= width,
+            f"context_dims must be between 1 and {width} (the stacked frames' width), "
+            f"got {self.context_dims}",
+        )
+
+    @property
+    def has_context(self) -> bool:
+        """Whether frames are stacked with their neighbours (``core.context``)."""
+        return self.context_past > 0 or self.context_ahead > 0
 
     @property
     def frame_rate(self) -> float:

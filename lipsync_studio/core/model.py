@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from lipsync_studio.config import METHODS, FeatureConfig
+from lipsync_studio.core.context import AcousticContext
 from lipsync_studio.core.conversion import (
     ProposedConverter,
     StreamingConventional,
@@ -36,6 +37,10 @@ def variance_scale_key(method: str, history: int) -> str:
     """Which ``variance_scales`` entry a method uses: one per L for the proposed method."""
     return f"proposed_L{history}" if method == "proposed" else method
 
+
+PAPER_FRONT_END = {"normalisation": "none", "power_floor": 1e-7, "context_past": 0, "context_ahead": 0}
+"""What a model file means by a front-end setting it does not hold: files from before the
+setting existed were trained without it."""
 
 CONVERT_CHUNK = 30000
 """Frames (5 minutes) converted at a time by the causal methods, bounding memory on long inputs."""
@@ -76,6 +81,7 @@ class AudioVisualModel:
     proposed: ProposedConverter | None = None
     trajectory: TrajectoryConverter | None = None
     cmvn_prior_variance: np.ndarray | None = None
+    context: AcousticContext | None = None
     variance_scales: dict[str, np.ndarray] = field(default_factory=dict)
     feature_names: tuple[str, ...] = ()
     meta: dict[str, Any] = field(default_factory=dict)
@@ -94,7 +100,7 @@ class AudioVisualModel:
         return self.proposed.histories if self.proposed else ()
 
     def standardise_x(self, features: np.ndarray) -> np.ndarray:
-        """Standardised, range-clipped (normalised) MFCCs, frame by frame, [shape=(T, 13)]."""
+        """Standardised, range-clipped front-end features, frame by frame, [shape=(T, dx)]."""
         lo, hi = self.x_clip
         return np.clip(self.x_norm(np.asarray(features, dtype=np.float64)), lo, hi)
 
@@ -106,12 +112,18 @@ class AudioVisualModel:
             raise ModelFileError("this model's front end normalises features but holds no prior variance")
         return RunningCMVN(self.feature_config, self.cmvn_prior_variance)
 
-    def source_features(self, mfcc: np.ndarray) -> np.ndarray:
-        """x_t as the GMMs see it: one sequence of raw MFCCs [shape=(T, 13)], normalised by the
-        front end from its first frame, then standardised and clipped, [shape=(T, 13)]."""
+    def front_end(self, mfcc: np.ndarray) -> np.ndarray:
+        """One sequence of raw MFCCs [shape=(T, 13)], normalised from its first frame and, with
+        acoustic context, stacked and projected: [shape=(T, dx)], before standardisation."""
         x = np.asarray(mfcc, dtype=np.float64)
         normaliser = self.normaliser()
-        return self.standardise_x(normaliser(x) if normaliser is not None else x)
+        x = normaliser(x) if normaliser is not None else x
+        return self.context(x) if self.context is not None else x
+
+    def source_features(self, mfcc: np.ndarray) -> np.ndarray:
+        """x_t as the GMMs see it: ``front_end`` standardised and clipped, [shape=(T, dx)]
+        (dx = 13, or ``context_dims`` with acoustic context)."""
+        return self.standardise_x(self.front_end(mfcc))
 
     def _require(self, method: str) -> None:
         if method not in METHODS:
@@ -244,6 +256,8 @@ class AudioVisualModel:
         (conventional, auxiliary, trajectory): principal GMMs trained later for a new L keep it."""
         h = hashlib.sha256(repr(sorted(vars(self.feature_config).items())).encode())
         arrays = [self.x_norm.mean, self.x_norm.scale, self.x_clip[0], self.x_clip[1]]
+        if self.context is not None:
+            arrays += [self.context.mean, self.context.basis]
         arrays += [self.y_norm.mean, self.y_norm.scale]
         for name, g in sorted(self.gmms().items()):
             if not name.startswith("principal_L"):
@@ -264,6 +278,9 @@ class AudioVisualModel:
         arrays["neutral"] = self.neutral
         if self.cmvn_prior_variance is not None:
             arrays["front_end/cmvn_prior_variance"] = self.cmvn_prior_variance
+        if self.context is not None:
+            arrays["front_end/context_mean"] = self.context.mean
+            arrays["front_end/context_basis"] = self.context.basis
         for key, scales in self.variance_scales.items():
             arrays[f"variance_scale/{key}"] = np.asarray(scales, dtype=np.float64)
         gmms = self.gmms()
@@ -331,11 +348,20 @@ class AudioVisualModel:
                     principal[int(name[len("principal_L") :])] = g
             aux = gmm("auxiliary")
             traj = gmm("trajectory")
+            # Files from before these settings existed hold the paper's front end.
+            feature_config = FeatureConfig(
+                **{**PAPER_FRONT_END, **header["feature_config"]}
+            )
+            context = None
+            if feature_config.has_context:
+                context = AcousticContext(
+                    feature_config.context_past,
+                    feature_config.context_ahead,
+                    arrays["front_end/context_mean"],
+                    arrays["front_end/context_basis"],
+                )
             model = cls(
-                # Files from before these settings existed hold the paper's front end.
-                feature_config=FeatureConfig(
-                    **{"normalisation": "none", "power_floor": 1e-7, **header["feature_config"]}
-                ),
+                feature_config=feature_config,
                 kind=kind,
                 visual_model=visual,
                 x_norm=Standardiser(arrays["x_norm/mean"], arrays["x_norm/scale"]),
@@ -347,6 +373,7 @@ class AudioVisualModel:
                 proposed=ProposedConverter(aux, principal) if aux is not None and principal else None,
                 trajectory=TrajectoryConverter(traj) if traj is not None else None,
                 cmvn_prior_variance=arrays.get("front_end/cmvn_prior_variance"),
+                context=context,
                 variance_scales={k: np.asarray(v) for k, v in group("variance_scale/").items()},
                 feature_names=tuple(header.get("feature_names", ())),
                 meta=header.get("meta", {}),
@@ -361,6 +388,12 @@ class AudioVisualModel:
             except (ModelFileError, ParameterError) as exc:
                 raise ModelFileError(f"{source}: {exc}; retrain the model") from exc
         dx = model.x_norm.mean.shape[0]
+        width = model.context.dims if model.context is not None else model.feature_config.n_mfcc
+        if width != dx:
+            raise ModelFileError(
+                f"{source}: the front end gives {width} features but the model was trained on {dx}; "
+                "the file is inconsistent, retrain the model"
+            )
         if model.conventional is not None and model.conventional.dx_ != dx:
             raise ModelFileError(
                 f"{source}: conventional GMM expects {model.conventional.dx_} inputs, not {dx}"
@@ -381,11 +414,14 @@ class StreamingConverter:
         self.inner = inner
         self.gain = gain
         self.normaliser = model.normaliser()
+        self.context = model.context.streaming() if model.context is not None else None
 
     def reset(self) -> None:
         self.inner.reset()
         if self.normaliser is not None:
             self.normaliser.reset()
+        if self.context is not None:
+            self.context.reset()
 
     def step(self, mfcc_frame: np.ndarray) -> np.ndarray:
         """[shape=(13,)] raw MFCCs -> [shape=(K,)] PCA coefficients (as ``convert`` gives them
@@ -393,6 +429,8 @@ class StreamingConverter:
         x = np.asarray(mfcc_frame, dtype=np.float64).reshape(-1)
         if self.normaliser is not None:
             x = self.normaliser.step(x)
+        if self.context is not None:
+            x = self.context.step(x)
         x = self.model.standardise_x(x[None])[0]
         y = self.model.y_norm.inverse(self.inner.step(x))
         if self.gain is None:

@@ -16,6 +16,7 @@ from typing import Protocol
 import numpy as np
 
 from lipsync_studio.config import EMSettings, FeatureConfig, TrainConfig
+from lipsync_studio.core.context import AcousticContext
 from lipsync_studio.core.conversion import (
     ProposedConverter,
     TrajectoryConverter,
@@ -223,9 +224,19 @@ def prepare(
         raise ParameterError("no frames lie inside both the audio and the visual streams")
     prior = cmvn_prior_variance(segments) if feature_config.normalisation != "none" else None
     if prior is not None:
-        x_all = np.vstack([RunningCMVN(feature_config, prior)(s.x) for s in segments])
+        z = [RunningCMVN(feature_config, prior)(s.x) for s in segments]
     else:
-        x_all = np.vstack([s.x for s in segments])
+        z = [s.x for s in segments]
+    context = None
+    if feature_config.has_context:
+        context = AcousticContext.fit(
+            z,
+            past=feature_config.context_past,
+            ahead=feature_config.context_ahead,
+            dims=feature_config.context_dims,
+        )
+        z = [context(x) for x in z]
+    x_all = np.vstack(z)
     y_all = np.vstack([s.y for s in segments])
     x_norm, y_norm = Standardiser.fit(x_all), Standardiser.fit(y_all)
     xs = x_norm(x_all)
@@ -240,6 +251,7 @@ def prepare(
         neutral=neutral_from_silence(segments, visual),
         history=train_config.history,
         cmvn_prior_variance=prior,
+        context=context,
         feature_names=feature_names,
     )
     data = TrainingSet([model.source_features(s.x) for s in segments], [y_norm(s.y) for s in segments])
