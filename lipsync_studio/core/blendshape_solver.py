@@ -411,6 +411,9 @@ class StreamingSolver:
         self.config = config
         self.tol = tol
         self._n_active = int(np.count_nonzero(solver.active))
+        self._active_index = np.flatnonzero(solver.active)
+        # K^T laid out for c = K^T d as one contiguous matrix-vector product per frame.
+        self._kt = np.ascontiguousarray(solver._K.T)
         self._theta = np.full(self._n_active, REST_THETA / config.r)
         self.last_iterations = 0
         # Built once: A, its diagonal and the cached factors carry from frame to frame.
@@ -436,7 +439,7 @@ class StreamingSolver:
         d = np.asarray(delta, dtype=np.float64).reshape(-1)
         if d.shape != (SHAPE_DIM,):
             raise ParameterError(f"a shape delta must have 136 values, got shape {np.shape(delta)}")
-        if not np.all(np.isfinite(d)):
+        if not np.isfinite(d).all():
             raise ParameterError("the shape delta holds NaN or infinite values; check the converter output")
         return self._step_checked(d)
 
@@ -458,8 +461,9 @@ class StreamingSolver:
             )
             out[self._solver.active] = self._lbfgs.b
             return out
+        # d^T d only shifts E, and the Newton solve compares energy changes: it is not needed.
         self._theta, self.last_iterations = newton.minimise(
-            self._theta, self._solver._K.T @ d, float(d @ d), max_iter=cfg.max_iter, tol=self.tol
+            self._theta, self._kt.dot(d), 0.0, max_iter=cfg.max_iter, tol=self.tol
         )
-        out[self._solver.active] = newton.b
+        out[self._active_index] = newton.b
         return out

@@ -11,7 +11,7 @@ the one every convergent method reaches. Each iteration of :meth:`PaperNewton.mi
 1. stops if the KKT residual at b (the one the L-BFGS uses, ``paper_gradient``) is at most tol;
 2. holds the weights that sit within epsilon of a bound with the gradient pushing outwards
    (Bertsekas 1982; epsilon shrinks with the residual), and takes the Newton step of eq. 12 in b
-   over the others, ``A_FF db_F = -e_F`` with ``A = K^T K + beta I`` and ``e = A b - K^T d``;
+   over the others, ``A_FF db_F = -e_F`` with ``A = K^T K + beta I`` and ``e = A b - c``;
    held weights step to their bound;
 3. carries that target back to theta through the inverse of eq. 13, ``u' = logit(b + db)``, and
    searches on F itself along the curve ``u(step) = logit(b + step db)`` from u to u' (Armijo,
@@ -20,8 +20,12 @@ the one every convergent method reaches. Each iteration of :meth:`PaperNewton.mi
    that curve does not descend F (clipping at a bound can do that), the weights the step pushed
    past their bound are held and the step solved once more; failing that, the step is the
    diagonally scaled gradient of eq. 14.
-   The energy changes are computed as ``(b' - b)^T (A (b' + b) - 2 c)``, free of the
-   cancellation of ``d^T d``, so the search still resolves a frame's last digits.
+
+On that curve b moves on a straight line, so F along it is a quadratic in the step, known
+exactly from two numbers: ``F(u(step)) - F(u) = 2 step e^T db + step^2 db^T A db``. The search
+evaluates that, in Python floats, instead of F at each trial point (no sigmoid, no product
+with A, and no cancellation of ``d^T d``, so it still resolves a frame's last digits); the
+iterate is carried as b (and ``A b``), and theta = logit(b) / r is formed once, at the end.
 
 Near the minimiser the step is Newton's step on F in theta (the logit only differs at second
 order), so convergence is quadratic and a warm-started frame takes a few iterations; far from it
@@ -31,6 +35,9 @@ projected Newton method for the box QP would take in b; the iterates, the search
 descent test are on theta and F, with eq. 14's gradient. The Cholesky factors of A_FF are kept
 for the last few free sets (a frame often returns to one; about one factorisation in five is
 saved on speech). Everything is done in u = r theta, so r changes nothing but the theta reported.
+
+With about 40 weights an iteration costs far more in numpy calls than in flops, so each
+iteration is written in as few calls as it takes (``x.dot`` rather than ``@``, reused masks).
 """
 
 from __future__ import annotations
@@ -45,10 +52,40 @@ NEWTON_TOLERANCE = 1e-10
 about 1e-8 of the minimiser (the residual falls quadratically, so this costs about one iteration
 more than 1e-3)."""
 FACTOR_CACHE = 8
-"""Cholesky factors of A_FF kept, one per free set, most recent first."""
+"""Cholesky factors of A_FF kept, one per free set, most recent last."""
 
 _BOX_SCALE = 1.0 / (1.0 - 2.0 * B_MIN)
+_CENTRE = B_MIN * _BOX_SCALE + 0.5
+"""``(b - B_MIN) * _BOX_SCALE - 0.5 = b * _BOX_SCALE - _CENTRE``: b on the clamp's box, mapped to
+[-1/2, 1/2]."""
+_B_MAX = 1.0 - B_MIN
 _U_EDGE = THETA_LIMIT * (1.0 - 1e-12)
+
+
+def armijo_step(slope: float, curvature: float) -> float | None:
+    """The first of 1, 1/2, 1/4, ... (``MAX_BACKTRACKS`` of them) at which a quadratic descends enough.
+
+    Along a straight line in b, ``F(b + step db) - F(b) = 2 step slope + step^2 curvature`` with
+    ``slope = e^T db`` and ``curvature = db^T A db``; the Armijo test asks for at most
+    ``ARMIJO_C1`` times the first-order change ``2 step slope``.
+
+    Parameters
+    ----------
+    slope : float, ``e^T db``, negative for a descent direction
+    curvature : float, ``db^T A db``, >= 0
+
+    Returns
+    -------
+    float or None, the accepted step, or None when none of them descends enough
+    """
+    step = 1.0
+    bound = 2.0 * (1.0 - ARMIJO_C1) * -slope
+    # 2 step slope + step^2 curvature <= 2 ARMIJO_C1 step slope, divided by step > 0.
+    for _ in range(MAX_BACKTRACKS):
+        if step * curvature <= bound:
+            return step
+        step *= 0.5
+    return None
 
 
 class PaperNewton:
@@ -68,86 +105,66 @@ class PaperNewton:
         self._r = float(r)
         self._a = np.ascontiguousarray(gram + float(beta) * np.eye(n))
         self._diag_a = np.diagonal(self._a) + 1e-300
+        self._inv_diag_a = 1.0 / self._diag_a
         # A tiny ridge keeps the sub-block factorisations regular when beta = 0 and K is rank deficient.
         jitter = 1e-13 * float(np.trace(self._a)) / max(n, 1) + 1e-300
         self._a_reg = self._a + jitter * np.eye(n)
-        self._factors: list[tuple[bytes, np.ndarray]] = []
+        self._factors: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
         self.b = np.zeros(n)
         """The weights of eq. 13 at the theta :meth:`minimise` returned last."""
 
-    def _weights(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        b = 0.5 * (1.0 + np.tanh(0.5 * u))
-        return b, self._a @ b
+    def _newton_step(self, held: np.ndarray, e: np.ndarray, projected: np.ndarray) -> np.ndarray:
+        """``b_newton - b`` before the clamp: ``-A_FF^{-1} e_F`` on the free rows, the projected
+        gradient step on the held ones. The Cholesky factor of A_FF is kept per held set."""
+        key = held.tobytes()
+        factors = self._factors
+        step = projected.copy()
+        entry = factors.pop(key, None)
+        if entry is not None:
+            free, factor = entry
+            if free.size:
+                step[free] = -lapack.dpotrs(factor, e.take(free), lower=1)[0]
+        else:
+            free = np.flatnonzero(~held)
+            if free.size:
+                # The free sub-block alone: taking it costs less than masking the whole of A,
+                # and factoring and solving in one call saves a call.
+                block = self._a_reg.take(free, 0).take(free, 1)
+                factor, solution, info = lapack.dposv(block, e.take(free), lower=1, overwrite_a=1)
+                if info != 0:  # not positive definite: cannot happen for beta > 0; use the diagonal
+                    factor = np.diag(np.sqrt(np.diagonal(self._a_reg)[free]))
+                    solution = lapack.dpotrs(factor, e.take(free), lower=1)[0]
+                step[free] = -solution
+            else:
+                factor = np.zeros((0, 0))
+            entry = free, factor
+            if len(factors) >= FACTOR_CACHE:
+                del factors[next(iter(factors))]
+        factors[key] = entry
+        return step
 
-    def _factor(self, free: np.ndarray) -> np.ndarray:
-        """Cholesky factor of A with the held rows and columns replaced by the identity."""
-        key = free.tobytes()
-        for k, (cached_key, factor) in enumerate(self._factors):
-            if cached_key == key:
-                if k:
-                    self._factors.insert(0, self._factors.pop(k))
-                return factor
-        block = self._a_reg * np.multiply.outer(free, free)
-        block[np.diag_indices(self.n)] += ~free
-        factor, info = lapack.dpotrf(block, lower=1)
-        if info != 0:  # not positive definite: cannot happen for beta > 0; use the diagonal
-            factor = np.diag(np.sqrt(np.diagonal(block)))
-        self._factors.insert(0, (key, factor))
-        del self._factors[FACTOR_CACHE:]
-        return factor
-
-    def _newton_arc(
-        self, held: np.ndarray, b: np.ndarray, e: np.ndarray, projected: np.ndarray, twice_b: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """``2 (b_newton - b)`` and which weights the clamp's box clipped, for a held set.
-
-        Free weights aim at the Newton point of eq. 12 over them, held ones at their bound (the
-        projected gradient step, which is zero on held rows of the Newton solve)."""
-        free = ~held
-        newton, _ = lapack.dpotrs(self._factor(free), -e * free, lower=1)
-        newton += (b - B_MIN) + projected * held
-        # newton is now the target minus B_MIN; keep it inside the clamp's box.
-        clipped = (newton < 0.0) | (newton > 1.0 - 2.0 * B_MIN)
-        np.maximum(newton, 0.0, out=newton)
-        np.minimum(newton, 1.0 - 2.0 * B_MIN, out=newton)
-        # u = logit(b) = 2 artanh(2 b - 1), with 2 b - 1 = 2 (b - B_MIN) - (1 - 2 B_MIN).
-        newton *= 2.0
-        newton -= 1.0 - 2.0 * B_MIN
-        newton -= twice_b
-        return newton, clipped
-
-    def _search(
-        self,
-        u: np.ndarray,
-        b: np.ndarray,
-        ab: np.ndarray,
-        two_c: np.ndarray,
-        grad_u: np.ndarray,
-        origin: np.ndarray,
-        vector: np.ndarray,
-        tangent: float | None = None,
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-        """Armijo backtracking from the full step: (u, b, A b) at the accepted point, or None.
-
-        With ``tangent`` (the slope of F at u along the path) the path is the arc
-        ``u(step) = 2 artanh(origin + step vector)`` and the sufficient decrease is ``ARMIJO_C1
-        step tangent``; without, it is the clamped line ``u + step vector`` (origin = u) and the
-        decrease is measured on the chord ``grad_u^T (trial - u)``."""
+    def _gradient_step(
+        self, b: np.ndarray, ab: np.ndarray, e: np.ndarray, two_c: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray] | None:
+        """The diagonally scaled gradient of eq. 14 in u, the clamp's outward-pushing coordinates
+        held, with an Armijo search on the clamped line: (b, A b) at the accepted point, or None."""
+        u = 2.0 * np.arctanh(2.0 * b - 1.0)
+        np.clip(u, -THETA_LIMIT, THETA_LIMIT, out=u)
+        slope = b * (1.0 - b)
+        grad_u = 2.0 * slope * e
+        held_out = (np.abs(u) >= _U_EDGE) & (grad_u * u < 0.0)
+        curvature = 2.0 * slope * (slope * self._diag_a + np.abs((1.0 - 2.0 * b) * e)) + 1e-300
+        direction = -grad_u / curvature
+        direction[held_out] = 0.0
         step = 1.0
         for _ in range(MAX_BACKTRACKS):
-            trial = origin + step * vector
-            if tangent is not None:
-                trial = 2.0 * np.arctanh(trial)
-            else:
-                np.maximum(trial, -THETA_LIMIT, out=trial)
-                np.minimum(trial, THETA_LIMIT, out=trial)
-            t_b, t_ab = self._weights(trial)
-            # E(trial) - E(u) = (b' - b)^T (A (b' + b) - 2 c): no d^T d to cancel, so the test
-            # still resolves the last digits of a converging frame.
-            change = float((t_b - b) @ (t_ab + ab - two_c))
-            predicted = step * tangent if tangent is not None else float(grad_u @ (trial - u))
-            if change <= ARMIJO_C1 * predicted:
-                return trial, t_b, t_ab
+            trial = np.clip(u + step * direction, -THETA_LIMIT, THETA_LIMIT)
+            t_b = 0.5 * (1.0 + np.tanh(0.5 * trial))
+            t_ab = self._a.dot(t_b)
+            # E(trial) - E(u) = (b' - b)^T (A (b' + b) - 2 c): no d^T d to cancel.
+            change = float((t_b - b).dot(t_ab + ab - two_c))
+            if change <= ARMIJO_C1 * float(grad_u.dot(trial - u)):
+                return t_b, t_ab
             step *= 0.5
         return None
 
@@ -177,55 +194,69 @@ class PaperNewton:
         iterations : int
         """
         c = projection
-        limit = THETA_LIMIT
-        u = np.minimum(np.maximum(self._r * np.asarray(theta0, dtype=np.float64), -limit), limit)
-        b, ab = self._weights(u)
-        two_c = 2.0 * c
-        diag_a = self._diag_a
+        a, inv_diag = self._a, self._inv_diag_a
+        u = self._r * np.asarray(theta0, dtype=np.float64)
+        np.maximum(u, -THETA_LIMIT, out=u)
+        np.minimum(u, THETA_LIMIT, out=u)
+        b = 0.5 * (1.0 + np.tanh(0.5 * u))
+        ab = a.dot(b)
         iterations = 0
-        while iterations < max_iter:
+        while True:
             e = ab - c
-            centred = (b - B_MIN) * _BOX_SCALE - 0.5  # b on the clamp's box, mapped to [-1/2, 1/2]
-            gradient_step = e / diag_a
-            projected = centred - gradient_step
+            centred = b * _BOX_SCALE
+            centred -= _CENTRE
+            projected = centred - e * inv_diag
             np.maximum(projected, -0.5, out=projected)
             np.minimum(projected, 0.5, out=projected)
             projected -= centred
             kkt = float(np.abs(projected).max())
-            if kkt <= tol:
+            if kkt <= tol or iterations >= max_iter:
                 break
             # Held: within eps of a bound, with the gradient pushing outwards (e and centred of
             # opposite signs there).
-            held = (np.abs(centred) >= 0.5 - min(kkt, 1e-3)) & (e * centred < 0.0)
-            twice_b = 2.0 * b - 1.0
-            slope = b * (1.0 - b)
-            grad_u = 2.0 * slope * e
-            trial = None
+            outward = e * centred < 0.0
+            held = (np.abs(centred) >= 0.5 - min(kkt, 1e-3)) & outward
+            accepted = None
             for _attempt in range(2):
-                arc, clipped = self._newton_arc(held, b, e, projected, twice_b)
-                # The search path: the curve u(step) = logit(b + step (b_newton - b)), whose
-                # tangent at u has slope 2 e^T (b_newton - b) on F; a shortened step keeps the
-                # weights in proportion, as the Newton step in b has them.
-                tangent = float(e @ arc)
-                if tangent < 0.0:
-                    trial = self._search(u, b, ab, two_c, grad_u, twice_b, arc, tangent)
+                # Free weights aim at the Newton point of eq. 12 over them, held ones at their
+                # bound (the projected gradient step).
+                target = self._newton_step(held, e, projected)
+                target += b
+                clipped_target = np.maximum(target, B_MIN)
+                np.minimum(clipped_target, _B_MAX, out=clipped_target)
+                db = clipped_target - b
+                # The search path: the curve u(step) = logit(b + step db), whose tangent at u has
+                # slope 2 e^T db on F; a shortened step keeps the weights in proportion, as the
+                # Newton step in b has them.
+                slope = float(e.dot(db))
+                if slope < 0.0:
+                    adb = a.dot(db)
+                    step = armijo_step(slope, float(db.dot(adb)))
+                    if step == 1.0:
+                        accepted = clipped_target, ab + adb
+                    elif step is not None:
+                        trial = b + step * db
+                        np.maximum(trial, B_MIN, out=trial)
+                        np.minimum(trial, _B_MAX, out=trial)
+                        accepted = trial, ab + step * adb
+                if accepted is not None:
+                    break
                 # Clipping at a bound can spoil the step: hold the weights that the Newton step
                 # pushed past their bound, and solve once more for the others.
-                pushed = clipped & ~held & (e * centred < 0.0)
-                if trial is not None or not pushed.any():
+                pushed = (clipped_target != target) & ~held & outward
+                if not pushed.any():
                     break
                 held = held | pushed
-            if trial is None:
+            if accepted is None:
                 # Not a descent path for F (clipping at a bound can do that): the diagonally
-                # scaled gradient in u, with the clamp's outward-pushing coordinates held.
-                held_out = (np.abs(u) >= _U_EDGE) & (grad_u * u < 0.0)
-                curvature = 2.0 * slope * (slope * diag_a + np.abs((1.0 - 2.0 * b) * e)) + 1e-300
-                direction = -grad_u / curvature
-                direction[held_out] = 0.0
-                trial = self._search(u, b, ab, two_c, grad_u, u, direction)
+                # scaled gradient in u.
+                accepted = self._gradient_step(b, ab, e, 2.0 * c)
             iterations += 1
-            if trial is None:
+            if accepted is None:
                 break
-            u, b, ab = trial
+            b, ab = accepted
         self.b = b
+        u = 2.0 * np.arctanh(2.0 * b - 1.0)
+        np.maximum(u, -THETA_LIMIT, out=u)
+        np.minimum(u, THETA_LIMIT, out=u)
         return u / self._r, iterations
