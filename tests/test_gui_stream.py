@@ -1,6 +1,7 @@
 """The Stream panel under Xvfb with the PulseAudio null sink: playback and recording from the
 sink's monitor stream VMC to a python-osc server on loopback; a bad host is one line in the
-panel; the target is remembered."""
+panel; the target is remembered; the live block size chosen reaches the recorder and is
+remembered too."""
 
 from __future__ import annotations
 
@@ -146,6 +147,39 @@ def test_recording_from_the_monitor_streams_the_live_frames(
     sent = np.clip(np.array([w[jaw] for w in made]), 0.0, 1.0)
     np.testing.assert_allclose(got[-len(sent) :], sent[-len(got) :], atol=1e-6)
     assert np.ptp(got) > 0.05  # it heard speech, not silence
+
+
+def test_the_block_size_reaches_the_recorder_and_is_kept(
+    qtbot, window, model_file: Path, tmp_path: Path
+) -> None:  # type: ignore[no-untyped-def]
+    from desktop_env import new_window
+    from PySide6.QtCore import Qt
+
+    block = window.controls.block_size
+    block.setCurrentIndex(block.findData(10))
+    window.state.loop = True
+    assert window.play()
+    assert window.start_recording(tmp_path / "take.wav")
+    assert not block.isEnabled()  # a recording keeps the block it started with
+    converted: list[int] = []
+    worker = window.live_worker
+    worker.frames.connect(
+        lambda _w, _ms: converted.append(worker.frames_converted), Qt.ConnectionType.DirectConnection
+    )
+    qtbot.waitUntil(lambda: len(converted) >= 30, timeout=20000)
+    assert window.recording.recorder.blocksize == 160
+    window.stop_recording()
+    window.stop_playback()
+    assert block.isEnabled()
+    # 10 ms blocks at the features' 10 ms hop: one frame a block (a 20 ms block makes two).
+    assert np.median(np.diff(converted)) == 1
+    window.close()
+    again = new_window(qtbot, model_file, tmp_path, timeout_ms=TIMEOUT_MS)
+    try:
+        assert again.controls.block_size.currentData() == 10 and again.recording.block_ms == 10
+    finally:
+        again.close()
+        again.deleteLater()
 
 
 def test_a_bad_host_is_one_line_in_the_panel_and_the_stream_stays_off(qtbot, window) -> None:  # type: ignore[no-untyped-def]

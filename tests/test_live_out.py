@@ -1,7 +1,8 @@
 """Live out over loopback: real receivers (a python-osc server, a Live Link Face reader of our own
 and PyLiveLinkFace) get every frame of a streamed GRID utterance, with the streaming session's
 weights; `lipsync live` streams a file on the wall clock without a sound device; a bad host is
-one line and exit 2; an absent receiver is tolerated; a full queue drops its oldest frame."""
+one line and exit 2, and so is a block size out of range; an absent receiver is tolerated; a
+full queue drops its oldest frame."""
 
 from __future__ import annotations
 
@@ -351,6 +352,26 @@ def test_bad_host_or_port_is_one_line_and_exit_2(short_speech, capsys) -> None: 
         assert code == 2, err
         assert err.count("\n") == 1 and err.startswith("lipsync live: error:"), err
     assert "does not resolve" in main_err(["live", "--vmc", "no-such-host.invalid"], capsys)
+
+
+def test_block_ms_reaches_the_microphone_and_is_checked(capsys, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    from lipsync_studio.io.audio_device import BLOCK_FRAMES
+    from lipsync_studio.pipeline.live import block_frames, default_block_ms
+
+    assert block_frames(10) == 160 and block_frames(default_block_ms()) == BLOCK_FRAMES == 320
+    blocks: list[int] = []
+
+    def run(self: MicrophoneStream, **_: Any) -> Any:
+        blocks.append(self.blocksize)
+        return self.status()
+
+    monkeypatch.setattr(MicrophoneStream, "run", run)
+    assert main(["live", "--block-ms", "10", "--vmc", "127.0.0.1:39539"]) == 0
+    assert main(["live", "--vmc", "127.0.0.1:39539"]) == 0
+    assert blocks == [160, BLOCK_FRAMES]
+    capsys.readouterr()
+    err = main_err(["live", "--block-ms", "2"], capsys)
+    assert err.count("\n") == 1 and "5 to 100 ms, got 2 ms" in err, err
 
 
 def main_err(argv: list[str], capsys) -> str:  # type: ignore[no-untyped-def]

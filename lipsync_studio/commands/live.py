@@ -1,4 +1,4 @@
-"""`lipsync live [--input DEVICE] [--vmc HOST:PORT] [--livelink HOST:PORT] [--file speech.wav] ...`.
+"""`lipsync live [--input DEVICE] [--block-ms MS] [--vmc HOST:PORT] [--livelink HOST:PORT] [--file WAV] ...`.
 
 Streams live weights to avatar apps: the microphone's causal conversion until Ctrl-C, or a file
 played to the output device with its frames on the audio clock (on the wall clock when there is
@@ -12,7 +12,8 @@ import dataclasses
 import sys
 import threading
 
-from lipsync_studio.config import METHODS, SHAPE_SETS, ConvertConfig, SolverConfig
+from lipsync_studio.config import METHODS, SAMPLE_RATE, SHAPE_SETS, ConvertConfig, SolverConfig
+from lipsync_studio.io.audio_device.devices import BLOCK_FRAMES
 from lipsync_studio.io.live_out import CASINGS, DEFAULT_PORTS, StreamTarget, parse_address
 
 
@@ -42,6 +43,14 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--input", default=None, metavar="DEVICE", help="input device name or index (default: the system's)"
+    )
+    p.add_argument(
+        "--block-ms",
+        type=float,
+        default=None,
+        metavar="MS",
+        help=f"microphone: input block in ms (default {1000 * BLOCK_FRAMES // SAMPLE_RATE}); shorter is "
+        "sooner, longer is safer on a busy machine",
     )
     p.add_argument("--file", default=None, metavar="AUDIO", help="stream this file instead of the microphone")
     p.add_argument(
@@ -98,7 +107,14 @@ def run(args: argparse.Namespace) -> int:
     from lipsync_studio.errors import ParameterError
     from lipsync_studio.io.live_out.target import resolve
     from lipsync_studio.pipeline import Pipeline
-    from lipsync_studio.pipeline.live import FileStream, LiveStatus, MicrophoneStream, open_senders
+    from lipsync_studio.pipeline.live import (
+        FileStream,
+        LiveStatus,
+        MicrophoneStream,
+        block_frames,
+        default_block_ms,
+        open_senders,
+    )
 
     targets = targets_of(args)
     for target in targets:
@@ -107,6 +123,7 @@ def run(args: argparse.Namespace) -> int:
         raise ParameterError("the trajectory method needs the whole clip; use --file, or --method proposed")
     if args.seconds is not None and args.seconds <= 0:
         raise ParameterError(f"--seconds must be positive, got {args.seconds:g}")
+    blocksize = block_frames(args.block_ms if args.block_ms is not None else default_block_ms())
     config = ConvertConfig(method=args.method, history=args.history, solver=SolverConfig(shapes=args.shapes))
     pipeline = Pipeline.load(args.model, args.head)
     senders = open_senders(targets, channel_names=pipeline.names)
@@ -121,7 +138,9 @@ def run(args: argparse.Namespace) -> int:
             output = False if (args.output or "").lower() == "none" else _device(args.output)
             stream = FileStream(pipeline, senders, args.file, config=config, output_device=output)
         else:
-            stream = MicrophoneStream(pipeline, senders, config=config, device=_device(args.input))
+            stream = MicrophoneStream(
+                pipeline, senders, config=config, device=_device(args.input), blocksize=blocksize
+            )
         print(
             f"streaming {stream.source} to {', '.join(t.text for t in targets)}; Ctrl-C stops",
             file=sys.stderr,

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lipsync_studio.config import ConvertConfig
+from lipsync_studio.config import SAMPLE_RATE, ConvertConfig
 from lipsync_studio.core.timing import mfcc_frame_times
 from lipsync_studio.errors import AudioDeviceError, ParameterError
 from lipsync_studio.io.audio import load_audio
@@ -43,7 +43,33 @@ LOOKAHEAD_SECONDS = 0.25
 POLL_SECONDS = 0.004
 """The file loop's sleep between clock reads: well under one 10 ms frame."""
 
+BLOCK_MS_CHOICES = (10, 20, 40)
+"""The input block sizes the app offers, in ms: shorter blocks cut latency, longer ones ride out
+a busy machine (the default, ``BLOCK_FRAMES``, is 20 ms)."""
+BLOCK_MS_RANGE = (5, 100)
+"""The block sizes ``block_frames`` accepts, in ms."""
+
 StatusCallback = Callable[["LiveStatus"], None]
+
+
+def default_block_ms(*, sample_rate: int = SAMPLE_RATE) -> int:
+    """The default input block (``BLOCK_FRAMES``) in whole ms."""
+    return round(1000 * BLOCK_FRAMES / sample_rate)
+
+
+def block_frames(block_ms: float, *, sample_rate: int = SAMPLE_RATE) -> int:
+    """Samples in an input block of ``block_ms`` ms at ``sample_rate`` Hz.
+
+    Raises
+    ------
+    ParameterError
+        outside ``BLOCK_MS_RANGE``: shorter blocks wake the machine too often to keep up, longer
+        ones add more latency than the live path is for.
+    """
+    low, high = BLOCK_MS_RANGE
+    if not low <= block_ms <= high:
+        raise ParameterError(f"the input block must be {low} to {high} ms, got {block_ms:g} ms")
+    return round(block_ms * sample_rate / 1000)
 
 
 @dataclass(frozen=True)

@@ -33,6 +33,7 @@ from PySide6.QtWidgets import (
 
 from lipsync_studio.config import SHAPE_SETS, SOLVERS
 from lipsync_studio.errors import ParameterError
+from lipsync_studio.pipeline.live import BLOCK_MS_CHOICES
 from lipsync_studio.ui.state import AppState
 from lipsync_studio.ui.stream import StreamPanel
 
@@ -253,6 +254,12 @@ class ControlsPanel(QWidget):
         self.time_label = QLabel("0.00 / 0.00 s")
         self.output_device = QComboBox()
         self.input_device = QComboBox()
+        self.block_size = QComboBox()
+        self.block_size.setToolTip(
+            "Live input block: shorter blocks move the mouth sooner, longer ones ride out a busy machine"
+        )
+        for ms in BLOCK_MS_CHOICES:
+            self.block_size.addItem(f"{ms} ms", ms)
         self.record_button = QPushButton("Record")
         self.record_button.setCheckable(True)
         self.level = QProgressBar()
@@ -265,6 +272,7 @@ class ControlsPanel(QWidget):
         form.addRow("Position", self.time_label)
         form.addRow("Output", self.output_device)
         form.addRow("Input", self.input_device)
+        form.addRow("Block", self.block_size)
         form.addRow(self.record_button)
         form.addRow("Level", self.level)
         form.addRow(self.latency)

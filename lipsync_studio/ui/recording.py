@@ -1,5 +1,6 @@
-"""Recording: the recorder on the input device, live conversion of what it hears, and the
-readouts (level, latency, xruns); a finished take opens as the window's clip."""
+"""Recording: the recorder on the input device with the live block size chosen in the controls
+(remembered in the settings), live conversion of what it hears, and the readouts (level,
+latency, xruns); a finished take opens as the window's clip."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ from PySide6.QtCore import QObject
 from lipsync_studio.errors import AudioDeviceError, LipsyncError
 from lipsync_studio.io.audio_device import Recorder, RecordingStats, recording_path
 from lipsync_studio.io.latency import LiveLatency
+from lipsync_studio.pipeline.live import BLOCK_MS_CHOICES, block_frames, default_block_ms
 from lipsync_studio.ui.toggles import show_toggle
 from lipsync_studio.ui.workers import LiveWorker
 
@@ -24,7 +26,11 @@ class RecordingController(QObject):
 
     Parameters
     ----------
-    window : the main window whose pipeline, state and controls this uses
+    window : the main window whose pipeline, state, settings and controls this uses
+
+    Attributes
+    ----------
+    block_ms : the live input block in ms (the controls' Block), for the next recording
     """
 
     def __init__(self, window: MainWindow) -> None:
@@ -33,7 +39,18 @@ class RecordingController(QObject):
         self.recorder: Recorder | None = None
         self.live_worker: LiveWorker | None = None
         self.last_recording: RecordingStats | None = None
+        saved = window.settings.block_ms(default_block_ms())
+        self.block_ms = saved if saved in BLOCK_MS_CHOICES else default_block_ms()
+        block = window.controls.block_size
+        block.setCurrentIndex(block.findData(self.block_ms))
+        block.currentIndexChanged.connect(self._block_chosen)
         window.controls.record_button.toggled.connect(self._record_toggled)
+
+    def _block_chosen(self, index: int) -> None:
+        ms = self.window.controls.block_size.itemData(index)
+        if ms is not None:
+            self.block_ms = int(ms)
+            self.window.settings.save_block_ms(self.block_ms)
 
     def _record_toggled(self, on: bool) -> None:
         if on:
@@ -60,7 +77,9 @@ class RecordingController(QObject):
             config = dataclasses.replace(config, method="proposed")
         try:
             session = w.pipeline.stream(config)
-            recorder = Recorder(target, device=w.state.input_device or None)
+            recorder = Recorder(
+                target, device=w.state.input_device or None, blocksize=block_frames(self.block_ms)
+            )
             recorder.start()
         except LipsyncError as exc:
             w.show_error(f"{exc}; recording is off")
@@ -145,4 +164,6 @@ class RecordingController(QObject):
         return stats.path
 
     def _set_record_button(self, on: bool) -> None:
+        # A recording keeps the block it started with.
+        self.window.controls.block_size.setEnabled(not on)
         show_toggle(self.window.controls.record_button, on=on, on_text="Stop recording", off_text="Record")

@@ -53,6 +53,18 @@ class Settings:
         self.q.setValue("audio/output", output)
         self.q.setValue("audio/input", input_)
 
+    def block_ms(self, default: int) -> int:
+        """The live input block in ms, ``default`` when none is saved or it is not a number."""
+        value: Any = self.q.value("audio/block_ms", default)
+        try:
+            return int(value)
+        except (TypeError, ValueError):
+            return default
+
+    def save_block_ms(self, block_ms: int) -> None:
+        self.q.setValue("audio/block_ms", int(block_ms))
+        self.q.sync()
+
     def save_parameters(self, state: AppState) -> None:
         s = state.solver
         for key, value in (
