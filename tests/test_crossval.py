@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from lipsync_studio.config import TrainConfig
+from lipsync_studio.config import FeatureConfig, TrainConfig
 from lipsync_studio.data.corpus import read_corpus
 from lipsync_studio.errors import ParameterError
 from lipsync_studio.pipeline.crossval import CrossvalConfig, fold_names, run_crossval
@@ -47,6 +47,11 @@ def test_sweep_writes_its_table_and_resumes(grid_utts: Path, grid_names: list[st
     )
     with pytest.raises(ParameterError, match="other settings"):
         run_crossval(corpus, out, other)
+    # Fits made with another front end are not mixed in either.
+    paper = replace(cfg, features=FeatureConfig(normalisation="none", power_floor=1e-7))
+    with pytest.raises(ParameterError, match="other settings"):
+        run_crossval(corpus, out, paper)
+    assert result["front_end"]["normalisation"] == "running_cmvn"
 
 
 @pytest.mark.slow

@@ -6,9 +6,12 @@ import argparse
 import sys
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from lipsync_studio.errors import ParameterError
+
+if TYPE_CHECKING:
+    from lipsync_studio.config import FeatureConfig
 
 
 def int_list(text: str) -> tuple[int, ...]:
@@ -77,3 +80,54 @@ def check_methods(methods: tuple[str, ...], allowed: tuple[str, ...]) -> tuple[s
         if m not in allowed:
             raise ParameterError(f"unknown method {m!r}; choose from {', '.join(allowed)}")
     return methods
+
+
+FRONT_ENDS = ("default", "paper")
+"""``--front-end``: the default (running CMVN, with the context options) or the paper's
+absolute MFCCs (no normalisation, the 1e-7 floor, no context), for reproducing its Fig. 5."""
+
+
+def add_front_end_options(p: argparse.ArgumentParser) -> None:
+    """The MFCC front end a model is trained with: ``--front-end`` and the acoustic context."""
+    from lipsync_studio.config import FeatureConfig
+
+    d = FeatureConfig()
+    p.add_argument(
+        "--front-end",
+        choices=FRONT_ENDS,
+        default="default",
+        help="default: running CMVN and acoustic context; paper: absolute MFCCs as in the paper",
+    )
+    p.add_argument(
+        "--context-past",
+        type=int,
+        default=d.context_past,
+        metavar="P",
+        help="past MFCC frames stacked with each frame (acoustic context, reduced by PCA)",
+    )
+    p.add_argument(
+        "--context-ahead",
+        type=int,
+        default=d.context_ahead,
+        metavar="D",
+        help="frames of look-ahead stacked with each frame (D x 10 ms of latency: such a model "
+        "converts files, not the live microphone)",
+    )
+    p.add_argument(
+        "--context-dims",
+        type=int,
+        default=d.context_dims,
+        metavar="Q",
+        help="features the stacked frames are reduced to by PCA",
+    )
+
+
+def front_end_config(args: argparse.Namespace) -> FeatureConfig:
+    """The ``FeatureConfig`` of ``add_front_end_options``' options."""
+    from lipsync_studio.config import FeatureConfig
+
+    if args.front_end == "paper":
+        return FeatureConfig(normalisation="none", power_floor=1e-7, context_past=0, context_ahead=0)
+    return FeatureConfig(
+        context_past=args.context_past, context_ahead=args.context_ahead, context_dims=args.context_dims
+    )

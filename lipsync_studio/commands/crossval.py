@@ -7,7 +7,7 @@ import json
 import sys
 from dataclasses import replace
 
-from lipsync_studio.commands.common import int_list, progress_bar
+from lipsync_studio.commands.common import add_front_end_options, front_end_config, int_list, progress_bar
 from lipsync_studio.config import TrainConfig
 
 
@@ -33,6 +33,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "tcp://HOST:PORT (a running Dask scheduler)",
     )
     p.add_argument("--limit", type=int, default=None, help="use only the first N utterances")
+    add_front_end_options(p)
     p.set_defaults(run=run)
 
 
@@ -60,6 +61,7 @@ def run(args: argparse.Namespace) -> int:
         train=train,
         n_jobs=args.jobs,
         scheduler=args.scheduler,
+        features=front_end_config(args),
     )
     names = None
     if args.limit:
@@ -67,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
 
         names = [w.stem for w, _ in list_utterances(Path(args.corpus))][: args.limit]
     with progress_bar("reading corpus", "utt") as update:
-        corpus = read_corpus(args.corpus, names=names, progress=update)
+        corpus = read_corpus(args.corpus, names=names, progress=update, feature_config=cfg.features)
     print(corpus.report.summary(), file=sys.stderr)
     with progress_bar("EM fits", "fit") as update:
         result = run_crossval(corpus, args.output, cfg, progress=update)

@@ -6,8 +6,14 @@ import argparse
 import sys
 from pathlib import Path
 
-from lipsync_studio.commands.common import int_list, name_list, progress_bar
-from lipsync_studio.config import METHODS, SHIPPED_HISTORIES, FeatureConfig, TrainConfig
+from lipsync_studio.commands.common import (
+    add_front_end_options,
+    front_end_config,
+    int_list,
+    name_list,
+    progress_bar,
+)
+from lipsync_studio.config import METHODS, SHIPPED_HISTORIES, TrainConfig
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -63,29 +69,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         metavar="K",
         help="K multi-condition copies of each training utterance (random voice, room, band, noise, level)",
     )
-    f = FeatureConfig()
-    p.add_argument(
-        "--context-past",
-        type=int,
-        default=f.context_past,
-        metavar="P",
-        help="past MFCC frames stacked with each frame (acoustic context, reduced by PCA)",
-    )
-    p.add_argument(
-        "--context-ahead",
-        type=int,
-        default=f.context_ahead,
-        metavar="D",
-        help="frames of look-ahead stacked with each frame (D x 10 ms of latency: such a model "
-        "converts files, not the live microphone)",
-    )
-    p.add_argument(
-        "--context-dims",
-        type=int,
-        default=f.context_dims,
-        metavar="Q",
-        help="features the stacked frames are reduced to by PCA",
-    )
+    add_front_end_options(p)
     p.add_argument("--em-subsample", type=int, default=d.em_subsample, help="EM sees every n-th frame")
     p.add_argument("--max-iter", type=int, default=d.max_iter, help="EM iteration cap")
     p.add_argument(
@@ -120,9 +104,7 @@ def run(args: argparse.Namespace) -> int:
         methods=tuple(args.methods),
         histories=tuple(args.histories),
     )
-    features = FeatureConfig(
-        context_past=args.context_past, context_ahead=args.context_ahead, context_dims=args.context_dims
-    )
+    features = front_end_config(args)
     if not 0.0 <= args.hold_out < 1.0:
         raise ParameterError(f"--hold-out must be in [0, 1), got {args.hold_out}")
     corpus_dir = corpus_from_videos(Path(args.corpus), cache=args.tracked, jobs=args.jobs)
@@ -139,6 +121,7 @@ def run(args: argparse.Namespace) -> int:
             progress=update,
             augment_copies=cfg.augment_copies,
             random_state=cfg.random_state,
+            feature_config=features,
         )
     print(corpus.report.summary(), file=sys.stderr)
     with progress_bar("EM fits", "fit") as update:

@@ -50,6 +50,8 @@ class CrossvalConfig:
     n_jobs: int = 2
     scheduler: str = "none"
     """Where the fits run: ``pipeline.cluster.compute_backend`` (none, local or tcp://HOST:PORT)."""
+    features: FeatureConfig = field(default_factory=FeatureConfig)
+    """The MFCC front end every fold's model is trained and tested with."""
 
     def __post_init__(self) -> None:
         if self.folds < 2:
@@ -103,7 +105,7 @@ def _variant(
 
 
 def _check_settings(out_dir: Path, cfg: CrossvalConfig) -> None:
-    """Refuse to resume from fits made with other EM settings or folds."""
+    """Refuse to resume from fits made with other EM settings, folds or front end."""
     t = cfg.train
     settings = {
         "folds": cfg.folds,
@@ -114,6 +116,7 @@ def _check_settings(out_dir: Path, cfg: CrossvalConfig) -> None:
         "em_subsample": t.em_subsample,
         "max_iter": t.max_iter,
         "tol": t.tol,
+        "front_end": vars(cfg.features),
     }
     path = out_dir / "fits" / "settings.json"
     if path.is_file():
@@ -232,12 +235,11 @@ def run_crossval(
     out_dir: str | Path,
     config: CrossvalConfig | None = None,
     *,
-    feature_config: FeatureConfig | None = None,
     progress: Progress | None = None,
 ) -> dict[str, Any]:
     """Run (or resume) the sweep; write crossval.json, crossval.csv and crossval.png."""
     cfg = config or CrossvalConfig()
-    fcfg = feature_config or FeatureConfig()
+    fcfg = cfg.features
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
@@ -276,6 +278,7 @@ def run_crossval(
         "em_subsample": cfg.train.em_subsample,
         "max_iter": cfg.train.max_iter,
         "reg_covar": cfg.train.reg_covar,
+        "front_end": vars(fcfg),
         "em_frames_per_fold": [int(sum(len(x) for x in d.x) // cfg.train.em_subsample) for d in datas],
         "baseline_rmse": float(np.mean([b for b in baseline if b is not None])),
         "rows": rows,
