@@ -42,6 +42,41 @@ MAX_BACKTRACKS = 30
 _BOX_SCALE = 1.0 / (1.0 - 2.0 * B_MIN)
 
 
+class BoxResidual:
+    """The scaled KKT residual of the box QP at b, on which both per-frame solvers stop.
+
+    With b on the clamp's box mapped to [-1/2, 1/2] (``centred``) and ``e = A b - c`` (half the
+    gradient of eq. 12 in b), the projected diagonal Newton step is ``clip(centred - e / A_jj,
+    -1/2, 1/2) - centred``; its largest magnitude is zero only at the box-QP minimiser (the same
+    quantity as :func:`~lipsync_studio.core.blendshape_solver.paper_gradient`'s ``kkt``).
+
+    Parameters
+    ----------
+    diag_a : np.ndarray [shape=(J,)], the diagonal of ``A = H + beta I``, > 0
+    """
+
+    def __init__(self, diag_a: np.ndarray) -> None:
+        n = diag_a.shape[0]
+        self._inv_diag_a = 1.0 / diag_a
+        # The constants as arrays: numpy broadcasts an array operand faster than it converts a
+        # Python float, and this runs once an iteration.
+        self._scale = np.full(n, _BOX_SCALE)
+        self._centre = np.full(n, B_MIN * _BOX_SCALE + 0.5)
+        self._half = np.full(n, 0.5)
+        self._minus_half = np.full(n, -0.5)
+
+    def __call__(self, b: np.ndarray, e: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+        """``(centred, projected, kkt)`` at b [shape=(J,)] with ``e = A b - c`` [shape=(J,)]:
+        two arrays [shape=(J,)] and the residual in weight units."""
+        centred = b * self._scale
+        centred -= self._centre
+        projected = centred - e * self._inv_diag_a
+        np.maximum(projected, self._minus_half, out=projected)
+        np.minimum(projected, self._half, out=projected)
+        projected -= centred
+        return centred, projected, float(np.abs(projected).max())
+
+
 class PaperLBFGS:
     """L-BFGS for eq. 12 over theta (eq. 13) for one key-shape Gram matrix, beta and r.
 
@@ -65,6 +100,7 @@ class PaperLBFGS:
         self.limit = THETA_LIMIT / self._r
         self._edge = self.limit * (1.0 - 1e-12)
         self._diag_a = np.diagonal(gram) + self._beta + 1e-300
+        self._residual = BoxResidual(self._diag_a)
         self._s = np.zeros((memory, n))
         self._y = np.zeros((memory, n))
         self._rho = [0.0] * memory
@@ -102,7 +138,7 @@ class PaperLBFGS:
 
         The same quantities as :func:`lipsync_studio.core.blendshape_solver.paper_gradient`:
         ``2 g e`` with ``g = r b (1 - b)`` and ``e = A b - c``; ``2 g (g A_jj + r |(1 - 2 b) e|)``;
-        ``max |b' - clip(b' - e / A_jj, 0, 1)|`` with b rescaled so the theta clamp is the bound.
+        the :class:`BoxResidual` at b.
 
         Parameters
         ----------
@@ -119,13 +155,7 @@ class PaperLBFGS:
         gradient = two_slope * e
         curvature = two_slope * (0.5 * two_slope * self._diag_a + self._r * np.abs((1.0 - 2.0 * b) * e))
         curvature += 1e-300
-        b_box = (b - B_MIN) * _BOX_SCALE
-        newton = b_box - e / self._diag_a
-        np.maximum(newton, 0.0, out=newton)
-        np.minimum(newton, 1.0, out=newton)
-        np.subtract(b_box, newton, out=newton)
-        np.abs(newton, out=newton)
-        return gradient, curvature, float(newton.max())
+        return gradient, curvature, self._residual(b, e)[2]
 
     def minimise(
         self,

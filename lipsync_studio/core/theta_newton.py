@@ -45,7 +45,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import lapack
 
-from lipsync_studio.core.lbfgs import ARMIJO_C1, B_MIN, MAX_BACKTRACKS, THETA_LIMIT
+from lipsync_studio.core.lbfgs import ARMIJO_C1, B_MIN, MAX_BACKTRACKS, THETA_LIMIT, BoxResidual
 
 NEWTON_TOLERANCE = 1e-10
 """Default KKT residual (weight units) at which the Newton solve stops: the weights are then within
@@ -54,10 +54,6 @@ more than 1e-3)."""
 FACTOR_CACHE = 8
 """Cholesky factors of A_FF kept, one per free set, most recent last."""
 
-_BOX_SCALE = 1.0 / (1.0 - 2.0 * B_MIN)
-_CENTRE = B_MIN * _BOX_SCALE + 0.5
-"""``(b - B_MIN) * _BOX_SCALE - 0.5 = b * _BOX_SCALE - _CENTRE``: b on the clamp's box, mapped to
-[-1/2, 1/2]."""
 _B_MAX = 1.0 - B_MIN
 _U_EDGE = THETA_LIMIT * (1.0 - 1e-12)
 
@@ -105,10 +101,14 @@ class PaperNewton:
         self._r = float(r)
         self._a = np.ascontiguousarray(gram + float(beta) * np.eye(n))
         self._diag_a = np.diagonal(self._a) + 1e-300
-        self._inv_diag_a = 1.0 / self._diag_a
+        self._residual = BoxResidual(self._diag_a)
         # A tiny ridge keeps the sub-block factorisations regular when beta = 0 and K is rank deficient.
         jitter = 1e-13 * float(np.trace(self._a)) / max(n, 1) + 1e-300
         self._a_reg = self._a + jitter * np.eye(n)
+        # The clamp's box as arrays: numpy broadcasts an array operand faster than it converts a
+        # Python float.
+        self._b_min = np.full(n, B_MIN)
+        self._b_max = np.full(n, _B_MAX)
         self._factors: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
         self.b = np.zeros(n)
         """The weights of eq. 13 at the theta :meth:`minimise` returned last."""
@@ -125,7 +125,7 @@ class PaperNewton:
             if free.size:
                 step[free] = -lapack.dpotrs(factor, e.take(free), lower=1)[0]
         else:
-            free = np.flatnonzero(~held)
+            free = (~held).nonzero()[0]
             if free.size:
                 # The free sub-block alone: taking it costs less than masking the whole of A,
                 # and factoring and solving in one call saves a call.
@@ -194,7 +194,8 @@ class PaperNewton:
         iterations : int
         """
         c = projection
-        a, inv_diag = self._a, self._inv_diag_a
+        a, residual = self._a, self._residual
+        b_min, b_max = self._b_min, self._b_max
         u = self._r * np.asarray(theta0, dtype=np.float64)
         np.maximum(u, -THETA_LIMIT, out=u)
         np.minimum(u, THETA_LIMIT, out=u)
@@ -203,13 +204,9 @@ class PaperNewton:
         iterations = 0
         while True:
             e = ab - c
-            centred = b * _BOX_SCALE
-            centred -= _CENTRE
-            projected = centred - e * inv_diag
-            np.maximum(projected, -0.5, out=projected)
-            np.minimum(projected, 0.5, out=projected)
-            projected -= centred
-            kkt = float(np.abs(projected).max())
+            # centred: b on the clamp's box mapped to [-1/2, 1/2]; projected: the projected
+            # diagonal Newton step there, whose largest magnitude is the KKT residual.
+            centred, projected, kkt = residual(b, e)
             if kkt <= tol or iterations >= max_iter:
                 break
             # Held: within eps of a bound, with the gradient pushing outwards (e and centred of
@@ -222,8 +219,8 @@ class PaperNewton:
                 # bound (the projected gradient step).
                 target = self._newton_step(held, e, projected)
                 target += b
-                clipped_target = np.maximum(target, B_MIN)
-                np.minimum(clipped_target, _B_MAX, out=clipped_target)
+                clipped_target = np.maximum(target, b_min)
+                np.minimum(clipped_target, b_max, out=clipped_target)
                 db = clipped_target - b
                 # The search path: the curve u(step) = logit(b + step db), whose tangent at u has
                 # slope 2 e^T db on F; a shortened step keeps the weights in proportion, as the
