@@ -12,7 +12,12 @@ import numpy as np
 
 from lipsync_studio.errors import RenderError
 from lipsync_studio.render.mesh_buffers import BlendshapeMesh
-from lipsync_studio.render.shading import fragment_shader_source, shader_source, vertex_shader_source
+from lipsync_studio.render.shading import (
+    fragment_shader_source,
+    mesh_shading,
+    shader_source,
+    vertex_shader_source,
+)
 
 BLEND_MODES: tuple[str, ...] = ("cpu", "gpu")
 """Where blendshapes are blended: numpy (the default, see render/bench.py) or the vertex shader."""
@@ -37,8 +42,10 @@ class HeadGLObjects:
 
     Attributes
     ----------
-    program : moderngl.Program, the head shader
-    vaos : list of moderngl.VertexArray [len=heads], one per copy (the same one on the GPU path)
+    program : moderngl.Program, the head shader of every surface but the eyes
+    eye_program : moderngl.Program, the eyes' shader (the procedural iris)
+    vaos : list of dict [len=heads], per copy the vertex array of each program, keyed by the
+        program (the same arrays for every copy on the GPU path)
     background, label : moderngl.Program, the gradient and the label quad, with
         ``background_vao`` and ``label_vao`` (no vertex data: the shaders make the vertices)
 
@@ -62,43 +69,53 @@ class HeadGLObjects:
             vertex_shader=shader_source("label.vert"), fragment_shader=shader_source("label.frag")
         )
         self.label_vao = ctx.vertex_array(self.label, [])
-        fragment = fragment_shader_source("head.frag")
+        vertex = "head.vert" if blend == "cpu" else "head_gpu_blend.vert"
+        self.program = ctx.program(
+            vertex_shader=vertex_shader_source(vertex), fragment_shader=fragment_shader_source("head.frag")
+        )
+        self.eye_program = ctx.program(
+            vertex_shader=vertex_shader_source(vertex, eyes=True),
+            fragment_shader=fragment_shader_source("eye.frag"),
+        )
         self._index = ctx.buffer(mesh.indices.tobytes())
+        # Static per-vertex inputs: read as attributes, which llvmpipe fetches with the vertex,
+        # rather than from a texture at gl_VertexID.
         self._occlusion = ctx.buffer(mesh.occlusion.tobytes())
+        self._vertex_data = ctx.buffer(np.ascontiguousarray(mesh_shading(mesh).data, np.float32).tobytes())
         self._buffers: list[moderngl.Buffer] = []
         self._delta_textures: list[moderngl.Texture] = []
-        self.vaos: list[moderngl.VertexArray] = []
+        self.vaos: list[dict[moderngl.Program, moderngl.VertexArray]] = []
         if blend == "cpu":
-            self.program = ctx.program(
-                vertex_shader=vertex_shader_source("head.vert"), fragment_shader=fragment
-            )
             n_bytes = head.n_vertices * 12
             for _ in range(heads):
                 positions = ctx.buffer(reserve=n_bytes, dynamic=True)
                 normals = ctx.buffer(reserve=n_bytes, dynamic=True)
                 self._buffers += [positions, normals]
-                self.vaos.append(self._vertex_array(positions, normals))
+                self.vaos.append(self._vertex_arrays(positions, normals))
         else:
-            self.program = ctx.program(
-                vertex_shader=vertex_shader_source("head_gpu_blend.vert"), fragment_shader=fragment
-            )
             self._upload_deltas(mesh)
             positions = ctx.buffer(mesh.blend(np.zeros(head.n_blendshapes)).tobytes())
             normals = ctx.buffer(mesh.normals(head.neutral).tobytes())
             self._buffers += [positions, normals]
-            self.vaos = [self._vertex_array(positions, normals)] * heads
+            self.vaos = [self._vertex_arrays(positions, normals)] * heads
 
-    def _vertex_array(self, positions: moderngl.Buffer, normals: moderngl.Buffer) -> moderngl.VertexArray:
-        return self.ctx.vertex_array(
-            self.program,
-            [
-                (positions, "3f", "in_position"),
-                (normals, "3f", "in_normal"),
-                (self._occlusion, "1f", "in_occlusion"),
-            ],
-            index_buffer=self._index,
-            index_element_size=4,
-        )
+    def _vertex_arrays(
+        self, positions: moderngl.Buffer, normals: moderngl.Buffer
+    ) -> dict[moderngl.Program, moderngl.VertexArray]:
+        return {
+            program: self.ctx.vertex_array(
+                program,
+                [
+                    (positions, "3f", "in_position"),
+                    (normals, "3f", "in_normal"),
+                    (self._occlusion, "1f", "in_occlusion"),
+                    (self._vertex_data, "4f", "in_vertex_data"),
+                ],
+                index_buffer=self._index,
+                index_element_size=4,
+            )
+            for program in (self.program, self.eye_program)
+        }
 
     def _upload_deltas(self, mesh: BlendshapeMesh) -> None:
         """Upload position deltas and the normal deltas they cause, as RGB32F textures."""
@@ -125,9 +142,10 @@ class HeadGLObjects:
             texture = self.ctx.texture((width, rows), 3, padded.tobytes(), dtype="f4")
             texture.filter = (moderngl.NEAREST, moderngl.NEAREST)
             self._delta_textures.append(texture)
-        self.program["u_position_deltas"] = 0
-        self.program["u_normal_deltas"] = 1
-        self.program["u_n_vertices"] = n
+        for program in (self.program, self.eye_program):
+            program["u_position_deltas"] = 0
+            program["u_normal_deltas"] = 1
+            program["u_n_vertices"] = n
 
     def write_mesh(self, slot: int, positions: np.ndarray, normals: np.ndarray) -> None:
         """CPU path: the blended positions and normals (N, 3) float32 of copy ``slot``."""
@@ -135,7 +153,8 @@ class HeadGLObjects:
         self._buffers[2 * slot + 1].write(normals.tobytes())
 
     def use_weights(self, weights: np.ndarray | None) -> None:
-        """GPU path: blend by ``weights`` (J,) in the next draw (None: the neutral face)."""
+        """GPU path: blend by ``weights`` (J,) in the next draws of both programs (None: the
+        neutral face)."""
         shapes = np.zeros(MAX_GPU_ACTIVE, dtype=np.int32)
         values = np.zeros(MAX_GPU_ACTIVE, dtype=np.float32)
         if weights is not None:
@@ -144,23 +163,31 @@ class HeadGLObjects:
             values[: active.size] = weights[active]
         else:
             active = np.zeros(0, np.int64)
-        self.program["u_active"] = int(active.size)
-        write_uniform(self.program, "u_shape", shapes)
-        write_uniform(self.program, "u_weight", values)
+        for program in (self.program, self.eye_program):
+            program["u_active"] = int(active.size)
+            write_uniform(program, "u_shape", shapes)
+            write_uniform(program, "u_weight", values)
         self._delta_textures[0].use(0)
         self._delta_textures[1].use(1)
 
     def release(self) -> None:
         """Free every object made here (with the context current)."""
-        for vao in set(self.vaos):
+        for vao in {vao for arrays in self.vaos for vao in arrays.values()}:
             vao.release()
         for buffer in self._buffers:
             buffer.release()
         for texture in self._delta_textures:
             texture.release()
-        self._index.release()
-        self._occlusion.release()
-        for obj in (self.background_vao, self.label_vao, self.background, self.label, self.program):
+        for data in (self._index, self._occlusion, self._vertex_data):
+            data.release()
+        for obj in (
+            self.background_vao,
+            self.label_vao,
+            self.background,
+            self.label,
+            self.program,
+            self.eye_program,
+        ):
             obj.release()
 
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Sequence
+from typing import NamedTuple
 
 import moderngl
 import numpy as np
@@ -23,7 +24,7 @@ from lipsync_studio.errors import ParameterError, RenderError
 from lipsync_studio.render.camera import OrbitCamera
 from lipsync_studio.render.gl_objects import BLEND_MODES, MAX_GPU_ACTIVE, HeadGLObjects, write_uniform
 from lipsync_studio.render.labels import LabelTextures
-from lipsync_studio.render.mesh_buffers import BlendshapeMesh
+from lipsync_studio.render.mesh_buffers import BlendshapeMesh, DrawRange
 from lipsync_studio.render.screen_bounds import Region, face_box, head_region, motion_bounds, union
 from lipsync_studio.render.shading import (
     EYE_KINDS,
@@ -38,6 +39,16 @@ from lipsync_studio.render.shading import (
 log = logging.getLogger(__name__)
 
 MAX_HEADS = 4
+
+
+class _RangeDraw(NamedTuple):
+    """One draw call of a frame: a run of the index buffer, its program and material uniforms."""
+
+    program: moderngl.Program
+    first: int
+    vertices: int
+    two_sided: bool
+    uniforms: tuple[tuple[moderngl.Uniform, bytes], ...]
 
 
 class HeadRenderer:
@@ -101,17 +112,14 @@ class HeadRenderer:
             raise RenderError(f"could not set up drawing for head {head.name!r}: {exc}") from exc
         self.labels = LabelTextures(ctx)
         self._vertex_shading = mesh_shading(self.mesh)
-        self._vertex_texture = self._upload_vertex_data(self._vertex_shading.data)
-
-    def _upload_vertex_data(self, data: np.ndarray) -> moderngl.Texture:
-        """The per-vertex albedo and eye coordinates as an RGBA32F texture, rows of ``width``."""
-        width = min(int(self.ctx.info.get("GL_MAX_TEXTURE_SIZE", 4096)), 4096)
-        rows = max(-(-len(data) // width), 1)
-        padded = np.zeros((rows * width, 4), dtype=np.float32)
-        padded[: len(data)] = data
-        texture = self.ctx.texture((width, rows), 4, padded.tobytes(), dtype="f4")
-        texture.filter = (moderngl.NEAREST, moderngl.NEAREST)
-        return texture
+        self._range_draws = {r: self._range_draw(r) for r in self.mesh.ranges}
+        eyes, eye_program = self._vertex_shading, self._gl.eye_program
+        if eyes.procedural_eyes:
+            for name, color in zip(
+                ("u_sclera_color", "u_iris_color", "u_pupil_color"), eyes.eye_colors, strict=True
+            ):
+                eye_program[name] = color
+            eye_program["u_pupil_radius"] = eyes.pupil_radius
 
     def _mode(self, kind: str) -> int:
         if kind in SURFACE_KINDS:
@@ -119,6 +127,28 @@ class HeadRenderer:
         if kind in EYE_KINDS and self._vertex_shading.procedural_eyes:
             return MODE_EYE
         return MODE_UNIFORM
+
+    def _range_draw(self, r: DrawRange) -> _RangeDraw:
+        """What drawing range ``r`` takes: its program and its material's uniforms, packed once."""
+        material = self.head.materials[r.material]
+        mode = self._mode(material.kind)
+        program = self._gl.eye_program if mode == MODE_EYE else self._gl.program
+        shading = shading_of(material.kind)
+        values: dict[str, tuple[float, ...]] = {
+            "u_uniform_albedo": (float(mode == MODE_UNIFORM),),
+            "u_albedo": tuple(float(c) for c in material.color),
+            "u_specular": (shading.specular,),
+            "u_shininess": (shading.shininess,),
+            "u_wrap": (shading.wrap,),
+            "u_exposure": (shading.exposure,),
+        }
+        uniforms = []
+        for name, value in values.items():
+            uniform = program.get(name, None)
+            # a uniform the program does not use is compiled out (the eyes' albedo)
+            if isinstance(uniform, moderngl.Uniform):
+                uniforms.append((uniform, np.asarray(value, np.float32).tobytes()))
+        return _RangeDraw(program, r.first, r.count, r.two_sided, tuple(uniforms))
 
     def set_weights(self, slot: int, weights: np.ndarray) -> None:
         """Weights (J,) of head ``slot``; recomputes and uploads the mesh only if they changed."""
@@ -276,35 +306,21 @@ class HeadRenderer:
 
     def _draw_head(self, slot: int, aspect: float) -> None:
         view, projection = self.camera.matrices(aspect)
-        program = self._gl.program
-        write_uniform(program, "u_view", view.T)
-        write_uniform(program, "u_projection", projection.T)
+        for program in (self._gl.program, self._gl.eye_program):
+            write_uniform(program, "u_view", view.T)
+            write_uniform(program, "u_projection", projection.T)
         if self.blend_mode == "gpu":
             self._gl.use_weights(self._last_weights[slot])
-        vao = self._gl.vaos[slot]
-        # unit 2: units 0 and 1 hold the GPU path's delta textures
-        self._vertex_texture.use(2)
-        program["u_vertex_data"] = 2
-        eyes = self._vertex_shading
-        for name, color in zip(
-            ("u_sclera_color", "u_iris_color", "u_pupil_color"), eyes.eye_colors, strict=True
-        ):
-            program[name] = color
-        program["u_pupil_radius"] = eyes.pupil_radius
+        vaos = self._gl.vaos[slot]
         for r in self.mesh.ranges:
-            material = self.head.materials[r.material]
-            shading = shading_of(material.kind)
-            program["u_mode"] = self._mode(material.kind)
-            program["u_albedo"] = tuple(float(c) for c in material.color)
-            program["u_specular"] = shading.specular
-            program["u_shininess"] = shading.shininess
-            program["u_wrap"] = shading.wrap
-            program["u_exposure"] = shading.exposure
-            if r.two_sided:
+            draw = self._range_draws[r]
+            for uniform, value in draw.uniforms:
+                uniform.write(value)
+            if draw.two_sided:
                 self.ctx.disable(moderngl.CULL_FACE)
             else:
                 self.ctx.enable(moderngl.CULL_FACE)
-            vao.render(moderngl.TRIANGLES, vertices=r.count, first=r.first)
+            vaos[draw.program].render(moderngl.TRIANGLES, vertices=draw.vertices, first=draw.first)
 
     def _draw_label(self, text: str, viewport: Region) -> None:
         x, y, width, height = viewport
@@ -329,7 +345,6 @@ class HeadRenderer:
     def release(self) -> None:
         """Free every GL object this renderer made (call with its context current)."""
         self.labels.release()
-        self._vertex_texture.release()
         self._release_background_cache()
         self._gl.release()
 

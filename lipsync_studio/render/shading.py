@@ -53,10 +53,12 @@ def shader_source(name: str) -> str:
     return resources.files("lipsync_studio.render").joinpath("shaders", name).read_text("utf-8")
 
 
-def vertex_shader_source(name: str) -> str:
-    """A head vertex shader with the shared lighting code (GLSL has no #include) in front."""
+def vertex_shader_source(name: str, *, eyes: bool = False) -> str:
+    """A head vertex shader with the shared lighting code (GLSL has no #include) in front,
+    compiled for the eyes' program (``eye.frag``) when ``eyes``, else for every other surface."""
     return (
         "#version 330 core\n"
+        + ("#define EYE_PROGRAM\n" if eyes else "")
         + shader_source("display.glsl")
         + shader_source("lighting.glsl")
         + shader_source(name)
@@ -69,8 +71,9 @@ def fragment_shader_source(name: str) -> str:
 
 
 MODE_UNIFORM, MODE_VERTEX_ALBEDO, MODE_EYE = 0, 1, 2
-"""How a draw range is coloured (``u_mode`` in the head shaders): by its material's albedo, by
-a per-vertex albedo, or procedurally as an eye (sclera, limbal ring, iris and pupil)."""
+"""How a draw range is coloured: by its material's albedo, by a per-vertex albedo (the two share
+the surface program; ``u_uniform_albedo`` picks one), or procedurally as an eye (sclera, limbal
+ring, iris and pupil; the eye program, ``EYE_PROGRAM`` in lighting.glsl, and ``eye.frag``)."""
 
 SURFACE_KINDS: frozenset[str] = frozenset({"skin", "lips", "brows"})
 """Kinds coloured per vertex: where two of them meet, each vertex takes the mean colour of its
@@ -84,7 +87,7 @@ PUPIL_RADIUS_RANGE = (0.28, 0.45)
 
 @dataclass(frozen=True)
 class VertexShading:
-    """What the head shaders read per vertex (from a texture, at ``gl_VertexID``).
+    """What the head shaders read per vertex (the static ``in_vertex_data`` attribute).
 
     Attributes
     ----------

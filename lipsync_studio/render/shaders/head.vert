@@ -5,9 +5,7 @@ uniform mat4 u_projection;
 in vec3 in_position;
 in vec3 in_normal;
 in float in_occlusion;
-
-out vec3 v_color;
-out vec4 v_eye;
+in vec4 in_vertex_data;   // albedo, or an eye's (u, v) (render/shading.py)
 
 void main() {
     vec4 p = u_view * vec4(in_position, 1.0);
@@ -15,6 +13,6 @@ void main() {
     // area-weighted sums, not unit; one whose triangles cancel out faces the camera.
     vec3 n = mat3(u_view) * in_normal;
     n = dot(n, n) > 1e-30 ? normalize(n) : vec3(0.0, 0.0, 1.0);
-    shade_vertex(p.xyz, facing_camera(p.xyz, n), in_occlusion, v_color, v_eye);
+    shade_vertex(p.xyz, facing_camera(p.xyz, n), in_occlusion, in_vertex_data);
     gl_Position = u_projection * p;
 }

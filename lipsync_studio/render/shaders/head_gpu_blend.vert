@@ -14,9 +14,7 @@ uniform float u_weight[MAX_ACTIVE];
 in vec3 in_position;
 in vec3 in_normal;
 in float in_occlusion;
-
-out vec3 v_color;
-out vec4 v_eye;
+in vec4 in_vertex_data;   // albedo, or an eye's (u, v) (render/shading.py)
 
 void main() {
     int width = textureSize(u_position_deltas, 0).x;
@@ -30,6 +28,6 @@ void main() {
     }
     vec4 p = u_view * vec4(position, 1.0);
     vec3 n = normalize(mat3(u_view) * normal);
-    shade_vertex(p.xyz, facing_camera(p.xyz, n), in_occlusion, v_color, v_eye);
+    shade_vertex(p.xyz, facing_camera(p.xyz, n), in_occlusion, in_vertex_data);
     gl_Position = u_projection * p;
 }

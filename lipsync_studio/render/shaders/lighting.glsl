@@ -6,10 +6,9 @@
 // shader only writes the interpolated colour: llvmpipe shades every partly covered 4x4 block
 // of each small triangle, and a per-pixel pow() cost a fifth of the frame. Interpolating
 // display values across a triangle of a few pixels is indistinguishable from linear ones.
-// The eyes are the exception: their iris is drawn per pixel (head.frag).
-uniform vec3 u_albedo;          // linear RGB, when u_mode is MODE_UNIFORM
-uniform int u_mode;             // MODE_UNIFORM, MODE_VERTEX_ALBEDO or MODE_EYE (render/shading.py)
-uniform sampler2D u_vertex_data; // per vertex: albedo, or the eye's (u, v) (render/shading.py)
+// The eyes are the exception: their iris is drawn per pixel (eye.frag).
+uniform vec3 u_albedo;          // linear RGB of a material of uniform colour...
+uniform float u_uniform_albedo; // ...used when 1; 0 takes the per-vertex albedo (render/shading.py)
 uniform float u_specular;
 uniform float u_shininess;
 uniform float u_wrap;           // wrapped diffuse softens the terminator on skin
@@ -50,23 +49,26 @@ vec3 shade(vec3 p, vec3 n, float occlusion, vec3 albedo) {
     return color * occlusion * u_exposure;
 }
 
+// What the fragment shader interpolates. Each program is compiled for one job, with no branch
+// on the material: llvmpipe runs both sides of a branch even when a uniform decides it, so one
+// shader for skin and eyes cost every skin vertex the eye path and every skin pixel the iris.
+out vec3 v_color;
 
-// What the fragment shader interpolates: the display colour, or for an eye (MODE_EYE) the
-// linear light that reaches it for a white albedo (colour) and, in v_eye, its (u, v) and the
-// specular light (albedo-free) in z.
-void shade_vertex(vec3 p, vec3 n, float occlusion, out vec3 color, out vec4 eye) {
-    eye = vec4(0.0);
-    if (u_mode == 0) {
-        color = display_color(shade(p, n, occlusion, u_albedo));
-        return;
-    }
-    int width = textureSize(u_vertex_data, 0).x;
-    vec4 data = texelFetch(u_vertex_data, ivec2(gl_VertexID % width, gl_VertexID / width), 0);
-    if (u_mode == 1) {
-        color = display_color(shade(p, n, occlusion, data.rgb));
-        return;
-    }
+#ifdef EYE_PROGRAM
+// The eyes (render/shading.py, MODE_EYE): the linear light that reaches the vertex for a white
+// albedo, and in v_eye its (u, v) about the eye's axis and the specular light (albedo-free) in z.
+out vec4 v_eye;
+
+void shade_vertex(vec3 p, vec3 n, float occlusion, vec4 vertex_data) {
     vec3 specular = shade(p, n, occlusion, vec3(0.0));
-    color = shade(p, n, occlusion, vec3(1.0)) - specular;
-    eye = vec4(data.xy, specular.g, 0.0);
+    v_color = shade(p, n, occlusion, vec3(1.0)) - specular;
+    v_eye = vec4(vertex_data.xy, specular.g, 0.0);
 }
+#else
+// Every other surface: the display colour, of the material's albedo or the vertex's own.
+void shade_vertex(vec3 p, vec3 n, float occlusion, vec4 vertex_data) {
+    // mix with a weight of exactly 0 or 1 returns one side unchanged
+    vec3 albedo = mix(vertex_data.rgb, u_albedo, u_uniform_albedo);
+    v_color = display_color(shade(p, n, occlusion, albedo));
+}
+#endif
