@@ -414,7 +414,6 @@ class StreamingSolver:
         self._active_index = np.flatnonzero(solver.active)
         # K^T laid out for c = K^T d as one contiguous matrix-vector product per frame.
         self._kt = np.ascontiguousarray(solver._K.T)
-        self._theta = np.full(self._n_active, REST_THETA / config.r)
         self.last_iterations = 0
         # Built once: A, its diagonal and the cached factors carry from frame to frame.
         self._newton = PaperNewton(solver._gram, beta=config.beta, r=config.r) if self._n_active else None
@@ -423,15 +422,24 @@ class StreamingSolver:
             if self._n_active and config.solver == "lbfgs"
             else None
         )
+        self._theta: np.ndarray | None = None
+        self._b = np.zeros(self._n_active)
+        self.reset()
 
     @property
     def theta(self) -> np.ndarray:
         """The current theta (J_active,), the warm start of the next frame."""
+        if self._theta is None:
+            # The Newton solve carries the weights b = sigmoid(r theta) from frame to frame.
+            assert self._newton is not None
+            self._theta = self._newton.theta(self._b)
         return self._theta.copy()
 
     def reset(self) -> None:
         """Forget the warm start: the next frame starts from rest, as the first one did."""
         self._theta = np.full(self._n_active, REST_THETA / self.config.r)
+        if self._newton is not None:
+            self._b = self._newton.weights(self._theta)
         self.last_iterations = 0
 
     def step(self, delta: np.ndarray) -> np.ndarray:
@@ -457,13 +465,14 @@ class StreamingSolver:
         if self._lbfgs is not None:
             # The paper's L-BFGS keeps its own stopping rule (a KKT residual of 1e-3).
             self._theta, self.last_iterations = self._lbfgs.minimise(
-                self._theta, self._solver._K.T @ d, float(d @ d), max_iter=cfg.max_iter, tol=KKT_TOLERANCE
+                self.theta, self._solver._K.T @ d, float(d @ d), max_iter=cfg.max_iter, tol=KKT_TOLERANCE
             )
             out[self._solver.active] = self._lbfgs.b
             return out
-        # d^T d only shifts E, and the Newton solve compares energy changes: it is not needed.
-        self._theta, self.last_iterations = newton.minimise(
-            self._theta, self._kt.dot(d), 0.0, max_iter=cfg.max_iter, tol=self.tol
+        # theta = logit(b) / r is formed only when asked for (the theta property).
+        self._b, self.last_iterations = newton.minimise_weights(
+            self._b, self._kt.dot(d), max_iter=cfg.max_iter, tol=self.tol
         )
-        out[self._active_index] = newton.b
+        self._theta = None
+        out[self._active_index] = self._b
         return out

@@ -168,6 +168,20 @@ class PaperNewton:
             step *= 0.5
         return None
 
+    def weights(self, theta: np.ndarray) -> np.ndarray:
+        """b = sigmoid(r theta) (eq. 13) [shape=(J,)], theta [shape=(J,)] first held in the clamp."""
+        u = self._r * np.asarray(theta, dtype=np.float64)
+        np.maximum(u, -THETA_LIMIT, out=u)
+        np.minimum(u, THETA_LIMIT, out=u)
+        return 0.5 * (1.0 + np.tanh(0.5 * u))
+
+    def theta(self, b: np.ndarray) -> np.ndarray:
+        """theta = logit(b) / r, the inverse of eq. 13, for b [shape=(J,)] in the clamp's box."""
+        u = 2.0 * np.arctanh(2.0 * b - 1.0)
+        np.maximum(u, -THETA_LIMIT, out=u)
+        np.minimum(u, THETA_LIMIT, out=u)
+        return u / self._r
+
     def minimise(
         self,
         theta0: np.ndarray,
@@ -193,13 +207,34 @@ class PaperNewton:
         theta : np.ndarray [shape=(J,)], a new array; :attr:`b` holds its weights
         iterations : int
         """
+        b, iterations = self.minimise_weights(self.weights(theta0), projection, max_iter=max_iter, tol=tol)
+        return self.theta(b), iterations
+
+    def minimise_weights(
+        self, b0: np.ndarray, projection: np.ndarray, *, max_iter: int, tol: float = NEWTON_TOLERANCE
+    ) -> tuple[np.ndarray, int]:
+        """:meth:`minimise` with the iterate given and returned as its weights b = sigmoid(r theta).
+
+        A warm-started stream keeps b from frame to frame, and so spares the round trip through
+        theta that the iteration does not need.
+
+        Parameters
+        ----------
+        b0 : np.ndarray [shape=(J,)], the start, in the clamp's box ``[B_MIN, 1 - B_MIN]``
+            (:meth:`weights` of a theta is)
+        projection : np.ndarray [shape=(J,)], ``c = K^T d``
+        max_iter : int, iteration budget
+        tol : float, stop once the KKT residual of the box QP at b is at most this (weight units)
+
+        Returns
+        -------
+        b : np.ndarray [shape=(J,)], also kept as :attr:`b`; ``theta = self.theta(b)``
+        iterations : int
+        """
         c = projection
         a, residual = self._a, self._residual
         b_min, b_max = self._b_min, self._b_max
-        u = self._r * np.asarray(theta0, dtype=np.float64)
-        np.maximum(u, -THETA_LIMIT, out=u)
-        np.minimum(u, THETA_LIMIT, out=u)
-        b = 0.5 * (1.0 + np.tanh(0.5 * u))
+        b = b0
         ab = a.dot(b)
         iterations = 0
         while True:
@@ -253,7 +288,4 @@ class PaperNewton:
                 break
             b, ab = accepted
         self.b = b
-        u = 2.0 * np.arctanh(2.0 * b - 1.0)
-        np.maximum(u, -THETA_LIMIT, out=u)
-        np.minimum(u, THETA_LIMIT, out=u)
-        return u / self._r, iterations
+        return b, iterations
