@@ -11,6 +11,7 @@ frames, the pixels a head can cover) and :mod:`.labels`; this module draws with 
 
 from __future__ import annotations
 
+import copy
 import logging
 from collections.abc import Sequence
 from typing import NamedTuple
@@ -67,8 +68,7 @@ class HeadRenderer:
     Attributes
     ----------
     camera : OrbitCamera, shared by every copy; framed on the face
-    drawn_region : (x, y, width, height), pixels of the last frame the heads may cover (bottom-left
-        origin); outside it lies only background, which the edge filter can skip
+    drawn_region : (x, y, width, height), see the property
     """
 
     def __init__(
@@ -104,7 +104,9 @@ class HeadRenderer:
         self._bounds = motion_bounds(self.mesh)
         # Blended positions of the movable vertices (CPU path), for the drawn region.
         self._moved: list[np.ndarray | None] = [None] * heads
-        self.drawn_region: Region = (0, 0, 0, 0)
+        # What the last frame drew where, for drawn_region: worked out only when asked (the edge
+        # filter asks, the GUI does not), from the camera and meshes as they were drawn.
+        self._drawn: list[tuple[OrbitCamera, Region, np.ndarray | None, np.ndarray | None]] = []
         self._background_cache: tuple[tuple[object, ...], moderngl.Framebuffer] | None = None
         try:
             self._gl = HeadGLObjects(ctx, self.mesh, heads=heads, blend=blend)
@@ -212,13 +214,13 @@ class HeadRenderer:
         ctx.depth_func = "<"
         ctx.front_face = "ccw"
         ctx.cull_face = "back"
-        regions = []
+        drawn = []
         for slot in range(self.n_heads):
             sub = _split(x, y, width, height, self.n_heads, slot)
             ctx.viewport = sub
             self._draw_head(slot, sub[2] / max(sub[3], 1))
-            regions.append(self._head_region(slot, sub))
-        self.drawn_region = union(regions)
+            drawn.append(self._drawn_head(slot, sub))
+        self._drawn = drawn
         ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)
         if labels is not None:
             for slot, text in enumerate(labels):
@@ -236,7 +238,7 @@ class HeadRenderer:
         """Redraw only ``slots``: each one's part of the viewport is cleared and drawn whole."""
         ctx = self.ctx
         framebuffer.use()
-        regions = []
+        drawn = []
         for slot in slots:
             if not 0 <= slot < self.n_heads:
                 raise ParameterError(f"slot {slot} is not one of this renderer's {self.n_heads} heads")
@@ -253,11 +255,11 @@ class HeadRenderer:
             ctx.front_face = "ccw"
             ctx.cull_face = "back"
             self._draw_head(slot, sub[2] / max(sub[3], 1))
-            regions.append(self._head_region(slot, sub))
+            drawn.append(self._drawn_head(slot, sub))
             ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)
             if labels is not None and labels[slot]:
                 self._draw_label(labels[slot], sub)
-        self.drawn_region = union(regions)
+        self._drawn = drawn
         ctx.scissor = None
 
     def _draw_background(self, framebuffer: moderngl.Framebuffer, viewport: Region) -> None:
@@ -298,10 +300,22 @@ class HeadRenderer:
             cached.release()
             self._background_cache = None
 
-    def _head_region(self, slot: int, viewport: Region) -> Region:
-        """Pixels of ``viewport`` that head ``slot`` can cover."""
-        return head_region(
-            self.camera, viewport, self._bounds, weights=self._last_weights[slot], moved=self._moved[slot]
+    def _drawn_head(
+        self, slot: int, viewport: Region
+    ) -> tuple[OrbitCamera, Region, np.ndarray | None, np.ndarray | None]:
+        # set_weights replaces these arrays, never writes into them, and the camera is copied:
+        # the region can be worked out after the next set_weights or orbit.
+        return (copy.copy(self.camera), viewport, self._last_weights[slot], self._moved[slot])
+
+    @property
+    def drawn_region(self) -> Region:
+        """(x, y, width, height), pixels of the last frame the heads may cover (bottom-left
+        origin); outside it lies only background, which the edge filter can skip."""
+        return union(
+            [
+                head_region(camera, viewport, self._bounds, weights=weights, moved=moved)
+                for camera, viewport, weights, moved in self._drawn
+            ]
         )
 
     def _draw_head(self, slot: int, aspect: float) -> None:
