@@ -2,7 +2,8 @@
 and PyLiveLinkFace) get every frame of a streamed GRID utterance, with the streaming session's
 weights; `lipsync live` streams a file on the wall clock without a sound device; a bad host is
 one line and exit 2, and so is a block size out of range; an absent receiver is tolerated; a
-full queue drops its oldest frame."""
+full queue drops its oldest frame, and the queue is bounded in time, so a sender thread
+held up for longer than 32 frames drops nothing."""
 
 from __future__ import annotations
 
@@ -424,6 +425,56 @@ def test_full_queue_drops_the_oldest_frame() -> None:
             encode=lambda w, t: [], transmit=lambda p: None, close_transport=lambda: None,
             n_channels=2, target_text="t",
         ).send(np.zeros(3), frame_time=0.0)  # fmt: skip
+
+
+def test_queue_is_bounded_in_time_so_a_stalled_sender_thread_drops_nothing() -> None:
+    """The sender thread held up while 60 frames come in a burst (0.6 s of frames, as when the
+    converter catches up after the machine starved it), more than the old bound of 32 frames:
+    none is dropped and all go out in order. A frame that has waited longer than
+    ``queue_seconds`` is dropped when the next one comes."""
+    from lipsync_studio.io.live_out import QUEUE_FRAMES, QUEUE_SECONDS
+
+    assert QUEUE_SECONDS >= 1.0 and QUEUE_FRAMES >= 100 * QUEUE_SECONDS
+
+    def held_sender(queue_seconds: float) -> tuple[LiveSender, list[float], threading.Event, threading.Event]:
+        entered, release = threading.Event(), threading.Event()
+        sent: list[float] = []
+
+        def transmit(packet: float) -> None:
+            entered.set()
+            release.wait(5)
+            sent.append(packet)
+
+        sender = LiveSender(
+            encode=lambda w, t: [t], transmit=transmit, close_transport=lambda: None,
+            n_channels=2, target_text="test", queue_seconds=queue_seconds,
+        )  # fmt: skip
+        return sender, sent, entered, release
+
+    sender, sent, entered, release = held_sender(QUEUE_SECONDS)
+    sender.send(np.zeros(2), frame_time=0.0)
+    assert entered.wait(5)
+    for k in range(1, 61):
+        sender.send(np.zeros(2), frame_time=k / 100)
+    release.set()
+    sender.close()
+    assert sender.frames_dropped == 0 and sent == [k / 100 for k in range(61)]
+
+    sender, sent, entered, release = held_sender(0.2)
+    sender.send(np.zeros(2), frame_time=0.0)
+    assert entered.wait(5)
+    for k in range(1, 4):
+        sender.send(np.zeros(2), frame_time=float(k))
+    time.sleep(0.3)
+    sender.send(np.zeros(2), frame_time=4.0)
+    release.set()
+    sender.close()
+    assert sender.frames_dropped == 3 and sent == [0.0, 4.0]
+    with pytest.raises(Exception, match="positive"):
+        LiveSender(
+            encode=lambda w, t: [], transmit=lambda p: None, close_transport=lambda: None,
+            n_channels=2, target_text="t", queue_seconds=0.0,
+        )  # fmt: skip
 
 
 @pytest.fixture(scope="module")

@@ -21,7 +21,7 @@ from typing import Any, cast
 from lipsync_studio.errors import ParameterError
 from lipsync_studio.io.live_out.livelink_face import LiveLinkFaceEncoder
 from lipsync_studio.io.live_out.names import ARFACEANCHOR_ORDER, VRM_PRESETS, ArkitMix
-from lipsync_studio.io.live_out.sender import QUEUE_FRAMES, LiveSender
+from lipsync_studio.io.live_out.sender import QUEUE_FRAMES, QUEUE_SECONDS, LiveSender
 from lipsync_studio.io.live_out.target import (
     CASINGS,
     DEFAULT_PORTS,
@@ -38,6 +38,7 @@ __all__ = [
     "DEFAULT_PORTS",
     "PROTOCOLS",
     "QUEUE_FRAMES",
+    "QUEUE_SECONDS",
     "VRM_PRESETS",
     "ArkitMix",
     "LiveLinkFaceEncoder",
@@ -50,7 +51,11 @@ __all__ = [
 
 
 def open_sender(
-    target: StreamTarget, *, channel_names: Sequence[str], queue_frames: int = QUEUE_FRAMES
+    target: StreamTarget,
+    *,
+    channel_names: Sequence[str],
+    queue_frames: int = QUEUE_FRAMES,
+    queue_seconds: float = QUEUE_SECONDS,
 ) -> LiveSender:
     """Resolve the receiver's host, open a UDP socket to it and start its sender thread.
 
@@ -59,6 +64,7 @@ def open_sender(
     target : the receiver and the protocol's options
     channel_names : the head's channels (``Pipeline.names``), the order of every frame's weights
     queue_frames : frames that may wait before the oldest is dropped
+    queue_seconds : how long a frame may wait before it is dropped
 
     Raises
     ------
@@ -102,6 +108,7 @@ def open_sender(
         n_channels=len(names),
         target_text=target.text,
         queue_frames=queue_frames,
+        queue_seconds=queue_seconds,
     )
 
 

@@ -1,17 +1,22 @@
 """Sending live frames without ever blocking the caller: a sender thread and a bounded queue.
 
-``LiveSender.send`` only copies the frame into a queue of ``queue_frames``; when the queue is
-full the oldest waiting frame is dropped (a receiver wants the newest face, not a backlog), and
-``frames_dropped`` counts it. The sender thread encodes each frame into its packets and sends
-them. A receiver that is absent is not an error (this is UDP); a send the network refuses is
+``LiveSender.send`` only copies the frame into a queue; the oldest waiting frame is dropped (a
+receiver wants the newest face, not a backlog) once it has waited ``queue_seconds``, or when
+``queue_frames`` wait, and ``frames_dropped`` counts it. The bound is in time because the live
+path makes frames in bursts: after the machine has starved it, the converter catches up on the
+recorder's backlog faster than the sender thread, which shares the interpreter with it, can
+send (a queue of 32 frames dropped 143 of 119,853 frames in a 20 minute soak at load 15-20).
+The sender thread sends every waiting frame before it sleeps again, encoding each into its
+packets. A receiver that is absent is not an error (this is UDP); a send the network refuses is
 counted in ``send_errors`` and logged once.
 """
 
 from __future__ import annotations
 
 import logging
-import queue
 import threading
+import time
+from collections import deque
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -21,9 +26,12 @@ from lipsync_studio.errors import ParameterError
 
 logger = logging.getLogger(__name__)
 
-QUEUE_FRAMES = 32
-"""Frames that may wait for the sender thread: 320 ms at the live rate of 100 frames a second,
-enough to ride out the thread being starved of the CPU on a busy two-core machine."""
+QUEUE_SECONDS = 2.0
+"""How long a frame may wait for the sender thread before it is dropped: longer than a busy
+two-core machine starves the thread, short enough that a receiver is never shown the past."""
+QUEUE_FRAMES = 1000
+"""The bound in frames, which keeps memory flat whatever the frame rate (10 s at 100 frames a
+second, far beyond ``QUEUE_SECONDS`` at the live rate)."""
 
 Encode = Callable[[np.ndarray, float], Sequence[Any]]
 """(weights [shape=(C,)], frame time in seconds) -> the packets of that frame, in order."""
@@ -40,6 +48,7 @@ class LiveSender:
     n_channels : C, the length of each frame's weights
     target_text : the receiver, for a status line ("VMC 127.0.0.1:39539")
     queue_frames : how many frames may wait before the oldest is dropped
+    queue_seconds : how long a frame may wait before it is dropped
     """
 
     def __init__(
@@ -51,16 +60,22 @@ class LiveSender:
         n_channels: int,
         target_text: str,
         queue_frames: int = QUEUE_FRAMES,
+        queue_seconds: float = QUEUE_SECONDS,
     ) -> None:
         if queue_frames < 1:
             raise ParameterError(f"queue_frames must be at least 1, got {queue_frames}")
+        if not queue_seconds > 0:
+            raise ParameterError(f"queue_seconds must be positive, got {queue_seconds}")
         self._encode = encode
         self._transmit = transmit
         self._close_transport = close_transport
         self.n_channels = int(n_channels)
         self.target_text = target_text
-        self._queue: queue.Queue[tuple[np.ndarray, float] | None] = queue.Queue(maxsize=queue_frames)
-        self._lock = threading.Lock()
+        self.queue_frames = int(queue_frames)
+        self.queue_seconds = float(queue_seconds)
+        self._waiting: deque[tuple[np.ndarray, float, float]] = deque()
+        """(weights, frame time, ``time.monotonic`` when queued), oldest first."""
+        self._ready = threading.Condition()
         self._packets_sent = 0
         self._frames_sent = 0
         self._frames_dropped = 0
@@ -82,7 +97,7 @@ class LiveSender:
 
     @property
     def frames_dropped(self) -> int:
-        """Frames dropped from a full queue (the oldest waiting one each time)."""
+        """Frames dropped from the queue (the oldest waiting one each time)."""
         return self._frames_dropped
 
     @property
@@ -111,26 +126,24 @@ class LiveSender:
             )
         if self._closed:
             raise ParameterError(f"the stream to {self.target_text} is closed; open a new one")
-        item = (frame, float(frame_time))
-        with self._lock:
-            while True:
-                try:
-                    self._queue.put_nowait(item)
-                    self._frames_queued += 1
-                    return
-                except queue.Full:
-                    try:
-                        self._queue.get_nowait()
-                        self._frames_dropped += 1
-                    except queue.Empty:
-                        pass
+        with self._ready:
+            now = time.monotonic()
+            waiting = self._waiting
+            while waiting and (len(waiting) >= self.queue_frames or now - waiting[0][2] > self.queue_seconds):
+                waiting.popleft()
+                self._frames_dropped += 1
+            waiting.append((frame, float(frame_time), now))
+            self._frames_queued += 1
+            self._ready.notify()
 
     def _run(self) -> None:
         while True:
-            item = self._queue.get()
-            if item is None:
-                return
-            weights, frame_time = item
+            with self._ready:
+                while not self._waiting and not self._closed:
+                    self._ready.wait()
+                if not self._waiting:
+                    return
+                weights, frame_time, _ = self._waiting.popleft()
             try:
                 packets = self._encode(weights, frame_time)
             except Exception:  # noqa: BLE001 - a bad frame must not end the stream
@@ -149,22 +162,18 @@ class LiveSender:
             self._frames_sent += 1
 
     def close(self, *, timeout: float = 2.0) -> None:
-        """Send the frames still queued, stop the thread and close the socket (idempotent)."""
-        if self._closed:
-            return
-        self._closed = True
-        try:
-            self._queue.put(None, timeout=timeout)
-        except queue.Full:
-            # The network has stalled for the whole timeout: give up the oldest frame to stop.
-            with self._lock:
-                try:
-                    self._queue.get_nowait()
-                    self._frames_dropped += 1
-                except queue.Empty:
-                    pass
-                self._queue.put_nowait(None)
+        """Send the frames still queued, stop the thread and close the socket (idempotent).
+
+        Frames still waiting after ``timeout`` (the network has stalled) are dropped."""
+        with self._ready:
+            if self._closed:
+                return
+            self._closed = True
+            self._ready.notify()
         self._thread.join(timeout)
+        with self._ready:
+            self._frames_dropped += len(self._waiting)
+            self._waiting.clear()
         try:
             self._close_transport()
         except OSError as exc:
