@@ -53,7 +53,8 @@ class FeatureConfig:
 
     ``context_past`` (P) and ``context_ahead`` (D) frames around each normalised frame are
     stacked with it and reduced by PCA to ``context_dims`` features (``core.context``); P = D = 0
-    leaves the frame alone. D > 0 adds D x 10 ms of latency, so such models convert files only.
+    leaves the frame alone. D > 0 adds D x 10 ms of latency, so such models convert files only;
+    the default is 4 past frames to 20 features, and no look-ahead.
     """
 
     sample_rate: int = SAMPLE_RATE
@@ -70,9 +71,9 @@ class FeatureConfig:
     normalisation: str = "running_cmvn"
     cmvn_window: float = 3.0
     cmvn_prior_frames: int = 30
-    context_past: int = 0
+    context_past: int = 4
     context_ahead: int = 0
-    context_dims: int = 13
+    context_dims: int = 20
 
     def __post_init__(self) -> None:
         _require(
@@ -96,7 +97,7 @@ class FeatureConfig:
         )
         width = (1 + self.context_past + self.context_ahead) * self.n_mfcc
         _require(
-            1 <= self.context_dims <= width,
+            not self.has_context or 1 <= self.context_dims <= width,
             f"context_dims must be between 1 and {width} (the stacked frames' width), "
             f"got {self.context_dims}",
         )

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import soundfile as sf
 
-from lipsync_studio.core.augment import augment, coloured_noise, spectral_warp
+from lipsync_studio.core.augment import augment, coloured_noise, other_voices, quantise, spectral_warp
 
 RATE = 16000
 
@@ -35,6 +35,34 @@ def test_noise_colour_has_its_spectral_slope(exponent: float, rng: np.random.Gen
     band = (f > 50) & (f < n // 4)
     slope = np.polyfit(np.log(f[band]), np.log(power[band]), 1)[0]
     assert slope == pytest.approx(-exponent, abs=0.1)
+
+
+@pytest.mark.parametrize("bits", [8, 12])
+def test_quantising_gives_the_steps_of_linear_pcm(bits: int, rng: np.random.Generator) -> None:
+    y = 0.3 * rng.standard_normal(4000)
+    q = quantise(y, bits=bits)
+    step = 2.0 ** (1 - bits)
+    np.testing.assert_allclose(q / step, np.round(q / step), atol=1e-9)
+    assert np.abs(q - np.clip(y, -1.0, 1.0 - step)).max() <= step / 2 + 1e-12
+    # What soundfile writes as 8-bit PCM reads back as the same steps.
+    if bits == 8:
+        import io
+
+        buffer = io.BytesIO()
+        sf.write(buffer, np.clip(y, -1, 1), RATE, format="WAV", subtype="PCM_U8")
+        buffer.seek(0)
+        stored = sf.read(buffer)[0]
+        np.testing.assert_allclose(stored / step, np.round(stored / step), atol=1e-9)
+
+
+def test_other_voices_are_moved_away_from_the_talkers(rng: np.random.Generator) -> None:
+    t = np.arange(RATE) / RATE
+    tone = 0.5 * np.sin(2 * np.pi * 1000.0 * t)
+    peaks = [_peak_hz(other_voices(RATE, talkers=[tone], sample_rate=RATE, rng=rng, count=1)[2000:-2000])
+             for _ in range(12)]  # fmt: skip
+    # Each excerpt gets its own warp in [0.70, 1.45]: the 1 kHz talker moves, by different factors.
+    assert all(690.0 <= f <= 1460.0 for f in peaks)
+    assert max(peaks) - min(peaks) > 100.0
 
 
 def test_copies_keep_the_length_and_differ_by_draw(grid_utts: Path, grid_names: list[str]) -> None:

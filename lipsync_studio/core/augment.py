@@ -8,10 +8,14 @@ order sound takes from a mouth to a file:
    (``spectral_warp``: formants and harmonics move together, as with a longer or shorter tract);
 2. room (p 0.4): a synthetic room, RT60 0.15-1.0 s, direct-to-reverberant -3 to +6 dB;
 3. band (p 0.5): a band limit, low edge 60-400 Hz, high edge 2.8-7.6 kHz;
-4. noise (p 0.7): white, pink or brown noise, or other speech (3-6 excerpts of other training
-   utterances), at 0-25 dB SNR;
+4. noise (p 0.7): white, pink or brown noise, or other voices (two draws in five), at 0-25 dB
+   SNR. Other voices are 3-6 excerpts of other training utterances, each given a voice of its
+   own by a warp in [0.70, 1.45] and half of them played backwards, so the babble is not the
+   speaker's own voice saying other words;
 5. line (p 0.3): through 8 kHz with mu-law companding at 6-10 bits;
-6. level: a gain of -30 to +12 dB, clipped at full scale.
+6. level: a gain of -30 to +12 dB, clipped at full scale;
+7. file (p 0.2): stored as linear PCM of 8-12 bits, where quiet pauses round to exact zeros
+   and single steps.
 
 These are training draws only. The benchmark's test conditions (``core.perturb.CONDITIONS``)
 are fixed changes made by other means (a phase-vocoder pitch shift, another speaker's babble),
@@ -42,6 +46,10 @@ from lipsync_studio.errors import ParameterError
 
 WARP_RANGE = (0.80, 1.25)
 """Vocal-tract-length warp factors: about a child's to a large adult's tract, against the corpus's."""
+
+OTHER_VOICE_RANGE = (0.70, 1.45)
+"""Warp factors that turn a training utterance into another voice for babble: wider than
+``WARP_RANGE``, as a background talker need not sound like anyone the model is for."""
 
 
 def spectral_warp(y: np.ndarray, *, sample_rate: int, factor: float) -> np.ndarray:
@@ -83,6 +91,25 @@ def coloured_noise(n: int, *, exponent: float, rng: np.random.Generator) -> np.n
     return np.fft.irfft(spectrum / f ** (exponent / 2.0), n=n)
 
 
+def other_voices(
+    n: int, *, talkers: Sequence[np.ndarray], sample_rate: int, rng: np.random.Generator, count: int
+) -> np.ndarray:
+    """Babble of ``count`` other voices: excerpts of ``talkers`` (as ``core.perturb.babble``), each
+    warped by its own factor in ``OTHER_VOICE_RANGE`` and, with p 0.5, reversed in time.
+
+    Returns
+    -------
+    np.ndarray [shape=(n,)]
+    """
+    out = np.zeros(n)
+    for _ in range(count):
+        excerpt = babble(n, talkers=talkers, rng=rng, count=1)
+        factor = float(np.exp(rng.uniform(*np.log(OTHER_VOICE_RANGE))))
+        excerpt = spectral_warp(excerpt, sample_rate=sample_rate, factor=factor)
+        out += excerpt[::-1] if rng.random() < 0.5 else excerpt
+    return out
+
+
 def augment(
     y: np.ndarray, *, sample_rate: int, rng: np.random.Generator, talkers: Sequence[np.ndarray]
 ) -> np.ndarray:
@@ -114,9 +141,10 @@ def augment(
         high = min(float(rng.uniform(2800.0, 7600.0)), 0.95 * sample_rate / 2)
         out = band_limit(out, sample_rate=sample_rate, low_hz=float(rng.uniform(60.0, 400.0)), high_hz=high)
     if rng.random() < 0.7 and np.any(out):
-        kind = int(rng.integers(4 if talkers else 3))
-        if kind == 3:
-            noise = babble(n, talkers=talkers, rng=rng, count=int(rng.integers(3, 7)))
+        kind = int(rng.integers(5 if talkers else 3))
+        if kind >= 3:
+            count = int(rng.integers(3, 7))
+            noise = other_voices(n, talkers=talkers, sample_rate=sample_rate, rng=rng, count=count)
         elif kind == 0:
             noise = white_noise(n, rng=rng)
         else:
@@ -127,4 +155,15 @@ def augment(
         low = resample_through(out, sample_rate=sample_rate, through_rate=8000)
         line = mu_law(low, bits=int(rng.integers(6, 11)))
         out = resample_back(line, through_rate=8000, sample_rate=sample_rate, n=n)
-    return gain(out, db=float(rng.uniform(-30.0, 12.0)), clip=True)
+    out = gain(out, db=float(rng.uniform(-30.0, 12.0)), clip=True)
+    if rng.random() < 0.2:
+        out = quantise(out, bits=int(rng.integers(8, 13)))
+    return out
+
+
+def quantise(y: np.ndarray, *, bits: int) -> np.ndarray:
+    """Linear PCM of ``bits`` bits, full scale +-1: y rounded to steps of 2^(1 - bits), [shape=(n,)]."""
+    if not 2 <= bits <= 24:
+        raise ParameterError(f"bits must be 2-24, got {bits}")
+    steps = 2.0 ** (bits - 1)
+    return np.asarray(np.clip(np.round(np.asarray(y) * steps), -steps, steps - 1) / steps)
