@@ -1,5 +1,6 @@
 """The head shaders' two programs: every surface but the eyes, coloured by its material or by
-its vertices' own albedo (a vertex attribute), and the eyes with their procedural iris."""
+its vertices' own albedo (a vertex attribute), and the eyes with their procedural iris; and the
+normals they light with."""
 
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ from lipsync_studio.config import RenderConfig
 from lipsync_studio.core.head import Head, Material
 from lipsync_studio.data.heads import load_head
 from lipsync_studio.render import OffscreenRenderer, create_offscreen_context
+from lipsync_studio.render.mesh_buffers import BlendshapeMesh
 from lipsync_studio.render.shading import mesh_shading
 
 SMALL = RenderConfig(width=320, height=240, samples=4)
@@ -97,3 +99,16 @@ def test_default_head_eyes_show_pupil_iris_and_sclera(ctx: moderngl.Context, ble
     assert np.median(pupil) < 0.6 * np.median(iris)
     assert np.median(iris) < 0.8 * np.median(sclera)
     assert np.median(sclera) > 120
+
+
+def test_raw_normals_recomputed_where_shapes_move_equal_the_whole_sum(rng: np.random.Generator) -> None:
+    # The renderer's normals add the triangles no shape moves once and recompute the rest; the
+    # sums must be those of every triangle recomputed, to float32 rounding.
+    head = load_head(None)
+    mesh = BlendshapeMesh(head)
+    for _ in range(3):
+        w = rng.uniform(0.0, 1.0, head.n_blendshapes) * (rng.random(head.n_blendshapes) < 0.3)
+        positions, raw = mesh.deform(w, unit=False)
+        whole = mesh.normals(positions, unit=False)
+        scale = np.linalg.norm(whole, axis=1, keepdims=True)
+        assert np.all(np.abs(raw - whole) <= 1e-5 * scale + 1e-12)
