@@ -459,6 +459,7 @@ def test_queue_is_bounded_in_time_so_a_stalled_sender_thread_drops_nothing() -> 
     release.set()
     sender.close()
     assert sender.frames_dropped == 0 and sent == [k / 100 for k in range(61)]
+    assert sender.most_waiting == 60 and sender.longest_wait_seconds > 0
 
     sender, sent, entered, release = held_sender(0.2)
     sender.send(np.zeros(2), frame_time=0.0)

@@ -2,13 +2,15 @@
 
 ``LiveSender.send`` only copies the frame into a queue; the oldest waiting frame is dropped (a
 receiver wants the newest face, not a backlog) once it has waited ``queue_seconds``, or when
-``queue_frames`` wait, and ``frames_dropped`` counts it. The bound is in time because the live
-path makes frames in bursts: after the machine has starved it, the converter catches up on the
-recorder's backlog faster than the sender thread, which shares the interpreter with it, can
-send (a queue of 32 frames dropped 143 of 119,853 frames in a 20 minute soak at load 15-20).
-The sender thread sends every waiting frame before it sleeps again, encoding each into its
-packets. A receiver that is absent is not an error (this is UDP); a send the network refuses is
-counted in ``send_errors`` and logged once.
+``queue_frames`` wait, and ``frames_dropped`` counts it. The bound is in time: a frame that
+has waited that long is stale for any receiver, whereas a bound of 32 frames (320 ms at the
+live rate) can be shorter than a loaded two-core machine holds the sender thread up, or than
+the burst the live path makes when it catches up with the recorder's backlog (it dropped 143
+of 119,853 frames in a 20 minute soak at load 15-20). ``longest_wait_seconds`` and
+``most_waiting`` say how near the bounds a stream has come. The sender thread sends every
+waiting frame before it sleeps again, encoding each into its packets. A receiver that is
+absent is not an error (this is UDP); a send the network refuses is counted in
+``send_errors`` and logged once.
 """
 
 from __future__ import annotations
@@ -81,6 +83,8 @@ class LiveSender:
         self._frames_dropped = 0
         self._frames_queued = 0
         self._send_errors = 0
+        self._longest_wait = 0.0
+        self._most_waiting = 0
         self._closed = False
         self._thread = threading.Thread(target=self._run, name="lipsync-live-sender", daemon=True)
         self._thread.start()
@@ -105,6 +109,16 @@ class LiveSender:
         """Frames handed to :meth:`send` so far; once the queue has drained, this is
         ``frames_sent + frames_dropped`` (a frame that fails to encode is logged and skipped)."""
         return self._frames_queued
+
+    @property
+    def longest_wait_seconds(self) -> float:
+        """The longest a frame has waited for the sender thread so far (against ``queue_seconds``)."""
+        return self._longest_wait
+
+    @property
+    def most_waiting(self) -> int:
+        """The most frames that have waited at once so far (against ``queue_frames``)."""
+        return self._most_waiting
 
     @property
     def send_errors(self) -> int:
@@ -133,6 +147,7 @@ class LiveSender:
                 waiting.popleft()
                 self._frames_dropped += 1
             waiting.append((frame, float(frame_time), now))
+            self._most_waiting = max(self._most_waiting, len(waiting))
             self._frames_queued += 1
             self._ready.notify()
 
@@ -143,7 +158,8 @@ class LiveSender:
                     self._ready.wait()
                 if not self._waiting:
                     return
-                weights, frame_time, _ = self._waiting.popleft()
+                weights, frame_time, queued = self._waiting.popleft()
+                self._longest_wait = max(self._longest_wait, time.monotonic() - queued)
             try:
                 packets = self._encode(weights, frame_time)
             except Exception:  # noqa: BLE001 - a bad frame must not end the stream
