@@ -217,9 +217,25 @@ def _onset_breakdown(
     return rows
 
 
-def pixel_bench(pipeline: Any, signal: OnsetSignal) -> dict[str, Any]:
+PIXEL_STAGES = ("needed_sound", "capture", "compute", "to_gui", "wait_for_paint", "paint", "swap")
+"""The stages of ``mic_to_pixel_ms``, in order; they add up to it (see ``pixel_bench``)."""
+
+
+def pixel_bench(pipeline: Any, signal: OnsetSignal, *, block_ms: int | None = None) -> dict[str, Any]:
     """``mic_to_pixel_ms``: the app (``ui.live_probe``, in a child) records the null sink's monitor
-    and paints the live head; each onset is timed to the first paint whose jawOpen rises."""
+    with the Block control at ``block_ms`` (its default when None) and paints the live head; each
+    onset is timed to the buffer swap after the first paint whose jawOpen rises.
+
+    The breakdown (``mic_to_pixel_breakdown_ms``, medians over the onsets, and
+    ``mic_to_pixel_breakdown_mean_ms``, means, which add up to the mean total), per stage of
+    ``PIXEL_STAGES``: the sound after the onset that the rising frame needs (its window's end,
+    rounded up to the block that completes it); capture (device and queues: from then until the
+    live worker began that block); its compute; the queue to the GUI thread; the wait for the
+    paint to begin (the window's update request); the paint (``paintGL``); and the swap that
+    presents it.
+    """
+    import soundfile as sf
+
     from lipsync_studio.commands.virtual_display import start_xvfb
 
     env = dict(os.environ, QT_QPA_PLATFORM="xcb")
@@ -227,36 +243,77 @@ def pixel_bench(pipeline: Any, signal: OnsetSignal) -> dict[str, Any]:
     if sys.platform.startswith("linux") and not env.get("DISPLAY"):
         xvfb, env["DISPLAY"] = start_xvfb()
     seconds = len(signal.samples) / signal.rate
-    command = [sys.executable, "-m", "lipsync_studio.ui.live_probe", "--seconds", str(seconds + 1.0)]
-    if pipeline.model_path:
-        command += ["--model", str(pipeline.model_path)]
-    try:
-        child = subprocess.Popen(command, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        assert child.stdout is not None
-        ready = child.stdout.readline().strip()
-        if ready != "recording":
-            child.kill()
-            _, err = child.communicate(timeout=30)
-            raise LipsyncError(
-                "the app's live probe did not start: " + " | ".join(err.strip().splitlines()[-3:])
+    with tempfile.TemporaryDirectory() as tmp:
+        wav = Path(tmp) / "probe.wav"
+        command = [sys.executable, "-m", "lipsync_studio.ui.live_probe", "--seconds", str(seconds + 1.0)]
+        command += ["--wav", str(wav)]
+        if pipeline.model_path:
+            command += ["--model", str(pipeline.model_path)]
+        if block_ms is not None:
+            command += ["--block-ms", str(block_ms)]
+        try:
+            child = subprocess.Popen(
+                command, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
             )
-        time.sleep(0.5)
-        player = TimedPlayback(signal.samples, signal.rate)
-        player.start()
-        player.done.wait(seconds + 10)
-        player.stop()
-        stdout, err = child.communicate(timeout=120)
-    finally:
-        if xvfb is not None:
-            xvfb.terminate()
-            xvfb.wait(5)
-    if child.returncode != 0:
-        raise LipsyncError("the app's live probe failed: " + " | ".join(err.strip().splitlines()[-3:]))
+            assert child.stdout is not None
+            ready = child.stdout.readline().strip()
+            if ready != "recording":
+                child.kill()
+                _, err = child.communicate(timeout=30)
+                raise LipsyncError(
+                    "the app's live probe did not start: " + " | ".join(err.strip().splitlines()[-3:])
+                )
+            time.sleep(0.5)
+            player = TimedPlayback(signal.samples, signal.rate)
+            player.start()
+            player.done.wait(seconds + 10)
+            player.stop()
+            stdout, err = child.communicate(timeout=120)
+        finally:
+            if xvfb is not None:
+                xvfb.terminate()
+                xvfb.wait(5)
+        if child.returncode != 0:
+            raise LipsyncError("the app's live probe failed: " + " | ".join(err.strip().splitlines()[-3:]))
+        recorded, _ = sf.read(str(wav), dtype="float32")
     probe = json.loads(stdout.strip().splitlines()[-1])
+    rows = _pixel_breakdown(signal, player, recorded, probe)
+    paints = np.asarray(probe["paint_times"])
+    return {
+        "mic_to_pixel_ms": _stats([r["total"] for r in rows]),
+        "mic_to_pixel_breakdown_ms": {
+            f"{key}_ms": _stats([r[key] for r in rows]).get("median") for key in PIXEL_STAGES
+        },
+        # Medians do not add up; means do, to the mean total.
+        "mic_to_pixel_breakdown_mean_ms": {
+            f"{key}_ms": round(float(np.mean([r[key] for r in rows])), 1) if rows else None
+            for key in (*PIXEL_STAGES, "total")
+        },
+        "mic_to_pixel_probe": {
+            "blocksize": probe["blocksize"],
+            "paints": probe["paints"],
+            "input_xruns": probe["input_xruns"],
+            "paints_per_second": round(len(paints) / max(float(np.ptp(paints)), 1e-6), 1)
+            if len(paints) > 1
+            else 0,
+        },
+    }
+
+
+def _pixel_breakdown(
+    signal: OnsetSignal, player: TimedPlayback, recorded: np.ndarray, probe: dict[str, Any]
+) -> list[dict[str, float]]:
+    """Per onset, the ms from its play time to the swap that showed it rising, and the stages
+    of ``PIXEL_STAGES`` (they add up to the total)."""
+    if len(recorded) == 0:
+        raise LipsyncError("the app's live probe recorded nothing from the null sink's monitor")
+    lag = lag_of(signal.samples, recorded)
+    hop, win, block = probe["hop_length"], probe["win_length"], probe["blocksize"]
     paints, jaw = np.asarray(probe["paint_times"]), np.asarray(probe["paint_jaw"])
-    presented = np.asarray(probe["presented_times"])
-    made, arrived = (np.asarray(probe[k]).reshape(-1, 2) for k in ("made", "arrived"))
-    parts: dict[str, list[float]] = {k: [] for k in ("total", "made", "to_gui", "to_paint", "to_present")}
+    starts, presented = np.asarray(probe["paint_started"]), np.asarray(probe["presented_times"])
+    made = np.asarray(probe["made"]).reshape(-1, 4)
+    arrived = np.asarray(probe["arrived"]).reshape(-1, 2)
+    rows = []
     for onset in signal.onsets:
         t0 = player.sample_time(int(onset))
         until = t0 + SPEECH_SECONDS + 0.3
@@ -265,27 +322,28 @@ def pixel_bench(pipeline: Any, signal: OnsetSignal) -> dict[str, Any]:
         t_gui = first_rise(arrived[:, 0], arrived[:, 1], t0, until=until)
         if t_paint is None or t_made is None or t_gui is None:
             continue
-        k = int(np.searchsorted(presented, t_paint))
-        shown = float(presented[k]) if k < len(presented) else t_paint
-        for key, ms in (("total", shown - t0), ("made", t_made - t0), ("to_gui", t_gui - t_made),
-                        ("to_paint", t_paint - t_gui), ("to_present", shown - t_paint)):  # fmt: skip
-            parts[key].append(1000 * ms)
-    return {
-        "mic_to_pixel_ms": _stats(parts["total"]),
-        "mic_to_pixel_breakdown_ms": {
-            "frame_made": _stats(parts["made"]).get("median"),
-            "queued_to_gui": _stats(parts["to_gui"]).get("median"),
-            "gui_to_paint": _stats(parts["to_paint"]).get("median"),
-            "paint_to_present": _stats(parts["to_present"]).get("median"),
-        },
-        "mic_to_pixel_probe": {
-            "paints": probe["paints"],
-            "input_xruns": probe["input_xruns"],
-            "paints_per_second": round(len(paints) / max(float(np.ptp(paints)), 1e-6), 1)
-            if len(paints) > 1
-            else 0,
-        },
-    }
+        k = int(np.searchsorted(made[:, 0], t_made))
+        frame = int(made[k, 2]) - 1  # the worker hands on the last frame of each block
+        complete = int(np.ceil((frame * hop + win) / block) * block)
+        needed = (complete - local_onset(signal, recorded, int(onset), lag)) / signal.rate
+        compute = float(made[k, 3]) / 1000.0
+        j = int(np.searchsorted(starts, t_paint)) - 1
+        t_start = float(starts[j]) if j >= 0 else t_paint
+        i = int(np.searchsorted(presented, t_paint))
+        shown = float(presented[i]) if i < len(presented) else t_paint
+        stages = {
+            "needed_sound": needed,
+            "capture": t_made - compute - t0 - needed,
+            "compute": compute,
+            "to_gui": t_gui - t_made,
+            "wait_for_paint": t_start - t_gui,
+            "paint": t_paint - t_start,
+            "swap": shown - t_paint,
+        }
+        row = {key: 1000.0 * value for key, value in stages.items()}
+        row["total"] = 1000.0 * (shown - t0)
+        rows.append(row)
+    return rows
 
 
 # -- the soak ----------------------------------------------------------------------------------
@@ -300,8 +358,9 @@ def _rss_mb() -> float:
 def soak_bench(pipeline: Any, *, minutes: float) -> dict[str, Any]:
     """``minutes`` of the demo on a loop into the null sink, recorded, converted and streamed to a
     loopback receiver by ``pipeline.live.MicrophoneStream``: xruns, frames made against frames
-    sent and received, drops, and RSS growth from the end of the first minute (after warm-up)
-    to the end."""
+    sent and received, where any were lost (blocks the recorder dropped, frames the sender's
+    queue dropped, frames sent that the receiver never got), the load average each minute, and
+    RSS growth from the end of the first minute (after warm-up) to the end."""
     from lipsync_studio.io.audio import load_audio
     from lipsync_studio.io.audio_device import BLOCK_FRAMES, rescan_devices
     from lipsync_studio.io.live_out import StreamTarget, open_sender
@@ -317,16 +376,19 @@ def soak_bench(pipeline: Any, *, minutes: float) -> dict[str, Any]:
         player = TimedPlayback(demo.samples, 16000, loop=True)
         player.start()
         rss = [_rss_mb()]
+        load = [round(os.getloadavg()[0], 2)]
         start = time.monotonic()
         end = start + 60.0 * minutes
         while time.monotonic() < end:
             time.sleep(min(60.0, max(end - time.monotonic(), 0.0)))
             rss.append(_rss_mb())
+            load.append(round(os.getloadavg()[0], 2))
             player.log.clear()  # only the live bench needs the callback times
             logger.info("soak: %.1f min, RSS %.1f MB", (time.monotonic() - start) / 60, rss[-1])
         player.stop()
         wall = time.monotonic() - start
         recorded = stream.recorder.frames_written / 16000 if stream.recorder is not None else 0.0
+        blocks_dropped = stream.recorder.dropped_blocks if stream.recorder is not None else 0
         stop.set()
         thread.join(10)
         sender.close()
@@ -347,11 +409,20 @@ def soak_bench(pipeline: Any, *, minutes: float) -> dict[str, Any]:
             "packets_sent": sender.packets_sent,
             "frames_dropped": sender.frames_dropped,
             "frames_received": receiver.applies,
+            "frames_lost_on_loopback": sender.frames_sent - receiver.applies,
+            "recorder_blocks_dropped": blocks_dropped,
+            "queue_seconds": sender.queue_seconds,
+            "longest_wait_seconds": round(sender.longest_wait_seconds, 3),
+            "queue_frames": sender.queue_frames,
+            "most_frames_waiting": sender.most_waiting,
+            "receive_buffer_bytes": receiver.receive_buffer,
+            "load_average_per_minute": load,
             "rss_mb_per_minute": [round(r, 1) for r in rss],
         },
         "soak_rss_growth_mb": round(growth, 1),
         "soak_targets": {
             "rss_growth_mb": [round(growth, 1), SOAK_RSS_TARGET_MB],
             "frames_dropped": [sender.frames_dropped, 0],
+            "frames_made_not_received": [status.frames_made - receiver.applies, 0],
         },
     }
