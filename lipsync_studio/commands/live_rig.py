@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import socket
 import subprocess
 import tempfile
 import threading
@@ -24,11 +25,20 @@ from lipsync_studio.errors import LipsyncError
 ONSETS = 16
 """Onsets timed by ``live_bench``: enough for a p95 that is not the single worst."""
 SILENCE_SECONDS = 0.9
+PHASE_SPREAD_SECONDS = 0.04
+"""The silences before the onsets grow in steps that spread the onsets evenly over this much
+(the longest block the app offers): a trial of exactly 1.5 s is 75 blocks of 20 ms, so every
+onset would otherwise start at one place in its block, and the result of a run would hang on
+that one place (a block's wait for the rest of its samples is 0 to 20 ms)."""
 SPEECH_SECONDS = 0.6
 RISE = 0.05
 """jawOpen "rises" when it exceeds the median of the 200 ms before the onset by this much."""
 BASELINE_SECONDS = 0.2
 NULL_SINK = "lipsync_bench"
+RECEIVE_BUFFER_BYTES = 4 << 20
+"""The loopback receiver's socket buffer: it shares this process with the live path, and the
+default (about 200 kB, some 60 VMC frames of 1.9 kB) overflows if its thread is held up for
+half a second on a loaded machine; frames lost there would be the bench's, not the sender's."""
 
 
 # -- the signal --------------------------------------------------------------------------------
@@ -54,8 +64,9 @@ def speech_onsets(samples: np.ndarray, rate: int, *, quiet_seconds: float = 0.1)
 
 
 def onset_signal(*, count: int = ONSETS, rate: int = 16000) -> OnsetSignal:
-    """``count`` trials of ``SILENCE_SECONDS`` of silence and ``SPEECH_SECONDS`` of the bundled
-    demo's speech, cut at its onsets in turn."""
+    """``count`` trials of silence (``SILENCE_SECONDS``, and up to ``PHASE_SPREAD_SECONDS`` more,
+    so that onset k is k steps of ``PHASE_SPREAD_SECONDS / count`` into a cycle of that length)
+    and ``SPEECH_SECONDS`` of the bundled demo's speech, cut at its onsets in turn."""
     from lipsync_studio.io.audio import load_audio
     from lipsync_studio.resources import demo_audio_path
 
@@ -66,15 +77,17 @@ def onset_signal(*, count: int = ONSETS, rate: int = 16000) -> OnsetSignal:
     if starts.size == 0:
         raise LipsyncError(f"{demo_audio_path()}: no speech onset found for the live benchmark")
     fade = np.linspace(1.0, 0.0, int(0.02 * rate), dtype=np.float32)
-    silence = np.zeros(int(SILENCE_SECONDS * rate), np.float32)
+    spread = int(PHASE_SPREAD_SECONDS * rate)
+    quiet = int(SILENCE_SECONDS * rate)
     parts, onsets, at = [], [], 0
     for k in range(count):
         cut = demo.samples[starts[k % len(starts)] :][:speech].astype(np.float32).copy()
         cut[-len(fade) :] *= fade
+        silence = np.zeros(quiet + (k * spread // count - at - quiet) % spread, np.float32)
         parts += [silence, cut]
         onsets.append(at + len(silence))
         at += len(silence) + len(cut)
-    parts.append(silence)
+    parts.append(np.zeros(quiet, np.float32))
     return OnsetSignal(np.concatenate(parts), rate, np.asarray(onsets))
 
 
@@ -254,6 +267,9 @@ class VmcReceiver:
         d.map("/VMC/Ext/Blend/Apply", self._apply)
         # One thread for every datagram (the threading server) would cost more than the live path.
         self.server = BlockingOSCUDPServer(("127.0.0.1", 0), d)
+        # The kernel caps it at net.core.rmem_max; what it gives is in ``receive_buffer``.
+        self.server.socket.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECEIVE_BUFFER_BYTES)
+        self.receive_buffer = int(self.server.socket.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF))
         self.port = int(self.server.server_address[1])
         self._thread = threading.Thread(target=self.server.serve_forever, name="lipsync-osc-rx", daemon=True)
         self._thread.start()
