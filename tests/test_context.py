@@ -110,3 +110,34 @@ def test_model_files_keep_the_context_and_old_files_read_without_it(context_mode
 
     with pytest.raises(ModelFileError, match="front end gives 13 features"):
         load_model(tmp_path / "broken.npz")
+
+
+def test_train_takes_the_front_end_from_the_command_line(
+    grid_utts: Path, grid_names: list[str], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from lipsync_studio.cli import main
+    from lipsync_studio.io.model_file import load_model
+
+    corpus = tmp_path / "corpus"
+    corpus.mkdir()
+    for name in grid_names[:12]:
+        for ext in (".wav", ".npz"):
+            (corpus / f"{name}{ext}").symlink_to(grid_utts / f"{name}{ext}")
+    tiny = ["--mixtures", "2", "--aux-mixtures", "2", "--history", "1", "--histories", "1"]
+    tiny += ["--max-iter", "3", "--jobs", "1"]
+    assert main(["train", str(corpus), "-o", str(tmp_path / "paper.npz"), "--front-end", "paper", *tiny]) == 0
+    paper = load_model(tmp_path / "paper.npz")
+    assert paper.feature_config.normalisation == "none" and paper.feature_config.power_floor == 1e-7
+    assert paper.context is None and paper.x_norm.mean.shape == (13,)
+    args = ["--context-past", "2", "--context-ahead", "1", "--context-dims", "9"]
+    assert main(["train", str(corpus), "-o", str(tmp_path / "ahead.npz"), *args, *tiny]) == 0
+    ahead = load_model(tmp_path / "ahead.npz")
+    assert ahead.context is not None and (ahead.context.past, ahead.context.ahead, ahead.context.dims) == (
+        2,
+        1,
+        9,
+    )
+    capsys.readouterr()
+    assert main(["train", str(corpus), "-o", str(tmp_path / "bad.npz"), "--context-dims", "200", *tiny]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "context_dims must be between 1 and 65" in err[0] and "Traceback" not in err[0]
