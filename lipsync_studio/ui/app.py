@@ -7,6 +7,10 @@ import logging
 import os
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from PySide6.QtWidgets import QApplication
 
 logger = logging.getLogger(__name__)
 
@@ -46,6 +50,24 @@ def has_display() -> bool:
     return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
 
 
+def application() -> QApplication:
+    """The process's QApplication, made once with the head view's GL format.
+
+    Qt waits 5 ms by default before it paints a widget that asked for a repaint; with the live
+    head that is 5 ms more between a frame and its pixels (measured: 5.5 -> 1.3 ms from a frame's
+    arrival to the paint's start), so repaints start at once.
+    """
+    from PySide6.QtGui import QSurfaceFormat
+    from PySide6.QtWidgets import QApplication
+
+    from lipsync_studio.ui.head_view import default_surface_format
+
+    os.environ.setdefault("QT_QPA_UPDATE_IDLE_TIME", "0")
+    QSurfaceFormat.setDefaultFormat(default_surface_format())
+    app = QApplication.instance()
+    return app if isinstance(app, QApplication) else QApplication(sys.argv[:1])
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     if not has_display():
@@ -55,18 +77,14 @@ def main(argv: list[str] | None = None) -> int:
         print("lipsync-studio: --quit-after must be positive", file=sys.stderr)
         return 2
     from PySide6.QtCore import QTimer
-    from PySide6.QtGui import QSurfaceFormat
-    from PySide6.QtWidgets import QApplication
 
     from lipsync_studio.resources import demo_audio_path
-    from lipsync_studio.ui.head_view import default_surface_format
     from lipsync_studio.ui.logging_setup import install_error_hooks, setup_logging
     from lipsync_studio.ui.main_window import MainWindow
 
     log_path = setup_logging()
     install_error_hooks()
-    QSurfaceFormat.setDefaultFormat(default_surface_format())
-    app = QApplication.instance() or QApplication(sys.argv[:1])
+    app = application()
     app.setApplicationName("Lipsync Studio")
     app.setOrganizationName("lipsync-studio")
     window = MainWindow(model=args.model, head=args.head)

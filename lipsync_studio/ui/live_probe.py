@@ -28,15 +28,12 @@ def measure(
     """Record for ``seconds`` (to ``wav``, kept, or a temporary file), with the Block control
     at ``block_ms`` (the default when None), and log the paints; see the module docstring."""
     from PySide6.QtCore import QSettings, Qt
-    from PySide6.QtGui import QSurfaceFormat
-    from PySide6.QtWidgets import QApplication
 
-    from lipsync_studio.ui.head_view import default_surface_format
+    from lipsync_studio.ui.app import application
     from lipsync_studio.ui.main_window import MainWindow
     from lipsync_studio.ui.stall_probe import _delete, _wait
 
-    QSurfaceFormat.setDefaultFormat(default_surface_format())
-    app = QApplication.instance() or QApplication(sys.argv[:1])
+    app = application()
     paint_times: list[float] = []
     paint_jaw: list[float] = []
     presented: list[float] = []

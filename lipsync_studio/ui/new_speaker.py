@@ -369,15 +369,11 @@ def measure_flow(
     ``new_speaker_load_stall_ms``, the model loading), ``new_speaker_seconds``,
     ``new_speaker_videos``, ``new_speaker_ok`` and, when it failed, ``new_speaker_note``
     """
-    import sys
     import tempfile
     import time
 
     from PySide6.QtCore import QEvent, QSettings
-    from PySide6.QtGui import QSurfaceFormat
-    from PySide6.QtWidgets import QApplication
 
-    from lipsync_studio.ui.head_view import default_surface_format
     from lipsync_studio.ui.main_window import MainWindow
     from lipsync_studio.ui.stall_probe import StallProbe
 
@@ -388,8 +384,9 @@ def measure_flow(
             time.sleep(0.001)
         return done()
 
-    QSurfaceFormat.setDefaultFormat(default_surface_format())
-    app = QApplication.instance() or QApplication(sys.argv[:1])
+    from lipsync_studio.ui.app import application
+
+    app = application()
     with tempfile.TemporaryDirectory() as tmp:
         settings = QSettings(str(Path(tmp) / "bench.ini"), QSettings.Format.IniFormat)
         window = MainWindow(

@@ -178,17 +178,14 @@ def measure(
     """
     import soundfile as sf
     from PySide6.QtCore import QSettings
-    from PySide6.QtGui import QSurfaceFormat
-    from PySide6.QtWidgets import QApplication
 
     from lipsync_studio.config import SHIPPED_HISTORIES
     from lipsync_studio.io.audio import load_audio
     from lipsync_studio.resources import demo_audio_path
-    from lipsync_studio.ui.head_view import default_surface_format
+    from lipsync_studio.ui.app import application
     from lipsync_studio.ui.main_window import MainWindow
 
-    QSurfaceFormat.setDefaultFormat(default_surface_format())
-    app = QApplication.instance() or QApplication(sys.argv[:1])
+    app = application()
     out: dict[str, Any] = {"probe_interval_ms": PROBE_MS, "clip_seconds": seconds}
     load_start = _load_average()
     out["playhead_update_cost"] = host_cost(app)
