@@ -6,10 +6,14 @@ from __future__ import annotations
 import os
 from collections.abc import Iterator
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pytest
 from shared_data import require_shared
+
+if TYPE_CHECKING:
+    import moderngl
 
 
 @pytest.fixture
@@ -85,3 +89,13 @@ def model_file(small_model, grid_utts: Path, grid_names: list[str], tmp_path_fac
     small_model.meta["corpus"] = str(grid_utts)
     small_model.meta["train_utterances"] = grid_names[:120]
     return Path(save_model(small_model, tmp_path_factory.mktemp("model") / "small.npz"))
+
+
+@pytest.fixture(scope="module")
+def ctx() -> Iterator[moderngl.Context]:
+    """An off-screen GL context (EGL on Mesa llvmpipe) for one test module."""
+    from lipsync_studio.render import create_offscreen_context
+
+    context = create_offscreen_context()
+    yield context
+    context.release()

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import subprocess
-from collections.abc import Iterator
 from pathlib import Path
 
 import moderngl
@@ -33,13 +32,6 @@ SMALL = RenderConfig(width=320, height=240, samples=4)
 
 
 @pytest.fixture(scope="module")
-def ctx() -> Iterator[moderngl.Context]:
-    context = create_offscreen_context()
-    yield context
-    context.release()
-
-
-@pytest.fixture(scope="module")
 def ict() -> Head:
     return build_ict_head()
 
@@ -55,6 +47,7 @@ def _sine_wav(path: Path, seconds: float) -> Path:
 
 
 # --- mesh and normals -------------------------------------------------------------------------
+
 
 def test_normals_stay_unit_length_under_random_weights(ict: Head, rng: np.random.Generator) -> None:
     mesh = BlendshapeMesh(ict)
@@ -92,6 +85,7 @@ def test_dense_and_sparse_blending_agree(ict: Head, rng: np.random.Generator) ->
 
 # --- camera ------------------------------------------------------------------------------------
 
+
 def test_camera_frames_the_face_and_resets() -> None:
     camera = OrbitCamera.framing(np.array([-8.0, -10.0, 0.0]), np.array([8.0, 10.0, 12.0]))
     corners = np.array([[x, y, 12.0] for x in (-8.0, 8.0) for y in (-10.0, 10.0)])
@@ -125,8 +119,8 @@ def test_camera_presets_turn_the_head() -> None:
 
 # --- drawing -----------------------------------------------------------------------------------
 
-def test_neutral_and_jaw_open_differ_only_around_the_mouth(ctx: moderngl.Context,
-                                                           ict: Head) -> None:
+
+def test_neutral_and_jaw_open_differ_only_around_the_mouth(ctx: moderngl.Context, ict: Head) -> None:
     size = (SMALL.width, SMALL.height)
     opened_weights = weights_for(ict, {"jawOpen": 1.0})
     # The lower face: jaw contour (ear to ear), nose base and lips, before and after opening.
@@ -134,8 +128,9 @@ def test_neutral_and_jaw_open_differ_only_around_the_mouth(ctx: moderngl.Context
     with OffscreenRenderer(ict, SMALL, ctx=ctx) as r:
         neutral = r.render([weights_for(ict, {})])
         opened = r.render([opened_weights])
-        box_px = r.camera.project(np.r_[ict.landmarks_3d()[lower],
-                                        ict.landmarks_3d(opened_weights)[lower]], size)
+        box_px = r.camera.project(
+            np.r_[ict.landmarks_3d()[lower], ict.landmarks_3d(opened_weights)[lower]], size
+        )
         eyes_px = r.camera.project(ict.landmarks_3d()[36:48], size)
         brows_px = r.camera.project(ict.landmarks_3d()[17:27], size)
     changed = _changed(neutral, opened)
@@ -150,8 +145,7 @@ def test_neutral_and_jaw_open_differ_only_around_the_mouth(ctx: moderngl.Context
     assert (ys < brows_px[:, 1].min()).sum() < 10, "nothing of note above the brows moves"
 
 
-def test_same_weights_give_the_same_image(ctx: moderngl.Context, ict: Head,
-                                          rng: np.random.Generator) -> None:
+def test_same_weights_give_the_same_image(ctx: moderngl.Context, ict: Head, rng: np.random.Generator) -> None:
     w = rng.uniform(0.0, 0.6, ict.n_blendshapes)
     with OffscreenRenderer(ict, SMALL, ctx=ctx) as r:
         first = r.render([w])
@@ -276,14 +270,21 @@ def test_any_head_renders_with_its_material_colours(ctx: moderngl.Context) -> No
     # A small made-up head (a red octahedron "face" with one blendshape) proves nothing is
     # specific to ICT-FaceKit.
     v = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], np.float32)
-    faces = np.array([[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4],
-                      [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5]], np.int32)
+    faces = np.array(
+        [[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4], [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5]], np.int32
+    )
     deltas = np.zeros((1, 6, 3), np.float32)
     deltas[0, 4, 2] = 1.0
-    head = Head(name="octa", neutral=v, triangles=faces, blendshape_names=("pushOut",),
-                deltas=deltas, landmark_vertices=np.resize(np.arange(6), 68),
-                face_material=np.zeros(8, np.int16),
-                materials=(Material("red", "skin", (0.8, 0.05, 0.05)),))
+    head = Head(
+        name="octa",
+        neutral=v,
+        triangles=faces,
+        blendshape_names=("pushOut",),
+        deltas=deltas,
+        landmark_vertices=np.resize(np.arange(6), 68),
+        face_material=np.zeros(8, np.int16),
+        materials=(Material("red", "skin", (0.8, 0.05, 0.05)),),
+    )
     with OffscreenRenderer(head, SMALL, ctx=ctx) as r:
         image = r.render([np.zeros(1)]).astype(int)
     centre = image[100:140, 140:180].reshape(-1, 3).mean(axis=0)
@@ -292,8 +293,8 @@ def test_any_head_renders_with_its_material_colours(ctx: moderngl.Context) -> No
 
 # --- contact sheet, stills, video, command ---------------------------------------------------
 
-def test_contact_sheet_tiles_each_blendshape(ctx: moderngl.Context, ict: Head,
-                                            tmp_path: Path) -> None:
+
+def test_contact_sheet_tiles_each_blendshape(ctx: moderngl.Context, ict: Head, tmp_path: Path) -> None:
     names = ["jawOpen", "mouthPucker"]
     sheet = contact_sheet(ict, names, tmp_path / "sheet.png", tile=(120, 120), columns=2, ctx=ctx)
     assert sheet.shape == (240, 240, 3)
@@ -314,8 +315,7 @@ def test_write_stills_and_video(ict: Head, tmp_path: Path) -> None:
 
     track = _track(ict, 20)
     config = RenderConfig(width=160, height=120, samples=2)
-    paths = write_stills(ict, [track, track], tmp_path / "stills", [0, 9], labels=["a", "b"],
-                         config=config)
+    paths = write_stills(ict, [track, track], tmp_path / "stills", [0, 9], labels=["a", "b"], config=config)
     assert [p.name for p in paths] == ["frame_00000.png", "frame_00009.png"]
     with pytest.raises(ParameterError, match="outside"):
         write_stills(ict, [track], tmp_path, [20], config=config)
@@ -323,8 +323,9 @@ def test_write_stills_and_video(ict: Head, tmp_path: Path) -> None:
     out = write_video(ict, [track], tmp_path / "clip.mp4", audio=audio, config=config)
     n_frames, seconds = imageio_ffmpeg.count_frames_and_secs(str(out))
     assert n_frames == 20 and abs(seconds - 0.8) < 0.1
-    probe = subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-hide_banner", "-i", str(out)],
-                           capture_output=True, text=True)
+    probe = subprocess.run(
+        [imageio_ffmpeg.get_ffmpeg_exe(), "-hide_banner", "-i", str(out)], capture_output=True, text=True
+    )
     assert "Video: h264" in probe.stderr and "Audio: aac" in probe.stderr
     with pytest.raises(ParameterError, match="even"):
         write_video(ict, [track], tmp_path / "odd.mp4", config=RenderConfig(width=161, height=120))
@@ -340,8 +341,22 @@ def test_render_command_writes_stills_from_a_track(ict: Head, tmp_path: Path) ->
     audio = _sine_wav(tmp_path / "speech.wav", 0.5)
     parser = argparse.ArgumentParser()
     render_command.add_parser(parser.add_subparsers())
-    args = parser.parse_args(["render", str(audio), "-o", str(tmp_path / "out"), "--frames", "0,5",
-                              "--size", "160x120", "--head", "ict", "--track", str(track_path)])
+    args = parser.parse_args(
+        [
+            "render",
+            str(audio),
+            "-o",
+            str(tmp_path / "out"),
+            "--frames",
+            "0,5",
+            "--size",
+            "160x120",
+            "--head",
+            "ict",
+            "--track",
+            str(track_path),
+        ]
+    )
     assert args.run(args) == 0
     written = sorted(p.name for p in (tmp_path / "out").iterdir())
     assert written == ["frame_00000.png", "frame_00005.png"]
@@ -352,10 +367,12 @@ def test_compare_strip_rows_are_frames_and_columns_are_tracks(ict: Head, tmp_pat
     from lipsync_studio.render.gallery import compare_strip
 
     moving = _track(ict, 10)
-    still = WeightTrack(fps=25.0, names=ict.blendshape_names,
-                        weights=np.zeros((10, ict.n_blendshapes), np.float32))
-    strip = compare_strip(ict, [still, moving], ["still", "moving"], [0, 4], tmp_path / "s.png",
-                          tile=(100, 100))
+    still = WeightTrack(
+        fps=25.0, names=ict.blendshape_names, weights=np.zeros((10, ict.n_blendshapes), np.float32)
+    )
+    strip = compare_strip(
+        ict, [still, moving], ["still", "moving"], [0, 4], tmp_path / "s.png", tile=(100, 100)
+    )
     assert strip.shape == (200, 200, 3)
     # the still track's column is the same in both rows (above each row's time stamp, which
     # differs by design); the moving one's is not
@@ -372,8 +389,10 @@ def test_a_missing_gl_backend_is_a_render_error_saying_what_to_install() -> None
 
 # --- speed paths: edge filter, background copy, head region, raw normals ----------------------
 
-def _filtered(ctx: moderngl.Context, picture: np.ndarray,
-              region: tuple[int, int, int, int] | None = None) -> np.ndarray:
+
+def _filtered(
+    ctx: moderngl.Context, picture: np.ndarray, region: tuple[int, int, int, int] | None = None
+) -> np.ndarray:
     """Run the edge filter on an (H, W, 3) uint8 picture (bottom row first, as GL stores it)."""
     from lipsync_studio.render.edge_filter import EdgeFilter
 
@@ -393,9 +412,9 @@ def _filtered(ctx: moderngl.Context, picture: np.ndarray,
 
 def test_edge_filter_softens_a_step_and_leaves_flat_regions_alone(ctx: moderngl.Context) -> None:
     picture = np.full((40, 60, 3), 30, np.uint8)
-    picture[:, 30:] = 220            # a hard vertical edge between columns 29 and 30
+    picture[:, 30:] = 220  # a hard vertical edge between columns 29 and 30
     out = _filtered(ctx, picture)
-    inner = slice(1, -1)             # the outermost rows are copied as they are
+    inner = slice(1, -1)  # the outermost rows are copied as they are
     # Both sides of the edge move towards each other, by at most half the step.
     assert (out[inner, 29] > 60).all() and (out[inner, 29] < 126).all()
     assert (out[inner, 30] < 190).all() and (out[inner, 30] > 124).all()
@@ -413,7 +432,7 @@ def test_edge_filter_softens_a_step_and_leaves_flat_regions_alone(ctx: moderngl.
 def test_edge_filter_touches_only_its_region(ctx: moderngl.Context) -> None:
     picture = np.full((40, 60, 3), 30, np.uint8)
     picture[:, 30:] = 220
-    region = (0, 0, 60, 20)          # bottom half only (GL rows 0..19)
+    region = (0, 0, 60, 20)  # bottom half only (GL rows 0..19)
     out = _filtered(ctx, picture, region)
     np.testing.assert_array_equal(out[20:], picture[20:])
     assert (out[1:19, 29] > 60).all()
@@ -467,10 +486,10 @@ def test_head_region_holds_every_pixel_the_head_covers(ctx: moderngl.Context, ic
             image = r.render([opened])
             x, y, width, height = r.renderer.drawn_region
             r.renderer.n_heads = 1
-            r.renderer.mesh.ranges = []          # background only
+            r.renderer.mesh.ranges = []  # background only
             background = r.render([opened])
         covered = np.abs(image.astype(int) - background.astype(int)).max(axis=2) > 0
-        rows, cols = np.nonzero(covered[::-1])   # GL rows: bottom first
+        rows, cols = np.nonzero(covered[::-1])  # GL rows: bottom first
         assert rows.size > 0.2 * covered.size
         assert cols.min() >= x and cols.max() < x + width
         assert rows.min() >= y and rows.max() < y + height

@@ -4,8 +4,6 @@ normals they light with."""
 
 from __future__ import annotations
 
-from collections.abc import Iterator
-
 import moderngl
 import numpy as np
 import pytest
@@ -13,18 +11,11 @@ import pytest
 from lipsync_studio.config import RenderConfig
 from lipsync_studio.core.head import Head, Material
 from lipsync_studio.data.heads import load_head
-from lipsync_studio.render import OffscreenRenderer, create_offscreen_context
+from lipsync_studio.render import OffscreenRenderer
 from lipsync_studio.render.mesh_buffers import BlendshapeMesh
 from lipsync_studio.render.shading import mesh_shading
 
 SMALL = RenderConfig(width=320, height=240, samples=4)
-
-
-@pytest.fixture(scope="module")
-def ctx() -> Iterator[moderngl.Context]:
-    context = create_offscreen_context()
-    yield context
-    context.release()
 
 
 def _octahedron(kind: str, color: tuple[float, float, float]) -> Head:
