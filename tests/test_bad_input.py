@@ -409,16 +409,15 @@ def _tolerance(subtype: str, rate: int) -> tuple[float, float]:
     Measured on this clip (mean |dw|, corr): full-band lossless 0.0014-0.0015, 0.999; Vorbis,
     Opus and MP3 at >= 22 kHz 0.0021-0.0030, >= 0.994; 8 and 11 kHz, which lose the mel bands
     above 4 or 5.5 kHz, 0.015-0.022, >= 0.899; 8-bit (48 dB SNR swamps the pauses) 0.019-0.034,
-    >= 0.711 with the paper's front end, but jawOpen correlation 0.47-0.62 with the running-CMVN
-    model (not the rest gate: 0.48 without it). Likely cause: at a 1e-10 power floor, pauses
-    quantised to exact zeros and single steps make the frame level jump by tens of dB, which a
-    normalisation relative to the last seconds carries into a 1 s clip (a known loss on linear
-    8-bit input; mu-law telephone audio is not hit). A
+    >= 0.711 with the paper's front end; with the running-CMVN front end jawOpen correlation
+    0.47-0.62 for a model trained without 8-bit copies, and 0.64-0.73 for the bundled model, whose
+    training copies include 8-12 bit PCM (at a 1e-10 power floor, pauses quantised to exact zeros
+    and single steps make the frame level jump by tens of dB). A
     mixdown that summed the channels instead of averaging them gives 0.0071-0.0180
     at full band, outside these bounds.
     """
     if subtype in ("PCM_U8", "PCM_S8"):
-        return 0.05, 0.4
+        return 0.05, 0.55
     if rate < 16000:
         return 0.03, 0.85
     if subtype in ("VORBIS", "OPUS", "mp3"):
