@@ -85,10 +85,15 @@ class MFCCExtractor:
         """
         c = self.config
         spectrum = np.fft.rfft(frames * self.window, n=c.n_fft, axis=1)
-        power = spectrum.real**2 + spectrum.imag**2
+        # |X|^2 from the spectrum's own (re, im) pairs, squared in place: no complex temporaries
+        # (a third of the front end's time on a minute of audio went to them).
+        pairs = spectrum.view(np.float64)
+        np.multiply(pairs, pairs, out=pairs)
+        power = pairs[:, 0::2] + pairs[:, 1::2]
         # The floor maps digital silence to a very quiet room instead of log(0).
-        mel = power @ self.mel_basis + c.power_floor
-        log_mel = np.log(np.maximum(mel, c.log_floor))
+        mel = power @ self.mel_basis
+        mel += c.power_floor
+        log_mel = np.log(np.maximum(mel, c.log_floor, out=mel), out=mel)
         # Copy the kept columns, so the (T, n_mels) DCT output is not held alive by a view.
         return scipy.fft.dct(log_mel, type=2, norm="ortho", axis=1)[:, : c.n_mfcc].copy()
 

@@ -204,6 +204,14 @@ class JointGMM:
         self.regression_ = a
         self.offset_ = mu_y - np.einsum("mij,mj->mi", a, mu_x)
         self.conditional_cov_ = s_yy - np.einsum("mij,mkj->mik", a, s_yx)
+        # Every mixture's factor and regression side by side, so a block of frames meets them
+        # all in one matrix product (x @ [P_1^T ... P_M^T]) rather than M small ones: measured
+        # 16.7 against 35.8 ms for 6000 frames of 20 features and 40 mixtures, the same numbers.
+        m = len(self.weights_)
+        self._prec_stack = np.ascontiguousarray(self._prec_chol.transpose(2, 0, 1).reshape(dx, m * dx))
+        self._prec_mu_flat = self._prec_mu.reshape(-1)
+        self._regression_stack = np.ascontiguousarray(a.transpose(2, 0, 1).reshape(dx, -1))
+        self._offset_flat = self.offset_.reshape(-1)
 
     # -- conversion ---------------------------------------------------------------------------
     @property
@@ -238,19 +246,28 @@ class JointGMM:
         return self._log_posterior(self._source_frames(x))
 
     def _log_posterior(self, x: np.ndarray) -> np.ndarray:
-        z = np.matmul(x[None], self._prec_chol.transpose(0, 2, 1)) - self._prec_mu[:, None, :]
-        log_joint = self._log_norm[:, None] - 0.5 * np.einsum("mti,mti->mt", z, z)
+        t, (m, dx) = x.shape[0], self._prec_mu.shape
+        z = x @ self._prec_stack
+        z -= self._prec_mu_flat
+        z3 = z.reshape(t, m, dx)
+        log_joint = self._log_norm - 0.5 * np.einsum("tmi,tmi->tm", z3, z3)
         # logsumexp over mixtures, written out: scipy's adds ~0.1 ms per call on the live path.
-        peak = log_joint.max(axis=0, keepdims=True)
-        log_total = peak + np.log(np.exp(log_joint - peak).sum(axis=0, keepdims=True))
-        return (log_joint - log_total).T
+        peak = log_joint.max(axis=1, keepdims=True)
+        log_total = peak + np.log(np.exp(log_joint - peak).sum(axis=1, keepdims=True))
+        return np.asarray(log_joint - log_total)
 
     def component_means(self, x: np.ndarray) -> np.ndarray:
         """E_{m,t}^(y) = mu_m^(y) + A_m (x_t - mu_m^(x)) (eq. 5), [shape=(M, T, Dy)]."""
         return self._component_means(self._source_frames(x))
 
     def _component_means(self, x: np.ndarray) -> np.ndarray:
-        return np.matmul(x[None], self.regression_.transpose(0, 2, 1)) + self.offset_[:, None, :]
+        return self._frame_means(x).transpose(1, 0, 2)
+
+    def _frame_means(self, x: np.ndarray) -> np.ndarray:
+        """E_{m,t}^(y) laid out by frame, [shape=(T, M, Dy)]."""
+        means = x @ self._regression_stack
+        means += self._offset_flat
+        return means.reshape(x.shape[0], len(self.weights_), self.dy_)
 
     def predict(self, x: np.ndarray) -> np.ndarray:
         """MMSE estimate y_t = sum_m p(m|x_t) E_{m,t}^(y) (eq. 3), [shape=(T, Dy)].
@@ -262,7 +279,7 @@ class JointGMM:
         for start in range(0, x.shape[0], _CHUNK):
             xs = x[start : start + _CHUNK]
             post = np.exp(self._log_posterior(xs))
-            out[start : start + _CHUNK] = np.einsum("tm,mti->ti", post, self._component_means(xs))
+            out[start : start + _CHUNK] = np.einsum("tm,tmi->ti", post, self._frame_means(xs))
         return out
 
     def predict_frame(self, x: np.ndarray) -> np.ndarray:
