@@ -257,4 +257,3 @@ class RunningCMVN:
             tail, _ = scipy.signal.lfilter([1.0 / w], [1.0, -keep], x[head:], axis=0, zi=zi)
             out[head:] = tail
         return out
-
