@@ -306,6 +306,17 @@ def _corpus_label(root: Path) -> str:
         return str(root)
 
 
+def front_end_label(front_end: dict[str, Any] | None) -> str:
+    """A few words for a crossval.json's front end: the paper's, or running CMVN with its context."""
+    if not front_end or front_end.get("normalisation", "none") == "none":
+        return "paper front end (absolute MFCCs)"
+    past, ahead = front_end.get("context_past", 0), front_end.get("context_ahead", 0)
+    if not past and not ahead:
+        return "running CMVN"
+    look = f", {ahead} ahead" if ahead else ""
+    return f"running CMVN, {past} past frames{look} to {front_end.get('context_dims')} features"
+
+
 def plot_crossval(result: dict[str, Any], path: Path) -> None:
     """RMSE against M for each method, laid out like the paper's Fig. 5 (log-2 M axis)."""
     import matplotlib
@@ -338,7 +349,8 @@ def plot_crossval(result: dict[str, Any], path: Path) -> None:
     axes[1].set_yscale("log")
     axes[0].legend(fontsize=8)
     fig.suptitle(
-        f"{result['folds']}-fold cross-validation, {result['utterances']} utterances, L={result['history']}",
+        f"{result['folds']}-fold cross-validation, {result['utterances']} utterances, "
+        f"L={result['history']}, {front_end_label(result.get('front_end'))}",
         fontsize=11,
     )
     fig.tight_layout()
