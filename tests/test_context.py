@@ -141,3 +141,19 @@ def test_train_takes_the_front_end_from_the_command_line(
     assert main(["train", str(corpus), "-o", str(tmp_path / "bad.npz"), "--context-dims", "200", *tiny]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "context_dims must be between 1 and 65" in err[0] and "Traceback" not in err[0]
+
+
+@pytest.mark.parametrize(("past", "ahead"), [(4, 0), (2, 3)])
+def test_long_inputs_are_projected_in_blocks_with_the_same_numbers(
+    past: int, ahead: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import lipsync_studio.core.context as context_module
+
+    rng = np.random.default_rng(0)
+    context = AcousticContext.fit(
+        [rng.standard_normal((400, 13)).cumsum(axis=0)], past=past, ahead=ahead, dims=10
+    )
+    z = rng.standard_normal((1000, 13))
+    whole = (stack(z, past=past, ahead=ahead) - context.mean) @ context.basis
+    monkeypatch.setattr(context_module, "CONTEXT_BLOCK", 77)
+    np.testing.assert_allclose(context(z), whole, rtol=0, atol=1e-12)

@@ -21,6 +21,9 @@ import numpy as np
 
 from lipsync_studio.errors import ParameterError
 
+CONTEXT_BLOCK = 30000
+"""Frames (5 minutes) ``AcousticContext`` projects at a time, bounding the memory of long inputs."""
+
 
 @dataclass(frozen=True)
 class AcousticContext:
@@ -67,11 +70,22 @@ class AcousticContext:
         return cls(past, ahead, mean, np.ascontiguousarray(basis))
 
     def __call__(self, z: np.ndarray) -> np.ndarray:
-        """One whole sequence: [shape=(T, n)] -> [shape=(T, q)]."""
+        """One whole sequence: [shape=(T, n)] -> [shape=(T, q)].
+
+        Worked through in blocks of ``CONTEXT_BLOCK`` frames, each stacked with the P frames
+        before it and the D after it, so an hour of frames needs memory for the output only
+        (the whole stack of an hour is 190 MB).
+        """
         z = np.asarray(z, dtype=np.float64)
-        if z.shape[0] == 0:
-            return np.zeros((0, self.dims))
-        return (stack(z, past=self.past, ahead=self.ahead) - self.mean) @ self.basis
+        t = z.shape[0]
+        out = np.empty((t, self.dims))
+        for start in range(0, t, CONTEXT_BLOCK):
+            stop = min(start + CONTEXT_BLOCK, t)
+            lo, hi = max(start - self.past, 0), min(stop + self.ahead, t)
+            s = stack(z[lo:hi], past=self.past, ahead=self.ahead)[start - lo : stop - lo]
+            s -= self.mean
+            out[start:stop] = s @ self.basis
+        return out
 
     def streaming(self) -> StreamingContext:
         """A frame-by-frame projector (causal contexts only)."""
