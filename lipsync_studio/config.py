@@ -113,6 +113,18 @@ class FeatureConfig:
         return self.sample_rate / self.hop_length
 
 
+PAPER_FRONT_END: dict[str, object] = {
+    "normalisation": "none",
+    "power_floor": 1e-7,
+    "context_past": 0,
+    "context_ahead": 0,
+}
+"""The paper's front end as ``FeatureConfig`` settings: absolute MFCCs, the old 1e-7 floor, no
+context (``FeatureConfig(**PAPER_FRONT_END)``, for its Fig. 5). It is also what a model file
+means by a front-end setting it does not hold: files from before a setting existed were trained
+this way."""
+
+
 @dataclass(frozen=True, kw_only=True)
 class EMSettings:
     """What one EM fit of a joint GMM needs (scikit-learn ``GaussianMixture``, full covariances).

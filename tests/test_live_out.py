@@ -29,7 +29,14 @@ from shared_data import require_shared
 from lipsync_studio.cli import main
 from lipsync_studio.config import ConvertConfig
 from lipsync_studio.io.export.name_map import arkit_name
-from lipsync_studio.io.live_out import LiveSender, StreamTarget, VmcEncoder, open_sender
+from lipsync_studio.io.live_out import (
+    QUEUE_FRAMES,
+    QUEUE_SECONDS,
+    LiveSender,
+    StreamTarget,
+    VmcEncoder,
+    open_sender,
+)
 from lipsync_studio.pipeline import Pipeline
 from lipsync_studio.pipeline.live import FileStream, MicrophoneStream
 
@@ -394,7 +401,11 @@ def test_absent_receiver_is_tolerated(pipeline) -> None:  # type: ignore[no-unty
         assert sender.target_text == f"{'VMC' if protocol == 'vmc' else 'Live Link Face'} 127.0.0.1:{port}"
 
 
-def test_full_queue_drops_the_oldest_frame() -> None:
+def _held_sender(
+    *, queue_frames: int = QUEUE_FRAMES, queue_seconds: float = QUEUE_SECONDS
+) -> tuple[LiveSender, list[float], threading.Event, threading.Event]:
+    """A sender whose packets are each frame's time, and whose thread holds in its first send
+    until ``release`` is set (``entered`` says it got there): the network stalled at will."""
     entered, release = threading.Event(), threading.Event()
     sent: list[float] = []
 
@@ -405,8 +416,13 @@ def test_full_queue_drops_the_oldest_frame() -> None:
 
     sender = LiveSender(
         encode=lambda w, t: [t], transmit=transmit, close_transport=lambda: None,
-        n_channels=2, target_text="test", queue_frames=3,
+        n_channels=2, target_text="test", queue_frames=queue_frames, queue_seconds=queue_seconds,
     )  # fmt: skip
+    return sender, sent, entered, release
+
+
+def test_full_queue_drops_the_oldest_frame() -> None:
+    sender, sent, entered, release = _held_sender(queue_frames=3)
     sender.send(np.zeros(2), frame_time=0.0)
     assert entered.wait(5)
     started = time.perf_counter()
@@ -432,26 +448,9 @@ def test_queue_is_bounded_in_time_so_a_stalled_sender_thread_drops_nothing() -> 
     converter catches up after the machine starved it), more than the old bound of 32 frames:
     none is dropped and all go out in order. A frame that has waited longer than
     ``queue_seconds`` is dropped when the next one comes."""
-    from lipsync_studio.io.live_out import QUEUE_FRAMES, QUEUE_SECONDS
-
     assert QUEUE_SECONDS >= 1.0 and QUEUE_FRAMES >= 100 * QUEUE_SECONDS
 
-    def held_sender(queue_seconds: float) -> tuple[LiveSender, list[float], threading.Event, threading.Event]:
-        entered, release = threading.Event(), threading.Event()
-        sent: list[float] = []
-
-        def transmit(packet: float) -> None:
-            entered.set()
-            release.wait(5)
-            sent.append(packet)
-
-        sender = LiveSender(
-            encode=lambda w, t: [t], transmit=transmit, close_transport=lambda: None,
-            n_channels=2, target_text="test", queue_seconds=queue_seconds,
-        )  # fmt: skip
-        return sender, sent, entered, release
-
-    sender, sent, entered, release = held_sender(QUEUE_SECONDS)
+    sender, sent, entered, release = _held_sender(queue_seconds=QUEUE_SECONDS)
     sender.send(np.zeros(2), frame_time=0.0)
     assert entered.wait(5)
     for k in range(1, 61):
@@ -461,7 +460,7 @@ def test_queue_is_bounded_in_time_so_a_stalled_sender_thread_drops_nothing() -> 
     assert sender.frames_dropped == 0 and sent == [k / 100 for k in range(61)]
     assert sender.most_waiting == 60 and sender.longest_wait_seconds > 0
 
-    sender, sent, entered, release = held_sender(0.2)
+    sender, sent, entered, release = _held_sender(queue_seconds=0.2)
     sender.send(np.zeros(2), frame_time=0.0)
     assert entered.wait(5)
     for k in range(1, 4):

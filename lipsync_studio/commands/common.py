@@ -124,10 +124,10 @@ def add_front_end_options(p: argparse.ArgumentParser) -> None:
 
 def front_end_config(args: argparse.Namespace) -> FeatureConfig:
     """The ``FeatureConfig`` of ``add_front_end_options``' options."""
-    from lipsync_studio.config import FeatureConfig
+    from lipsync_studio.config import PAPER_FRONT_END, FeatureConfig
 
     if args.front_end == "paper":
-        return FeatureConfig(normalisation="none", power_floor=1e-7, context_past=0, context_ahead=0)
+        return FeatureConfig(**PAPER_FRONT_END)  # type: ignore[arg-type]
     return FeatureConfig(
         context_past=args.context_past, context_ahead=args.context_ahead, context_dims=args.context_dims
     )

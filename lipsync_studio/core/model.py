@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from lipsync_studio.config import METHODS, FeatureConfig
+from lipsync_studio.config import METHODS, PAPER_FRONT_END, FeatureConfig
 from lipsync_studio.core.context import AcousticContext
 from lipsync_studio.core.conversion import (
     ProposedConverter,
@@ -37,10 +37,6 @@ def variance_scale_key(method: str, history: int) -> str:
     """Which ``variance_scales`` entry a method uses: one per L for the proposed method."""
     return f"proposed_L{history}" if method == "proposed" else method
 
-
-PAPER_FRONT_END = {"normalisation": "none", "power_floor": 1e-7, "context_past": 0, "context_ahead": 0}
-"""What a model file means by a front-end setting it does not hold: files from before the
-setting existed were trained without it."""
 
 CONVERT_CHUNK = 30000
 """Frames (5 minutes) converted at a time by the causal methods, bounding memory on long inputs."""
@@ -349,9 +345,7 @@ class AudioVisualModel:
             aux = gmm("auxiliary")
             traj = gmm("trajectory")
             # Files from before these settings existed hold the paper's front end.
-            feature_config = FeatureConfig(
-                **{**PAPER_FRONT_END, **header["feature_config"]}
-            )
+            feature_config = FeatureConfig(**{**PAPER_FRONT_END, **header["feature_config"]})
             context = None
             if feature_config.has_context:
                 context = AcousticContext(
