@@ -136,3 +136,47 @@ def test_compare_on_screen_is_the_heads_magnified_with_sharp_labels(qtbot, surfa
     # The app's own grab shows what the screen shows.
     grabbed = _pixels(surface.grab_image())
     assert np.abs(grabbed - screen).mean() < 1.0
+
+
+def _drawn(surface, weights, *, smooth: bool) -> np.ndarray:  # type: ignore[no-untyped-def]
+    """The heads drawn into a window-sized target through a canvas, smoothed or not; (H, W, 3)."""
+    from lipsync_studio.ui.compare_canvas import draw_compare
+
+    ctx, size = surface.ctx, SIZE
+    surface.makeCurrent()
+    colour, depth = ctx.renderbuffer(size, 4), ctx.depth_renderbuffer(size)
+    target = ctx.framebuffer(color_attachments=[colour], depth_attachment=depth)
+    try:
+        draw_compare(ctx, surface.context(), surface._renderer(3), target, weights, [""] * 3, smooth=smooth)
+        pixels = np.frombuffer(target.read(components=3, alignment=1), np.uint8)
+    finally:
+        for obj in (target, colour, depth):
+            obj.release()
+        surface.doneCurrent()
+    return pixels.reshape(size[1], size[0], 3)[::-1].astype(int)
+
+
+def _step_contrast(picture: np.ndarray, where: np.ndarray) -> float:
+    """Mean absolute difference to the right and lower neighbours over the pixels ``where``."""
+    right = np.abs(np.diff(picture, axis=1)).max(axis=2)[:-1, :]
+    down = np.abs(np.diff(picture, axis=0)).max(axis=2)[:, :-1]
+    return float((right + down)[where[:-1, :-1]].mean())
+
+
+def test_compare_heads_have_their_edges_smoothed(qtbot, surface) -> None:  # type: ignore[no-untyped-def]
+    weights = _weights(surface, [0.0, 0.3, 0.6])
+    _shown(qtbot, surface, weights)
+    smoothed = _drawn(surface, weights, smooth=True)
+    stepped = _drawn(surface, weights, smooth=False)
+    changed = np.abs(smoothed - stepped).max(axis=2) > 8
+    third = SIZE[0] // 3
+    for k in range(3):
+        # Every head's edges are filtered, and only its edges: a few percent of its pixels
+        # (measured 2.0-2.7 %).
+        share = changed[:, k * third : (k + 1) * third].mean()
+        assert 0.005 < share < 0.08, (k, share)
+    # Where the filter acted, neighbouring pixels differ less: the magnified stair steps of
+    # silhouettes and lip lines are softened (measured 33.3 against 37.4 levels; magnifying
+    # spreads each step over more than one pixel, so the same filter does more on the canvas).
+    soft, hard = _step_contrast(smoothed, changed), _step_contrast(stepped, changed)
+    assert soft < 0.95 * hard, (soft, hard)

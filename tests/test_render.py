@@ -438,6 +438,33 @@ def test_edge_filter_touches_only_its_region(ctx: moderngl.Context) -> None:
     assert (out[1:19, 29] > 60).all()
 
 
+def test_edge_filter_in_place_writes_only_its_region_up_to_the_border(ctx: moderngl.Context) -> None:
+    # Compare mode's canvas: one head's part is filtered into a target that holds the others.
+    from lipsync_studio.render.edge_filter import EdgeFilter
+
+    height, width = 40, 60
+    picture = np.full((height, width, 4), 30, np.uint8)
+    picture[:, 30:, :3] = 220
+    held = np.full((height, width, 4), 77, np.uint8)
+    source = ctx.framebuffer([ctx.texture((width, height), 4, picture.tobytes())])
+    target = ctx.framebuffer([ctx.texture((width, height), 4, held.tobytes())])
+    edge_filter = EdgeFilter(ctx)
+    edge_filter.apply(source, target, region=(20, 0, 20, 20), copy_rest=False)
+    out = np.frombuffer(target.read(components=3), np.uint8).reshape(height, width, 3).copy()
+    edge_filter.release()
+    for fbo in (source, target):
+        fbo.color_attachments[0].release()
+        fbo.release()
+    # Outside the region the target keeps what it held; inside, the picture with its step
+    # softened, on the picture's bottom row too (the neighbours past the border repeat it).
+    outside = np.ones((height, width), bool)
+    outside[:20, 20:40] = False
+    assert (out[outside] == 77).all()
+    np.testing.assert_array_equal(out[:20, 20:28], picture[:20, 20:28, :3])
+    assert (out[:20, 29] > 60).all() and (out[:20, 29] < 126).all()
+    assert (out[:20, 30] < 190).all() and (out[:20, 30] > 124).all()
+
+
 def test_edge_filtered_frame_is_close_to_msaa(ctx: moderngl.Context, ict: Head) -> None:
     w = weights_for(ict, {"jawOpen": 0.6, "mouthSmile_L": 0.4, "mouthSmile_R": 0.4})
     config = RenderConfig(width=400, height=300, samples=0)

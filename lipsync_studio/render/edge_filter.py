@@ -29,16 +29,19 @@ class EdgeFilter:
         self._program["u_image"] = 0
 
     def apply(self, source: moderngl.Framebuffer, target: moderngl.Framebuffer, *,
-              region: tuple[int, int, int, int] | None = None) -> None:
+              region: tuple[int, int, int, int] | None = None, copy_rest: bool = True) -> None:
         """Write the picture of ``source`` with smoothed edges into ``target``.
 
         Parameters
         ----------
         source : framebuffer whose first colour attachment is a single-sample RGBA8 texture
         target : framebuffer of the same size, not sampling that texture
-        region : (x, y, width, height), bottom-left origin: filter only there and copy the
-            rest, which must be free of edges (the background); the whole picture if None.
-            The outermost pixels are always copied.
+        region : (x, y, width, height), bottom-left origin: filter only there; the whole
+            picture if None
+        copy_rest : copy the rest of the picture as drawn (which must be free of edges: the
+            background), and the outermost pixels too; when False only ``region`` of
+            ``target`` is written, the rest keeps what it held (Compare mode's canvas, which
+            redraws one head's part at a time)
         """
         ctx = self.ctx
         picture = source.color_attachments[0]
@@ -46,13 +49,16 @@ class EdgeFilter:
             raise RenderError("the edge filter reads a framebuffer drawn into a texture")
         width, height = picture.size
         x, y, w, h = region if region is not None else (0, 0, width, height)
-        # One pixel in from the picture's border, so the shader's neighbours are all inside it.
-        x0, y0 = max(x, 1), max(y, 1)
-        x1, y1 = min(x + w, width - 1), min(y + h, height - 1)
-        # The filter's cost is per pixel, so only the heads' box is filtered; a copy fills in
-        # the rest (background and the border) for a tenth of that.
-        ctx.scissor = None
-        ctx.copy_framebuffer(target, source)
+        if copy_rest:
+            # The filter's cost is per pixel, so only the heads' box is filtered; a copy fills
+            # in the rest (background and the border) for a tenth of that.
+            ctx.scissor = None
+            ctx.copy_framebuffer(target, source)
+            x0, y0 = max(x, 1), max(y, 1)
+            x1, y1 = min(x + w, width - 1), min(y + h, height - 1)
+        else:
+            x0, y0 = max(x, 0), max(y, 0)
+            x1, y1 = min(x + w, width), min(y + h, height)
         if x1 <= x0 or y1 <= y0:
             return
         target.use()

@@ -216,7 +216,7 @@ class HeadRenderer:
         ctx.cull_face = "back"
         drawn = []
         for slot in range(self.n_heads):
-            sub = _split(x, y, width, height, self.n_heads, slot)
+            sub = slot_viewport((x, y, width, height), self.n_heads, slot)
             ctx.viewport = sub
             self._draw_head(slot, sub[2] / max(sub[3], 1))
             drawn.append(self._drawn_head(slot, sub))
@@ -225,7 +225,7 @@ class HeadRenderer:
         if labels is not None:
             for slot, text in enumerate(labels):
                 if text:
-                    self._draw_label(text, _split(x, y, width, height, self.n_heads, slot))
+                    self._draw_label(text, slot_viewport((x, y, width, height), self.n_heads, slot))
         ctx.scissor = None
 
     def _draw_slots(
@@ -242,7 +242,7 @@ class HeadRenderer:
         for slot in slots:
             if not 0 <= slot < self.n_heads:
                 raise ParameterError(f"slot {slot} is not one of this renderer's {self.n_heads} heads")
-            sub = _split(*viewport, self.n_heads, slot)
+            sub = slot_viewport(viewport, self.n_heads, slot)
             ctx.scissor = sub
             framebuffer.clear(0.0, 0.0, 0.0, 1.0, depth=1.0, viewport=sub)
             ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE | moderngl.BLEND)
@@ -372,8 +372,10 @@ def prepare_mesh(head: Head) -> BlendshapeMesh:
     return mesh
 
 
-def _split(x: int, y: int, width: int, height: int, n: int, slot: int) -> Region:
-    """Viewport of head ``slot`` of ``n`` side by side; the last one takes any rounding slack."""
+def slot_viewport(viewport: Region, n: int, slot: int) -> Region:
+    """(x, y, width, height) of head ``slot`` of ``n`` side by side in ``viewport``; the last one
+    takes any rounding slack."""
+    x, y, width, height = viewport
     left = x + (width * slot) // n
     right = x + (width * (slot + 1)) // n
     return (left, y, right - left, height)

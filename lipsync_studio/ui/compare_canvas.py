@@ -13,6 +13,11 @@ paint that redraws only one head must start from a copy of the others.
 The labels are not drawn into the canvas but over the magnified picture, at the window's own
 resolution, so that their text stays sharp and as large as over one head.
 
+Why an edge filter: magnifying a single-sample canvas magnifies its stair steps too (the
+silhouettes, the lip line). Each redrawn head's part of the canvas goes through the same
+FXAA-style pass as off-screen renders (``render/edge_filter.py``) before it is shown; at the
+canvas's scale that costs about a tenth of drawing the head.
+
 With the canvas, every changed head redrawn in one paint and the meshes blended only in the
 paint (``head_surface``), each head in Compare mode is redrawn 0.72 and 0.50 times as often as
 one head is on the same clip (``lipsync bench --gui``: ``compare_vs_one_head``), against 0.39
@@ -27,8 +32,9 @@ import moderngl
 import numpy as np
 from PySide6.QtGui import QOpenGLContext
 
+from lipsync_studio.render.edge_filter import EdgeFilter
 from lipsync_studio.render.labels import LabelTextures
-from lipsync_studio.render.renderer import HeadRenderer
+from lipsync_studio.render.renderer import HeadRenderer, slot_viewport
 from lipsync_studio.render.shading import shader_source
 
 COMPARE_SCALE = 0.6
@@ -59,16 +65,28 @@ class CompareCanvas:
     ctx : moderngl.Context, the GL window's context
     window : (width, height) of the window in device pixels
     scale : canvas pixels a side per window pixel, in (0, 1]
+    smooth : pass each redrawn head through the edge filter (see the module notes)
     """
 
     def __init__(
-        self, ctx: moderngl.Context, window: tuple[int, int], *, scale: float = COMPARE_SCALE
+        self,
+        ctx: moderngl.Context,
+        window: tuple[int, int],
+        *,
+        scale: float = COMPARE_SCALE,
+        smooth: bool = True,
     ) -> None:
         self.window = (int(window[0]), int(window[1]))
         self.size = canvas_size(self.window, scale=scale)
+        # What is shown: the heads as drawn, or, when smoothed, as the edge filter left them.
         self._colour = ctx.renderbuffer(self.size, 4)
         self._depth = ctx.depth_renderbuffer(self.size)
-        self._target = ctx.framebuffer(color_attachments=[self._colour], depth_attachment=self._depth)
+        self._filter = EdgeFilter(ctx) if smooth else None
+        self._drawn = ctx.texture(self.size, 4) if smooth else None
+        self._target = ctx.framebuffer(
+            color_attachments=[self._drawn if self._drawn is not None else self._colour],
+            depth_attachment=self._depth,
+        )
         # Blitting depth into the window's own depth buffer fails when the formats differ
         # (GL_INVALID_OPERATION, measured), and a linear blit may not carry depth at all: the
         # canvas is shown through a colour-only view.
@@ -88,6 +106,11 @@ class CompareCanvas:
         """Redraw heads ``slots`` of ``renderer`` (at their last ``set_weights``) in their part
         of the canvas, leaving the others as they were."""
         renderer.draw(self._target, None, slots=slots)
+        if self._filter is None:
+            return
+        for slot in slots:
+            region = slot_viewport((0, 0, *self.size), renderer.n_heads, slot)
+            self._filter.apply(self._target, self._colour_only, region=region, copy_rest=False)
 
     def show(self, gl: QOpenGLContext, target: moderngl.Framebuffer, labels: Sequence[str]) -> None:
         """Blit the whole canvas onto ``target`` (the window's framebuffer, or a same-sized
@@ -104,12 +127,10 @@ class CompareCanvas:
         f.glBlitFramebuffer(0, 0, w, h, 0, 0, *self.window, _GL_COLOR_BUFFER_BIT, _GL_LINEAR)
         # Leave the target bound for reading and drawing, as moderngl's use() would.
         target.use()
-        width, height = self.window
         for slot, text in enumerate(labels):
             if text:
-                left, right = width * slot // len(labels), width * (slot + 1) // len(labels)
-                self._draw_label(text, (left, 0, right - left, height))
-        self._ctx.viewport = (0, 0, width, height)
+                self._draw_label(text, slot_viewport((0, 0, *self.window), len(labels), slot))
+        self._ctx.viewport = (0, 0, *self.window)
 
     def _draw_label(self, text: str, viewport: tuple[int, int, int, int]) -> None:
         """``text`` at the top centre of ``viewport``, its box 6 % of the height (18..64 px)."""
@@ -132,6 +153,9 @@ class CompareCanvas:
         self._label_textures.release()
         for obj in (self._label_vao, self._label_program, self._colour_only, self._target):
             obj.release()
+        if self._filter is not None and self._drawn is not None:
+            self._filter.release()
+            self._drawn.release()
         self._colour.release()
         self._depth.release()
 
@@ -143,10 +167,13 @@ def draw_compare(
     target: moderngl.Framebuffer,
     weights: Sequence[np.ndarray],
     labels: Sequence[str],
+    *,
+    smooth: bool = True,
 ) -> None:
     """Every head of ``renderer`` at ``weights`` [each shape=(J,)] drawn onto ``target`` as the
-    window shows them: through a ``CompareCanvas`` made for ``target``'s size, then freed."""
-    canvas = CompareCanvas(ctx, (int(target.size[0]), int(target.size[1])))
+    window shows them: through a ``CompareCanvas`` made for ``target``'s size (``smooth`` as
+    there), then freed."""
+    canvas = CompareCanvas(ctx, (int(target.size[0]), int(target.size[1])), smooth=smooth)
     try:
         for slot, w in enumerate(weights):
             renderer.set_weights(slot, w)

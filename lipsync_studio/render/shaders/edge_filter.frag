@@ -18,14 +18,15 @@ float luma(vec3 c) {
 }
 
 void main() {
-    // Never run on the picture's outermost pixels (the pass's scissor keeps them out), so
-    // every neighbour fetched is inside the picture without clamping.
+    // Neighbours outside the picture are its edge pixels repeated (a filtered region may
+    // touch the picture's border).
     ivec2 p = ivec2(gl_FragCoord.xy);
+    ivec2 last = textureSize(u_image, 0) - 1;
     vec3 c = texelFetch(u_image, p, 0).rgb;
-    vec3 n = texelFetch(u_image, p + ivec2(0, 1), 0).rgb;
-    vec3 s = texelFetch(u_image, p + ivec2(0, -1), 0).rgb;
-    vec3 e = texelFetch(u_image, p + ivec2(1, 0), 0).rgb;
-    vec3 w = texelFetch(u_image, p + ivec2(-1, 0), 0).rgb;
+    vec3 n = texelFetch(u_image, ivec2(p.x, min(p.y + 1, last.y)), 0).rgb;
+    vec3 s = texelFetch(u_image, ivec2(p.x, max(p.y - 1, 0)), 0).rgb;
+    vec3 e = texelFetch(u_image, ivec2(min(p.x + 1, last.x), p.y), 0).rgb;
+    vec3 w = texelFetch(u_image, ivec2(max(p.x - 1, 0), p.y), 0).rgb;
     float l_c = luma(c);
     float l_n = luma(n);
     float l_s = luma(s);
