@@ -97,6 +97,22 @@ JAW_HINGE = np.array([0.0, 2.4, -0.6])
 JAW_OPEN_DEGREES = 16.0
 
 
+HAIRLINE_FRONT = 12.2
+"""Height (cm) of the hairline above the forehead: a brow-to-nose-base third above the brows,
+less the cap's own thickness, so the upper third of the face matches the other two."""
+
+# Hairline height (cm) against the azimuth round the head (degrees from the front): down at the
+# temples, over the ears, and to the nape behind.
+_AZIMUTH = np.array([0.0, 22.0, 55.0, 80.0, 100.0, 125.0, 150.0, 180.0])
+_HEIGHT = np.array([HAIRLINE_FRONT, HAIRLINE_FRONT - 0.5, 8.4, 6.3, 6.0, 3.0, -1.5, -2.5])
+
+
+def hairline(v: np.ndarray) -> np.ndarray:
+    """Height of the hairline (cm) at the azimuth of each point of v (N, 3)."""
+    azimuth = np.degrees(np.abs(np.arctan2(v[:, 0], v[:, 2] + 0.5)))
+    return np.interp(azimuth, _AZIMUTH, _HEIGHT)
+
+
 def _skin_towards(color: tuple[float, float, float], share: float) -> tuple[float, float, float]:
     skin = KIND_COLORS["skin"]
     r, g, b = ((1.0 - share) * s + share * c for s, c in zip(skin, color, strict=True))

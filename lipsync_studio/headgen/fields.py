@@ -14,7 +14,7 @@ from lipsync_studio.headgen.anatomy import MOUTH_HALF_WIDTH, MOUTH_Y
 from lipsync_studio.headgen.geometry import smoothstep
 from lipsync_studio.headgen.mesh import Skin
 from lipsync_studio.headgen.sculpt import lower_vermilion, upper_vermilion
-from lipsync_studio.headgen.skin_solid import adjacency
+from lipsync_studio.headgen.skin_solid import adjacency, jaw_floor
 
 
 def harmonic_field(n: int, tris: np.ndarray, values: np.ndarray, known: np.ndarray) -> np.ndarray:
@@ -58,13 +58,23 @@ def skin_fields(skin: Skin) -> Fields:
 
     known = np.zeros(n, dtype=bool)
     val = np.zeros(n)
+    # The jaw is held at 1 down to a little above the floor under it, and the neck at 0 from
+    # 5 cm below that floor: the underside and the throat between are left free, so the weight
+    # falls off smoothly down the neck (which stretches) rather than across a row or two of
+    # the mesh (which creases).
+    below_floor = jaw_floor(v)
     one = (lower & (np.abs(x) < 0.45 * w) & front & (my > -1.2)) | (
-        (my < -2.2) & (z > 2.5) & ~skin.neck & (np.abs(x) < 5.2)
+        (my < -2.2) & (z > 2.5) & (below_floor < -0.3) & (np.abs(x) < 5.2)
     )
-    zero = (~lower & in_span & front) | (my > 1.6) | (skin.neck & (v[:, 1] < -10.5)) | (z < -2.0)
+    zero = (~lower & in_span & front) | (my > 1.6) | (below_floor > 5.0) | (z < -2.0)
     known |= one | zero
     val[one] = 1.0
     jaw = harmonic_field(n, skin.triangles, val, known)
+    # Down the neck the weight is a smooth function of the height below the floor and of the
+    # depth, not the graph's harmonic one: on the mesh's thin cells that one varies a little
+    # from column to column, which the stretch under jawOpen shows as vertical streaks.
+    neck = smoothstep(5.0, 0.0, below_floor) * smoothstep(-2.0, 2.5, z)
+    jaw = jaw + (neck - jaw) * smoothstep(-0.3, 1.5, below_floor)
 
     def lip_field(own_side: np.ndarray, reach: float) -> np.ndarray:
         kn = np.zeros(n, dtype=bool)

@@ -5,26 +5,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from lipsync_studio.headgen.anatomy import hairline
 from lipsync_studio.headgen.geometry import smoothstep
 from lipsync_studio.headgen.mesh import Skin
 from lipsync_studio.headgen.skin_solid import field_normal
 
-HAIRLINE_FRONT = 12.2
-"""Height (cm) of the hairline above the forehead: a brow-to-nose-base third above the brows,
-less the cap's own thickness, so the upper third of the face matches the other two."""
-
 _CAP_THICKNESS = 0.38
-
-# Hairline height (cm) against the azimuth round the head (degrees from the front): down at the
-# temples, over the ears, and to the nape behind.
-_AZIMUTH = np.array([0.0, 22.0, 55.0, 80.0, 100.0, 125.0, 150.0, 180.0])
-_HEIGHT = np.array([HAIRLINE_FRONT, HAIRLINE_FRONT - 0.5, 8.4, 6.3, 6.0, 3.0, -1.5, -2.5])
-
-
-def hairline(v: np.ndarray) -> np.ndarray:
-    """Height of the hairline (cm) at the azimuth of each point of v (N, 3)."""
-    azimuth = np.degrees(np.abs(np.arctan2(v[:, 0], v[:, 2] + 0.5)))
-    return np.interp(azimuth, _AZIMUTH, _HEIGHT)
 
 
 def raise_hair(skin: Skin) -> np.ndarray:

@@ -94,10 +94,12 @@ def landmark_vertices(v: np.ndarray, skin: Skin, skin_idx: np.ndarray, normals: 
                 cand = near_eye
             elif k in (1, 2):
                 target_y = float(u[0]) + 0.03
-                cand = near_eye & (inside < 0) & (dy > 0)
+                # the snapped margin vertices sit at inside == 0 up to rounding: the tolerance
+                # keeps them whatever the rounding
+                cand = near_eye & (inside < 0.02) & (dy > 0)
             else:
                 target_y = float(lo_[0]) - 0.03
-                cand = near_eye & (inside < 0) & (dy < 0)
+                cand = near_eye & (inside < 0.02) & (dy < 0)
             lm[first + k] = _nearest(v, cand, (ex + float(qx[0]), EYE_CENTRE_Y + target_y))
 
     # lips: outer 48-59 on the vermilion border, inner 60-67 on the slit

@@ -3,17 +3,20 @@ skin: the ray-cast latitude-longitude grid, with the mouth slit cut open between
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from lipsync_studio.headgen.anatomy import MOUTH_HALF_WIDTH, RAY_ORIGIN
 from lipsync_studio.headgen.skin_solid import (
+    bust_edge,
     cast_rays,
     face_parts,
     graded_samples,
     phi_density,
     relax_onto_surface,
+    row_step,
     theta_density,
 )
 
@@ -42,9 +45,16 @@ class Mesh:
         return np.concatenate(self.vertices), np.concatenate(self.triangles), np.concatenate(self.materials)
 
 
-def uv_sphere(n_polar: int, n_azimuth: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Unit sphere around +z: vertices (V, 3), triangles, and each vertex's polar angle from +z."""
+def uv_sphere(
+    n_polar: int, n_azimuth: int, *, last_ring: float = np.pi
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Unit sphere around +z: vertices (V, 3), triangles, and each vertex's polar angle from +z.
+
+    Rings past ``last_ring`` (radians from +z) are left out and the last one kept is closed
+    straight onto the -z pole: for spheres whose back is always hidden, fewer triangles.
+    """
     polar = np.linspace(0.0, np.pi, n_polar + 1)[1:-1]
+    polar = polar[polar <= last_ring + 1e-9]
     az = np.linspace(0.0, 2.0 * np.pi, n_azimuth, endpoint=False)
     pp, aa = np.meshgrid(polar, az, indexing="ij")
     ring = np.stack([np.sin(pp) * np.cos(aa), np.sin(pp) * np.sin(aa), np.cos(pp)], axis=-1).reshape(-1, 3)
@@ -82,6 +92,131 @@ class Skin:
     centre_column: np.ndarray
 
 
+def _kept_rows(phi: np.ndarray, seam_row: int, step: np.ndarray) -> np.ndarray:
+    """Rows (bool mask) of a column that keeps rows at least ``step`` (R,) degrees apart,
+    counted out from the mouth's row; the first and last rows are always kept."""
+    keep = np.zeros(len(phi), dtype=bool)
+    keep[[0, seam_row, len(phi) - 1]] = True
+    for rows in (range(seam_row + 1, len(phi)), range(seam_row - 1, -1, -1)):
+        last = phi[seam_row]
+        for r in rows:
+            if abs(phi[r] - last) >= step[r] - 1e-6:
+                keep[r] = True
+                last = phi[r]
+    return keep
+
+
+EDGE_ROW = 2
+"""The grid row on the bust's bottom edge; the rows below it lie on the flat underside."""
+
+BUST_ROWS_TOP = -50.0
+"""Elevation (degrees) from which down the rows follow the bust's bottom edge."""
+
+LEVEL_ROWS = {1: (-34.0, 70.0)}
+"""Elevations (degrees) between which the columns of each level run (1: every column, 2: every
+second one, ...); the columns of the coarsest level, ``COARSEST``, run from pole to pole."""
+
+COARSEST = 2
+
+
+def _column_levels(theta: np.ndarray) -> np.ndarray:
+    """Each column's level: the largest power of two (up to ``COARSEST``) that divides its
+    count from the mid-line; the sparse columns at the sides and back are all coarsest."""
+    k = np.arange(len(theta)) - int(np.argmin(np.abs(theta)))
+    level = np.ones(len(theta), dtype=np.int64)
+    step = 2
+    while step <= COARSEST:
+        level[k % step == 0] = step
+        step *= 2
+    return np.where(np.abs(theta) > 56.0, COARSEST, level)
+
+
+def _zip(
+    left: np.ndarray, right: np.ndarray, key_l: np.ndarray, key_r: np.ndarray, *, left_first: bool
+) -> list[tuple[int, int, int]]:
+    """Triangulate the strip between two columns of vertices, each ordered by ``key`` from
+    bottom to top, advancing on whichever side comes next, so no vertex is left hanging on an
+    edge (no T-junction) even where the two columns keep different rows. Triangles (L, R, next)
+    wind as the grid's quads do; ``left_first`` breaks ties, which picks the quads' diagonal."""
+    i = j = 0
+    tris = []
+    while i < len(left) - 1 or j < len(right) - 1:
+        if j == len(right) - 1:
+            step_left = True
+        elif i == len(left) - 1:
+            step_left = False
+        else:
+            a, b = key_l[i + 1], key_r[j + 1]
+            step_left = a < b or (a == b and left_first)
+        if step_left:
+            tris.append((int(left[i]), int(right[j]), int(left[i + 1])))
+            i += 1
+        else:
+            tris.append((int(left[i]), int(right[j]), int(right[j + 1])))
+            j += 1
+    return tris
+
+
+def _grid_triangles(
+    *,
+    kept: np.ndarray,
+    index: np.ndarray,
+    phi_grid: np.ndarray,
+    theta: np.ndarray,
+    level: np.ndarray,
+    bounds: dict[int, tuple[int, int]],
+    below_slit: Callable[[tuple[int, ...]], bool],
+    lower_copy: dict[int, int],
+    poles: tuple[int, int],
+) -> list[tuple[int, ...]]:
+    """The skin grid's triangles: the strips between neighbouring columns of each level (the
+    kept rows (R, C) of ``kept``, vertex ``index`` (R, C), ordered by ``phi_grid`` (R, C)), one
+    triangle across each column that stops at its level's ``bounds``, and the fans round the
+    poles. Triangles ``below_slit`` take the lower lip's copies of the slit's vertices."""
+    n_rows, n_cols = kept.shape
+    rows = np.arange(n_rows)
+    bottom_pole, top_pole = poles
+
+    def vid(row: int, col: int) -> int:
+        return int(index[row, col % n_cols])
+
+    tris: list[tuple[int, ...]] = []
+    for k in sorted(bounds):
+        ring = [int(c) for c in np.nonzero(level >= k)[0]]
+        f = k // 2 if k > 1 else None
+        spans = [bounds[k]] if f is None else [(bounds[k][0], bounds[f][0]), (bounds[f][1], bounds[k][1])]
+        for i, col in enumerate(ring):
+            nxt = ring[(i + 1) % len(ring)]
+            for lo, hi in spans:
+                rows_l = np.nonzero(kept[:, col] & (rows >= lo) & (rows <= hi))[0]
+                rows_r = np.nonzero(kept[:, nxt] & (rows >= lo) & (rows <= hi))[0]
+                # mirror the diagonals across the mid-sagittal plane so the mesh, and every
+                # field computed on it, is left-right symmetric
+                strip = _zip(
+                    index[rows_l, col],
+                    index[rows_r, nxt],
+                    phi_grid[rows_l, col],
+                    phi_grid[rows_r, nxt],
+                    left_first=theta[col] < 0.0,
+                )
+                # triangles just below the slit use the lower lip's copies of its vertices
+                tris.extend(
+                    tuple(lower_copy.get(v, v) for v in tri) if below_slit(tri) else tri for tri in strip
+                )
+            if f is not None:
+                for m in range(col + 1, nxt):
+                    if level[m] == f:
+                        lo, hi = bounds[f]
+                        tris.append((vid(lo, col), vid(lo, nxt), vid(lo, m)))
+                        tris.append((vid(hi, col), vid(hi, m), vid(hi, nxt)))
+        if k == COARSEST:
+            for i, col in enumerate(ring):
+                nxt = ring[(i + 1) % len(ring)]
+                tris.append((bottom_pole, vid(0, nxt), vid(0, col)))
+                tris.append((top_pole, vid(n_rows - 1, col), vid(n_rows - 1, nxt)))
+    return tris
+
+
 def build_skin() -> Skin:
     # Mirror-symmetric columns with one on the mid-sagittal plane, and a row exactly at the ray
     # origin's height for the mouth slit, so left and right shapes are exact mirror images.
@@ -91,46 +226,72 @@ def build_skin() -> Skin:
         [graded_samples(-86.0, 0.0, phi_density, 46), graded_samples(0.0, 86.0, phi_density, 64)[1:]]
     )
     n_rows, n_cols = len(phi), len(theta)
-    tt, pp = np.meshgrid(np.radians(theta), np.radians(phi))
+    seam_row = int(np.argmin(np.abs(phi)))
+    # Below the chest the rows follow the bust's bottom edge: in every column one row lies on
+    # the edge, the rows above it are spread evenly up to the first row at BUST_ROWS_TOP and
+    # those below over the flat underside, so the edge is a clean line of the mesh.
+    edge = bust_edge(theta, RAY_ORIGIN)
+    edge_phi = np.degrees(np.arctan2(edge[:, 1] - RAY_ORIGIN[1], np.hypot(edge[:, 0], edge[:, 2])))
+    top = int(np.searchsorted(phi, BUST_ROWS_TOP))
+    phi_grid = np.repeat(phi[:, None], n_cols, axis=1)
+    phi_grid[:EDGE_ROW] = np.linspace(-90.0, edge_phi, EDGE_ROW + 1)[1:]
+    phi_grid[EDGE_ROW:top] = np.linspace(edge_phi, phi[top], top - EDGE_ROW + 1)[:-1]
+    tt, pp = np.radians(np.broadcast_to(theta, phi_grid.shape)), np.radians(phi_grid)
     dirs = np.stack([np.cos(pp) * np.sin(tt), np.sin(pp), np.cos(pp) * np.cos(tt)], axis=-1).reshape(-1, 3)
     pole_dirs = np.array([[0.0, -1.0, 0.0], [0.0, 1.0, 0.0]])
     all_dirs = np.concatenate([dirs, pole_dirs])
-    r = cast_rays(RAY_ORIGIN, all_dirs)
-    verts = RAY_ORIGIN + all_dirs * r[:, None]
+    hits = RAY_ORIGIN + all_dirs * cast_rays(RAY_ORIGIN, all_dirs)[:, None]
+    grid = hits[:-2].reshape(n_rows, n_cols, 3)
+    grid[EDGE_ROW] = edge
+    steps = [row_step(float(t), phi, grid[:, c]) for c, t in enumerate(theta)]
+    kept = np.stack([_kept_rows(phi, seam_row, step) for step in steps], axis=1)
+    kept[:top] = True
+    # Column levels: over the neck and chest and over the crown, where the front's columns
+    # crowd together, only every second one goes on, each thinning closed by one triangle
+    # across the dropped column, so there are no T-junctions.
+    level = _column_levels(theta)
+    bounds = {
+        k: (int(np.argmin(np.abs(phi - lo))), int(np.argmin(np.abs(phi - hi))))
+        for k, (lo, hi) in LEVEL_ROWS.items()
+    }
+    bounds[COARSEST] = (0, n_rows - 1)
+    for k in LEVEL_ROWS:
+        kept[list(bounds[k]), :] = True
+    for k in LEVEL_ROWS:
+        lo, hi = bounds[k]
+        kept[:lo, level == k] = False
+        kept[hi + 1 :, level == k] = False
+    rows_k, cols_k = np.nonzero(kept)
+    n_grid = len(rows_k)
+    index = np.full((n_rows, n_cols), -1)
+    index[rows_k, cols_k] = np.arange(n_grid)
+    verts = np.concatenate([grid[rows_k, cols_k], hits[-2:]])
 
     def vid(row: int, col: int) -> int:
-        return row * n_cols + (col % n_cols)
+        return int(index[row, col % n_cols])
 
-    seam_row = int(np.argmin(np.abs(phi)))
     # Mouth corners: the columns whose surface point lies nearest the mouth's half width.
     seam_x = verts[[vid(seam_row, c) for c in range(n_cols)], 0]
     front = np.abs(theta) < 60.0
     col_l = int(np.argmin(np.where(front & (theta > 0), np.abs(seam_x - MOUTH_HALF_WIDTH), np.inf)))
     col_r = int(np.argmin(np.where(front & (theta < 0), np.abs(seam_x + MOUTH_HALF_WIDTH), np.inf)))
     span = [c for c in range(n_cols) if theta[col_r] < theta[c] < theta[col_l]]
-    n_grid = n_rows * n_cols
     bottom_pole, top_pole = n_grid, n_grid + 1
-    lower_copy = {c: n_grid + 2 + k for k, c in enumerate(span)}
+    lower_copy = {vid(seam_row, c): n_grid + 2 + k for k, c in enumerate(span)}
     verts = np.concatenate([verts, verts[[vid(seam_row, c) for c in span]]])
+    row_of = np.concatenate([rows_k, [-1, n_rows]])
 
-    tris: list[list[int]] = []
-    for row in range(n_rows - 1):
-        for col in range(n_cols):
-            a, b = vid(row, col), vid(row, col + 1)
-            c, d = vid(row + 1, col), vid(row + 1, col + 1)
-            if row + 1 == seam_row:
-                # cells just below the slit use the lower lip's copies of the slit vertices
-                c = lower_copy.get(col % n_cols, c)
-                d = lower_copy.get((col + 1) % n_cols, d)
-            # mirror the quad diagonals across the mid-sagittal plane so the mesh, and every
-            # field computed on it, is left-right symmetric
-            if theta[col] >= 0.0:
-                tris.extend([[a, b, d], [a, d, c]])
-            else:
-                tris.extend([[a, b, c], [b, d, c]])
-    for col in range(n_cols):
-        tris.append([bottom_pole, vid(0, col + 1), vid(0, col)])
-        tris.append([top_pole, vid(n_rows - 1, col), vid(n_rows - 1, col + 1)])
+    tris = _grid_triangles(
+        kept=kept,
+        index=index,
+        phi_grid=phi_grid,
+        theta=theta,
+        level=level,
+        bounds=bounds,
+        below_slit=lambda tri: max(row_of[list(tri)]) <= seam_row,
+        lower_copy=lower_copy,
+        poles=(bottom_pole, top_pole),
+    )
     tris_arr = np.asarray(tris)
     # Faces must wind counter-clockwise seen from outside; check one against the outward ray.
     v0, v1, v2 = (verts[tris_arr[:, k]] for k in range(3))
@@ -140,14 +301,16 @@ def build_skin() -> Skin:
 
     fixed = np.zeros(len(verts), dtype=bool)
     fixed[[vid(seam_row, c) for c in range(n_cols)]] = True
+    fixed[index[EDGE_ROW, np.arange(n_cols)]] = True
     fixed[n_grid:] = True
     verts = relax_onto_surface(verts, tris_arr, fixed)
     verts[n_grid + 2 :] = verts[[vid(seam_row, c) for c in span]]
     n_all = len(verts)
-    theta_v = np.concatenate([np.tile(theta, n_rows), [0.0, 0.0], theta[span]])
-    phi_v = np.concatenate([np.repeat(phi, n_cols), [-90.0, 90.0], np.zeros(len(span))])
+    centre = int(np.argmin(np.abs(theta)))
+    theta_v = np.concatenate([theta[cols_k], [0.0, 0.0], theta[span]])
+    phi_v = np.concatenate([phi_grid[rows_k, cols_k], [-90.0, 90.0], np.zeros(len(span))])
     lower_side = np.zeros(n_all, dtype=bool)
-    lower_side[:n_grid] = np.repeat(phi < 0, n_cols)
+    lower_side[:n_grid] = phi_v[:n_grid] < 0
     lower_side[bottom_pole] = True
     lower_side[n_grid + 2 :] = True
     parts = face_parts(verts)
@@ -160,8 +323,8 @@ def build_skin() -> Skin:
         phi=phi_v,
         lower_lip_side=lower_side,
         seam_upper=np.array([vid(seam_row, c) for c in span]),
-        seam_lower=np.array([lower_copy[c] for c in span]),
+        seam_lower=np.array([lower_copy[vid(seam_row, c)] for c in span]),
         corners=(vid(seam_row, col_r), vid(seam_row, col_l)),
         neck=neck,
-        centre_column=np.array([vid(row, int(np.argmin(np.abs(theta)))) for row in range(n_rows)]),
+        centre_column=index[kept[:, centre], centre],
     )

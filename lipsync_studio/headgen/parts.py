@@ -19,7 +19,9 @@ from lipsync_studio.headgen.mesh import Mesh, Skin, uv_sphere
 
 
 def add_eyeballs(mesh: Mesh) -> None:
-    verts, tris, polar = uv_sphere(24, 32)
+    # the back of the eyeball is always inside the head: the rings past 105 degrees from the
+    # front are left out, closed onto the back pole
+    verts, tris, polar = uv_sphere(24, 32, last_ring=np.radians(105.0))
     centroid_polar = polar[tris].mean(axis=1)
     mat = np.where(
         centroid_polar < np.radians(11.0),
@@ -46,7 +48,7 @@ def add_mouth(mesh: Mesh, lip_z: float) -> None:
         return front - 0.30 * x**2
 
     # the mouth bag, bent to follow the face and facing inward so its inside is what is drawn
-    bag_v, bag_t = _superellipsoid(14, 24, 0.6)
+    bag_v, bag_t = _superellipsoid(11, 20, 0.6)
     # its front lies behind the incisors: the lip lining closes the gap from the lips to it
     bag_v = bag_v * np.array([3.4, 2.0, 2.6])
     bag_v[:, 2] += lip_z - 1.25 - 2.6
@@ -54,7 +56,9 @@ def add_mouth(mesh: Mesh, lip_z: float) -> None:
     bag_v[:, 1] += y0 - 0.15
     mesh.add("mouth_bag", bag_v, bag_t[:, ::-1], MAT["mouth"])
 
-    tooth_v, tooth_t = _superellipsoid(6, 10, 0.45)
+    # the three teeth nearest the mid-line on each side are the ones seen closely; the ones
+    # behind, mostly hidden by the cheeks, are coarser
+    fine_tooth, coarse_tooth = _superellipsoid(6, 10, 0.45), _superellipsoid(4, 8, 0.45)
     widths = np.array([0.43, 0.36, 0.38, 0.36, 0.40, 0.48])
     for row, (top, bottom, front, scale) in {
         "upper": (y0 + 0.95, y0 - 0.22, teeth_front, 1.0),
@@ -64,7 +68,8 @@ def add_mouth(mesh: Mesh, lip_z: float) -> None:
         base = 0
         for side in (1.0, -1.0):
             s_along = 0.0
-            for w in widths * scale:
+            for k, w in enumerate(widths * scale):
+                tooth_v, tooth_t = fine_tooth if k < 3 else coarse_tooth
                 centre_s = s_along + 0.5 * w
                 s_along += w
                 # invert arc length on the arch numerically
@@ -84,7 +89,7 @@ def add_mouth(mesh: Mesh, lip_z: float) -> None:
                 base += len(t)
         mesh.add(f"teeth_{row}", np.concatenate(parts_v), np.concatenate(parts_t), MAT["teeth"])
         # gums: a horseshoe band swept along the arch above (below) the teeth
-        xs = np.linspace(-2.4, 2.4, 33)
+        xs = np.linspace(-2.4, 2.4, 25)
         zs = arch_z(xs, front) - 0.05
         tang = np.stack([np.ones_like(xs), np.zeros_like(xs), -0.60 * xs], axis=1)
         tang /= np.linalg.norm(tang, axis=1, keepdims=True)
@@ -105,7 +110,7 @@ def add_mouth(mesh: Mesh, lip_z: float) -> None:
             gt_arr = gt_arr[:, ::-1]
         mesh.add(f"gums_{row}", gv, gt_arr, MAT["gums"])
 
-    tongue_v, tongue_t, _ = uv_sphere(12, 20)
+    tongue_v, tongue_t, _ = uv_sphere(9, 16)
     tongue_v = tongue_v * np.array([1.65, 0.45, 1.9])
     tongue_v[:, 1] = np.where(tongue_v[:, 1] < 0, tongue_v[:, 1] * 0.5, tongue_v[:, 1])
     tongue_v += np.array([0.0, y0 - 0.85, teeth_front - 2.05])

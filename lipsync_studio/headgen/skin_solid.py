@@ -9,7 +9,14 @@ from collections.abc import Callable
 import numpy as np
 import scipy.sparse as sp
 
-from lipsync_studio.headgen.anatomy import EYE_CENTRE_X, EYE_CENTRE_Y, EYE_CENTRE_Z, LID_DEPTH, LID_RADII
+from lipsync_studio.headgen.anatomy import (
+    EYE_CENTRE_X,
+    EYE_CENTRE_Y,
+    EYE_CENTRE_Z,
+    LID_DEPTH,
+    LID_RADII,
+    hairline,
+)
 from lipsync_studio.headgen.geometry import ellipsoid, smax, smin, smoothstep
 
 JAW_FLOOR_SLOPE = 0.25
@@ -20,6 +27,28 @@ JAW_FLOOR_CHIN = (9.0, -7.35)
 
 NECK_FILLET = 0.9
 """Fillet (cm) where the floor under the jaw meets the neck: small, so the two read as planes."""
+
+TORSO_CENTRE = (0.0, -19.8, -1.2)
+TORSO_RADII = (16.0, 5.6, 6.8)
+"""Centre and half-axes (cm) of the ellipsoid the shoulders and upper chest are cut from."""
+
+BUST_BOTTOM = -23.5
+"""Height (cm) of the flat cut under the bust."""
+
+
+def bust_edge(theta: np.ndarray, origin: np.ndarray) -> np.ndarray:
+    """Points (C, 3) of the bust's bottom edge (the torso ellipsoid cut by the flat bottom) at
+    azimuths ``theta`` (C,) in degrees, seen from ``origin`` (3,)."""
+    s = np.sqrt(1.0 - ((BUST_BOTTOM - TORSO_CENTRE[1]) / TORSO_RADII[1]) ** 2)
+    a, b = TORSO_RADII[0] * s, TORSO_RADII[2] * s
+    sin, cos = np.sin(np.radians(theta)), np.cos(np.radians(theta))
+    x0, z0 = TORSO_CENTRE[0] - origin[0], TORSO_CENTRE[2] - origin[2]
+    # where the horizontal ray from the origin's axis meets the cut's ellipse
+    qa = (sin / a) ** 2 + (cos / b) ** 2
+    qb = -2.0 * (sin * x0 / a**2 + cos * z0 / b**2)
+    qc = (x0 / a) ** 2 + (z0 / b) ** 2 - 1.0
+    t = (-qb + np.sqrt(qb**2 - 4.0 * qa * qc)) / (2.0 * qa)
+    return np.stack([origin[0] + t * sin, np.full_like(t, BUST_BOTTOM), origin[2] + t * cos], axis=1)
 
 
 def jaw_floor(p: np.ndarray) -> np.ndarray:
@@ -81,7 +110,7 @@ def face_parts(p: np.ndarray) -> dict[str, np.ndarray]:
             np.maximum(y - 0.5, -(y + 20.0)),
         ),
         # shoulders and upper chest, cut flat below as a bust is
-        "torso": np.maximum(ellipsoid(p, (0.0, -19.8, -1.2), (16.0, 5.6, 6.8)), -(y + 23.5)),
+        "torso": np.maximum(ellipsoid(p, TORSO_CENTRE, TORSO_RADII), BUST_BOTTOM - y),
         # the lids' own surface (sculpt.eye_surface_z outside the fissure): the skin round each
         # eye rises to meet it, so the lids do not stand off the face on a dark rim
         "orbit_l": ellipsoid(p, (EYE_CENTRE_X, EYE_CENTRE_Y, EYE_CENTRE_Z), (*LID_RADII, LID_DEPTH)),
@@ -185,6 +214,25 @@ def graded_samples(lo: float, hi: float, density: Callable[[np.ndarray], np.ndar
 def theta_density(t: np.ndarray) -> np.ndarray:
     # the back of the head and the shoulders are smooth: most columns go to the face
     return 1.0 / 7.0 + (1.0 / 1.25 - 1.0 / 7.0) * smoothstep(68.0, 52.0, np.abs(t))
+
+
+BROWS_TOP = 7.5
+"""Height (cm) above which the forehead is plain skin up to the hairline."""
+
+
+def row_step(theta: float, phi: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Least spacing (degrees) between the grid rows kept at elevations ``phi`` (R,) in the
+    column at azimuth ``theta``, whose rays meet the skin at ``points`` (R, 3): 0 keeps every
+    row. The face (brows to chin, ear to ear) and the hairline keep all; the plain forehead,
+    the hair, the underside of the jaw and the back of the head, where no camera looks as
+    closely, keep fewer: the face's fine rows would only make thin slivers between the columns."""
+    a = abs(theta)
+    behind = 0.0 if a < 95.0 else (2.0 if a < 115.0 else 4.0)
+    above_line = points[:, 1] - hairline(points)
+    forehead = (points[:, 1] > BROWS_TOP) & (above_line < -1.0)
+    hair = above_line > 1.0
+    step = np.where(forehead | (phi < -28.0), 2.0, 0.0)
+    return np.maximum(behind, np.where(hair, 3.0, step))
 
 
 def phi_density(p: np.ndarray) -> np.ndarray:
