@@ -147,7 +147,8 @@ def _drawn(surface, weights, *, smooth: bool) -> np.ndarray:  # type: ignore[no-
     colour, depth = ctx.renderbuffer(size, 4), ctx.depth_renderbuffer(size)
     target = ctx.framebuffer(color_attachments=[colour], depth_attachment=depth)
     try:
-        draw_compare(ctx, surface.context(), surface._renderer(3), target, weights, [""] * 3, smooth=smooth)
+        renderer = surface._renderer(len(weights))
+        draw_compare(ctx, surface.context(), renderer, target, weights, [""] * len(weights), smooth=smooth)
         pixels = np.frombuffer(target.read(components=3, alignment=1), np.uint8)
     finally:
         for obj in (target, colour, depth):
@@ -163,20 +164,23 @@ def _step_contrast(picture: np.ndarray, where: np.ndarray) -> float:
     return float((right + down)[where[:-1, :-1]].mean())
 
 
-def test_compare_heads_have_their_edges_smoothed(qtbot, surface) -> None:  # type: ignore[no-untyped-def]
-    weights = _weights(surface, [0.0, 0.3, 0.6])
-    _shown(qtbot, surface, weights)
+@pytest.mark.parametrize("heads", [1, 3])
+def test_heads_have_their_edges_smoothed(qtbot, surface, heads: int) -> None:  # type: ignore[no-untyped-def]
+    weights = _weights(surface, [0.0, 0.3, 0.6][:heads])
+    frames = surface.frames_drawn
+    assert surface.set_frame(weights, METHODS[:heads])
+    qtbot.waitUntil(lambda: surface.frames_drawn > frames and not surface._pending, timeout=10000)
     smoothed = _drawn(surface, weights, smooth=True)
     stepped = _drawn(surface, weights, smooth=False)
     changed = np.abs(smoothed - stepped).max(axis=2) > 8
-    third = SIZE[0] // 3
-    for k in range(3):
+    part = SIZE[0] // heads
+    for k in range(heads):
         # Every head's edges are filtered, and only its edges: a few percent of its pixels
-        # (measured 2.0-2.7 %).
-        share = changed[:, k * third : (k + 1) * third].mean()
-        assert 0.005 < share < 0.08, (k, share)
-    # Where the filter acted, neighbouring pixels differ less: the magnified stair steps of
-    # silhouettes and lip lines are softened (measured 33.3 against 37.4 levels; magnifying
-    # spreads each step over more than one pixel, so the same filter does more on the canvas).
+        # (measured 2.0-2.7 % in Compare mode, 0.4 % for one head at full size).
+        share = changed[:, k * part : (k + 1) * part].mean()
+        assert 0.002 < share < 0.08, (k, share)
+    # Where the filter acted, neighbouring pixels differ less: stair steps of silhouettes and
+    # lip lines are softened (measured 33.3 against 37.4 levels in Compare mode, where
+    # magnifying spreads each step over more than one pixel, and 58.9 against 78.3 for one head).
     soft, hard = _step_contrast(smoothed, changed), _step_contrast(stepped, changed)
     assert soft < 0.95 * hard, (soft, hard)

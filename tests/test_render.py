@@ -544,3 +544,15 @@ def test_lash_cards_are_not_drawn(ict: Head) -> None:
     drawn = int(sum(r.count for r in mesh.ranges)) // 3
     face_material = np.asarray(ict.face_material)
     assert drawn == int(np.sum(~np.isin(face_material, lashes) & (face_material >= 0)))
+
+
+def test_render_bench_reports_its_frames(ict: Head) -> None:
+    from lipsync_studio.render.bench import render_bench
+
+    figures = render_bench(ict, size=(96, 64), frames=6, warmup=1)
+    assert figures["n_triangles"] == ict.triangles.shape[0] and figures["frames"] == 6
+    assert figures["render_fps"] == pytest.approx(1000.0 / figures["ms_per_frame"])
+    assert figures["render_fps_median"] == pytest.approx(1000.0 / figures["median_ms_per_frame"])
+    # Six frames' median lies within their spread, which their mean bounds from above by 6x.
+    assert 0.0 < figures["median_ms_per_frame"] < 6.0 * figures["ms_per_frame"]
+    assert figures["edge_filter"] == 1 and figures["read_back"] == 1

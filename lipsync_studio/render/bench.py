@@ -54,8 +54,10 @@ def render_bench(head: Head, *, size: tuple[int, int] = (800, 600), frames: int 
 
     Returns
     -------
-    dict with ``render_fps``, ``ms_per_frame``, ``cpu_ms_per_frame`` (CPU time of all this
-    process's threads, llvmpipe's included), ``update_ms`` (CPU blend + normals + upload),
+    dict with ``render_fps``, ``ms_per_frame``, ``median_ms_per_frame`` and
+    ``render_fps_median`` (from the median frame: on a shared machine a few frames that lose
+    the CPU to another process move the mean, not the median), ``cpu_ms_per_frame`` (CPU time
+    of all this process's threads, llvmpipe's included), ``update_ms`` (CPU blend + normals + upload),
     ``n_vertices``, ``n_triangles``, ``renderer`` (GL_RENDERER), ``load_average`` (1-minute, to
     judge figures from a shared machine), and the settings used.
     """
@@ -72,9 +74,12 @@ def render_bench(head: Head, *, size: tuple[int, int] = (800, 600), frames: int 
         for i in range(warmup):
             frame(i)
         start, cpu_start = time.perf_counter(), time.process_time()
+        stamps = [start]
         for i in range(warmup, warmup + frames):
             frame(i)
-        elapsed = time.perf_counter() - start
+            stamps.append(time.perf_counter())
+        elapsed = stamps[-1] - start
+        frame_ms = 1000.0 * float(np.median(np.diff(stamps)))
         # llvmpipe's raster threads run in this process, so this is the whole frame's CPU cost.
         cpu_elapsed = time.process_time() - cpu_start
         update_start = time.perf_counter()
@@ -88,6 +93,8 @@ def render_bench(head: Head, *, size: tuple[int, int] = (800, 600), frames: int 
     return {
         "render_fps": frames / elapsed,
         "ms_per_frame": 1000.0 * elapsed / frames,
+        "median_ms_per_frame": frame_ms,
+        "render_fps_median": 1000.0 / frame_ms,
         "cpu_ms_per_frame": 1000.0 * cpu_elapsed / frames,
         "update_ms": 1000.0 * update_elapsed / frames,
         "frames": frames,

@@ -1,5 +1,6 @@
-"""The Compare layout's canvas: heads drawn one at a time, at a reduced scale, into a persistent
-off-screen framebuffer that every paint shows whole, magnified with linear filtering.
+"""The head view's canvas: heads drawn into a persistent off-screen framebuffer, their edges
+smoothed, and shown whole by every paint. In the Compare layout the heads are drawn one at a
+time at a reduced scale and magnified with linear filtering; one head is drawn at full size.
 
 Why a reduced scale: on a software rasteriser (llvmpipe) a head's draw is its vertex work,
 which no size changes, plus its pixels. Side by side, each head is a third of the window
@@ -32,6 +33,7 @@ import moderngl
 import numpy as np
 from PySide6.QtGui import QOpenGLContext
 
+from lipsync_studio.errors import ParameterError
 from lipsync_studio.render.edge_filter import EdgeFilter
 from lipsync_studio.render.labels import LabelTextures
 from lipsync_studio.render.renderer import HeadRenderer, slot_viewport
@@ -66,6 +68,10 @@ class CompareCanvas:
     window : (width, height) of the window in device pixels
     scale : canvas pixels a side per window pixel, in (0, 1]
     smooth : pass each redrawn head through the edge filter (see the module notes)
+    tight : for a renderer of one head: filter only the pixels it may cover
+        (``HeadRenderer.drawn_region``) and copy the rest as drawn. At the window's full size
+        that halves the filter's pixels for ~0.6 ms of CPU; a third of a reduced canvas is
+        cheaper to filter whole.
     """
 
     def __init__(
@@ -75,6 +81,7 @@ class CompareCanvas:
         *,
         scale: float = COMPARE_SCALE,
         smooth: bool = True,
+        tight: bool = False,
     ) -> None:
         self.window = (int(window[0]), int(window[1]))
         self.size = canvas_size(self.window, scale=scale)
@@ -82,6 +89,7 @@ class CompareCanvas:
         self._colour = ctx.renderbuffer(self.size, 4)
         self._depth = ctx.depth_renderbuffer(self.size)
         self._filter = EdgeFilter(ctx) if smooth else None
+        self._tight = tight
         self._drawn = ctx.texture(self.size, 4) if smooth else None
         self._target = ctx.framebuffer(
             color_attachments=[self._drawn if self._drawn is not None else self._colour],
@@ -105,8 +113,17 @@ class CompareCanvas:
     def draw(self, renderer: HeadRenderer, slots: Sequence[int]) -> None:
         """Redraw heads ``slots`` of ``renderer`` (at their last ``set_weights``) in their part
         of the canvas, leaving the others as they were."""
-        renderer.draw(self._target, None, slots=slots)
+        if len(set(slots)) == renderer.n_heads:
+            # All of them: the whole-frame path, which copies a cached background.
+            renderer.draw(self._target, None)
+        else:
+            renderer.draw(self._target, None, slots=slots)
         if self._filter is None:
+            return
+        if self._tight:
+            if renderer.n_heads != 1:
+                raise ParameterError(f"a tight canvas shows one head, not {renderer.n_heads}")
+            self._filter.apply(self._target, self._colour_only, region=renderer.drawn_region)
             return
         for slot in slots:
             region = slot_viewport((0, 0, *self.size), renderer.n_heads, slot)
@@ -160,6 +177,16 @@ class CompareCanvas:
         self._depth.release()
 
 
+def canvas_for(
+    ctx: moderngl.Context, window: tuple[int, int], heads: int, *, smooth: bool = True
+) -> CompareCanvas:
+    """The canvas the head view draws ``heads`` heads side by side through: Compare mode's at
+    ``COMPARE_SCALE``, or one head's at full size with a tight edge filter."""
+    if heads == 1:
+        return CompareCanvas(ctx, window, scale=1.0, smooth=smooth, tight=True)
+    return CompareCanvas(ctx, window, smooth=smooth)
+
+
 def draw_compare(
     ctx: moderngl.Context,
     gl: QOpenGLContext,
@@ -171,9 +198,9 @@ def draw_compare(
     smooth: bool = True,
 ) -> None:
     """Every head of ``renderer`` at ``weights`` [each shape=(J,)] drawn onto ``target`` as the
-    window shows them: through a ``CompareCanvas`` made for ``target``'s size (``smooth`` as
-    there), then freed."""
-    canvas = CompareCanvas(ctx, (int(target.size[0]), int(target.size[1])), smooth=smooth)
+    window shows them: through the ``canvas_for`` ``target``'s size (``smooth`` as there),
+    then freed."""
+    canvas = canvas_for(ctx, (int(target.size[0]), int(target.size[1])), len(weights), smooth=smooth)
     try:
         for slot, w in enumerate(weights):
             renderer.set_weights(slot, w)

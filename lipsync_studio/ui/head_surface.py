@@ -28,7 +28,7 @@ from lipsync_studio.errors import LipsyncError
 from lipsync_studio.render.camera import OrbitCamera
 from lipsync_studio.render.mesh_buffers import BlendshapeMesh
 from lipsync_studio.render.renderer import MAX_HEADS, HeadRenderer, prepare_mesh
-from lipsync_studio.ui.compare_canvas import CompareCanvas, draw_compare
+from lipsync_studio.ui.compare_canvas import CompareCanvas, canvas_for, draw_compare
 
 logger = logging.getLogger(__name__)
 
@@ -119,6 +119,7 @@ class HeadSurface(QOpenGLWindow):
         # (each paint also costs a swap and a blit: one head a paint took 93 ms of CPU a frame
         # of three heads against 70 ms, measured under Xvfb on a busy machine).
         self._canvas: CompareCanvas | None = None
+        self._canvas_heads = 0
         self._pending: list[int] = []
         """Heads whose weights changed since they were last drawn, oldest first."""
         self._generation = 0
@@ -333,13 +334,7 @@ class HeadSurface(QOpenGLWindow):
         if renderer is None:
             return
         try:
-            if len(self._weights) == 1:
-                renderer.draw(fbo, self._weights, labels=self._labels, viewport=viewport)
-                self._slot_generation = [self._generation]
-                self._pending.clear()
-                self.head_draws += 1
-            else:
-                self._draw_changed_heads(renderer, fbo, viewport)
+            self._draw_changed_heads(renderer, fbo, viewport)
         except (LipsyncError, moderngl.Error) as exc:
             self.glFailed.emit(str(exc))
             return
@@ -358,9 +353,10 @@ class HeadSurface(QOpenGLWindow):
         gl = self.context()
         assert gl is not None
         size = (viewport[2], viewport[3])
-        if self._canvas is None or not self._canvas.fits(size):
+        if self._canvas is None or not self._canvas.fits(size) or self._canvas_heads != renderer.n_heads:
             self._release_canvas()
-            self._canvas = CompareCanvas(self.ctx, size)
+            self._canvas = canvas_for(self.ctx, size, renderer.n_heads)
+            self._canvas_heads = renderer.n_heads
             self._redraw_all()
         for slot in self._pending:
             renderer.set_weights(slot, self._weights[slot])
@@ -390,10 +386,7 @@ class HeadSurface(QOpenGLWindow):
             renderer = self._renderer(len(self._weights))
             if renderer is None:
                 return QImage()
-            if len(self._weights) == 1:
-                renderer.draw(target, self._weights, labels=self._labels)
-            else:
-                draw_compare(self.ctx, gl, renderer, target, self._weights, self._labels)
+            draw_compare(self.ctx, gl, renderer, target, self._weights, self._labels)
             pixels = np.frombuffer(target.read(components=4, alignment=1), np.uint8)
         finally:
             for obj in (target, colour, depth):
