@@ -1,6 +1,6 @@
-"""Putting it together: snap the lip outlines onto the grid, raise the hair cap, paint the
-lips, brows and hair, add the separate parts, blend the fields into blendshapes and pick the
-landmarks; and the command that writes the npz."""
+"""Putting it together: sculpt the eyes and lips, raise the hair cap, paint the lips, brows
+and hair, add the separate parts, blend the fields into blendshapes and pick the landmarks;
+and the command that writes the npz."""
 
 from __future__ import annotations
 
@@ -18,7 +18,6 @@ from lipsync_studio.headgen.anatomy import (
     HAIR_BANDS,
     MAT,
     MATERIALS,
-    MOUTH_HALF_WIDTH,
     MOUTH_Y,
 )
 from lipsync_studio.headgen.blendshapes import blendshape_deltas, teeth_clearance
@@ -26,40 +25,11 @@ from lipsync_studio.headgen.fields import skin_fields
 from lipsync_studio.headgen.geometry import smoothstep
 from lipsync_studio.headgen.hair import brow_density, raise_hair
 from lipsync_studio.headgen.landmarks import landmark_vertices
-from lipsync_studio.headgen.mesh import Mesh, Skin, build_skin
+from lipsync_studio.headgen.mesh import Mesh, build_skin
 from lipsync_studio.headgen.parts import add_ears, add_eyeballs, add_lip_lining, add_mouth
-from lipsync_studio.headgen.sculpt import lower_vermilion, sculpt_eyes, sculpt_lips, upper_vermilion
+from lipsync_studio.headgen.sculpt import sculpt_eyes, sculpt_lips
 
 log = logging.getLogger(__name__)
-
-
-def _snap_lip_borders(skin: Skin) -> np.ndarray:
-    """Move, in each grid column over the mouth, the vertex nearest each vermilion border onto
-    it, and return the vertices on or inside the red of the lips (before sculpting)."""
-    v = skin.vertices
-    n_grid = len(skin.theta) - len(skin.seam_lower) - 2
-    grid = np.arange(len(v)) < n_grid
-    red = np.zeros(len(v), dtype=bool)
-    for t in np.unique(skin.theta[:n_grid][np.abs(skin.theta[:n_grid]) < 40.0]):
-        col = np.nonzero(grid & (skin.theta == t) & (v[:, 2] > 8.0))[0]
-        xs = v[col, 0]
-        if col.size == 0 or np.abs(xs).min() >= MOUTH_HALF_WIDTH - 0.05:
-            continue
-        x0 = float(xs[np.argmin(np.abs(v[col, 1] - MOUTH_Y))])
-        for border, sign in (
-            (float(upper_vermilion(np.array([x0]))[0]), 1.0),
-            (float(lower_vermilion(np.array([x0]))[0]), -1.0),
-        ):
-            if border <= 0.05:
-                continue
-            target = MOUTH_Y + sign * border
-            k = col[np.argmin(np.abs(v[col, 1] - target))]
-            v[k, 1] = target
-            inside = col[(sign * (v[col, 1] - MOUTH_Y) >= -1e-6) & (sign * (v[col, 1] - target) <= 1e-6)]
-            red[inside] = True
-    red[skin.seam_lower] = red[skin.seam_upper]
-    v[skin.seam_lower] = v[skin.seam_upper]
-    return red
 
 
 def _skin_materials(tris: np.ndarray, red: np.ndarray, brows: np.ndarray, hair: np.ndarray) -> np.ndarray:
@@ -95,12 +65,11 @@ def build_default_head() -> Head:
     """Build the default head from scratch (about 20 s); deterministic."""
     skin = build_skin()
     sculpt_eyes(skin)
-    red = _snap_lip_borders(skin)
     sculpt_lips(skin)
     hair = raise_hair(skin)
     brows = brow_density(skin.vertices)
     mesh = Mesh()
-    skin_mat = _skin_materials(skin.triangles, red, brows, hair)
+    skin_mat = _skin_materials(skin.triangles, skin.lip_red, brows, hair)
     skin_idx = mesh.add("skin", skin.vertices, skin.triangles, skin_mat)
     lining = add_lip_lining(mesh, skin, skin_idx)
     add_eyeballs(mesh)

@@ -8,13 +8,20 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from lipsync_studio.headgen.anatomy import MOUTH_HALF_WIDTH, RAY_ORIGIN
+from lipsync_studio.headgen.anatomy import (
+    MOUTH_HALF_WIDTH,
+    MOUTH_Y,
+    RAY_ORIGIN,
+    lower_vermilion,
+    upper_vermilion,
+)
 from lipsync_studio.headgen.skin_solid import (
     bust_edge,
     cast_rays,
     face_parts,
     graded_samples,
     phi_density,
+    project_to_surface,
     relax_onto_surface,
     row_step,
     theta_density,
@@ -90,6 +97,8 @@ class Skin:
     corners: tuple[int, int]
     neck: np.ndarray
     centre_column: np.ndarray
+    lip_red: np.ndarray
+    """(V,) bool: the vertices on or inside the vermilion borders (the red of the lips)."""
 
 
 def _kept_rows(phi: np.ndarray, seam_row: int, step: np.ndarray) -> np.ndarray:
@@ -117,6 +126,54 @@ LEVEL_ROWS = {1: (-34.0, 70.0)}
 second one, ...); the columns of the coarsest level, ``COARSEST``, run from pole to pole."""
 
 COARSEST = 2
+
+
+LIP_KEYS = (-12.0, -6.0, 5.0, 14.0)
+"""Zip keys (degrees) of the lips' band: its bottom, the lower border, the upper border and
+its top; every column's rows between are keyed onto these, so the borders line up."""
+
+
+def _snap_lip_borders(grid: np.ndarray, seam_row: int) -> tuple[np.ndarray, np.ndarray]:
+    """In each column over the mouth move the row nearest each vermilion border onto it (in
+    ``grid`` (R, C, 3), in place); return the rows (C,) on the lower and upper borders (-1 where
+    a column has none)."""
+    borders = np.full((2, grid.shape[1]), -1)
+    for c in np.nonzero((grid[seam_row, :, 2] > 8.0) & (np.abs(grid[seam_row, :, 0]) < MOUTH_HALF_WIDTH))[0]:
+        x0 = grid[seam_row, c, 0:1]
+        heights = (lower_vermilion(x0)[0], upper_vermilion(x0)[0])
+        for side, (height, sign) in enumerate(zip(heights, (-1.0, 1.0), strict=True)):
+            target = MOUTH_Y + sign * height
+            rows = np.arange(seam_row + 1, len(grid)) if sign > 0 else np.arange(seam_row)
+            k = int(rows[np.argmin(np.abs(grid[rows, c, 1] - target))])
+            # a border nearer the slit than the next row would only make a sliver
+            nearest_row = abs(grid[seam_row + int(sign), c, 1] - MOUTH_Y)
+            if height > 0.5 * nearest_row and abs(k - seam_row) < 12:
+                grid[k, c, 1] = target
+                borders[side, c] = k
+    return borders[0], borders[1]
+
+
+def _lip_keys(phi_grid: np.ndarray, seam_row: int, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """Zip keys (R, C): the rows' elevations, except in the lips' band (``LIP_KEYS``), where each
+    column's rows are keyed piecewise linearly so that every border row has the same key. A
+    column without a border keys its slit row just below the other's lower border and its
+    next row just above the upper one, so the red ends in a fan at its slit vertex."""
+    bottom, k_lo, k_up, top = LIP_KEYS
+    gap = 0.01
+    keys = phi_grid.copy()
+    for c in range(phi_grid.shape[1]):
+        col = phi_grid[:, c]
+        band = (col >= bottom) & (col <= top)
+        if lower[c] >= 0:
+            knots_p, knots_k = [bottom, col[lower[c]], 0.0], [bottom, k_lo, 0.0]
+        else:
+            knots_p, knots_k = [bottom, -1e-6, 0.0], [bottom, k_lo - 2.0 * gap, k_lo - gap]
+        if upper[c] >= 0:
+            knots_p, knots_k = knots_p + [col[upper[c]], top], knots_k + [k_up, top]
+        else:
+            knots_p, knots_k = knots_p + [1e-6, top], knots_k + [k_up + gap, top]
+        keys[band, c] = np.interp(col[band], knots_p, knots_k)
+    return keys
 
 
 def _column_levels(theta: np.ndarray) -> np.ndarray:
@@ -161,7 +218,7 @@ def _grid_triangles(
     *,
     kept: np.ndarray,
     index: np.ndarray,
-    phi_grid: np.ndarray,
+    keys: np.ndarray,
     theta: np.ndarray,
     level: np.ndarray,
     bounds: dict[int, tuple[int, int]],
@@ -170,7 +227,7 @@ def _grid_triangles(
     poles: tuple[int, int],
 ) -> list[tuple[int, ...]]:
     """The skin grid's triangles: the strips between neighbouring columns of each level (the
-    kept rows (R, C) of ``kept``, vertex ``index`` (R, C), ordered by ``phi_grid`` (R, C)), one
+    kept rows (R, C) of ``kept``, vertex ``index`` (R, C), ordered by ``keys`` (R, C)), one
     triangle across each column that stops at its level's ``bounds``, and the fans round the
     poles. Triangles ``below_slit`` take the lower lip's copies of the slit's vertices."""
     n_rows, n_cols = kept.shape
@@ -195,8 +252,8 @@ def _grid_triangles(
                 strip = _zip(
                     index[rows_l, col],
                     index[rows_r, nxt],
-                    phi_grid[rows_l, col],
-                    phi_grid[rows_r, nxt],
+                    keys[rows_l, col],
+                    keys[rows_r, nxt],
                     left_first=theta[col] < 0.0,
                 )
                 # triangles just below the slit use the lower lip's copies of its vertices
@@ -243,6 +300,7 @@ def build_skin() -> Skin:
     hits = RAY_ORIGIN + all_dirs * cast_rays(RAY_ORIGIN, all_dirs)[:, None]
     grid = hits[:-2].reshape(n_rows, n_cols, 3)
     grid[EDGE_ROW] = edge
+    lower_border, upper_border = _snap_lip_borders(grid, seam_row)
     steps = [row_step(float(t), phi, grid[:, c]) for c, t in enumerate(theta)]
     kept = np.stack([_kept_rows(phi, seam_row, step) for step in steps], axis=1)
     kept[:top] = True
@@ -284,7 +342,7 @@ def build_skin() -> Skin:
     tris = _grid_triangles(
         kept=kept,
         index=index,
-        phi_grid=phi_grid,
+        keys=_lip_keys(phi_grid, seam_row, lower_border, upper_border),
         theta=theta,
         level=level,
         bounds=bounds,
@@ -303,7 +361,30 @@ def build_skin() -> Skin:
     fixed[[vid(seam_row, c) for c in range(n_cols)]] = True
     fixed[index[EDGE_ROW, np.arange(n_cols)]] = True
     fixed[n_grid:] = True
+    red = np.zeros(len(verts), dtype=bool)
+    for m in np.nonzero((lower_border >= 0) | (upper_border >= 0))[0]:
+        lo = int(lower_border[m]) if lower_border[m] >= 0 else seam_row
+        hi = int(upper_border[m]) if upper_border[m] >= 0 else seam_row
+        col = index[lo : hi + 1, m]
+        red[col[col >= 0]] = True
+        fixed[index[[lo, hi], m]] = True
+    red[[vid(seam_row, col_l), vid(seam_row, col_r)]] = True
+    red[n_grid + 2 :] = red[[vid(seam_row, c) for c in span]]
     verts = relax_onto_surface(verts, tris_arr, fixed)
+    # The rows inside the red are spaced evenly between the slit and each border, so every
+    # column samples the lip's profile at the same fractions and its shading runs smoothly.
+    for c in range(n_cols):
+        for border in (int(lower_border[c]), int(upper_border[c])):
+            if border < 0:
+                continue
+            rows = index[min(border, seam_row) : max(border, seam_row) + 1, c]
+            height = verts[vid(border, c), 1] - MOUTH_Y
+            inner = rows[1:-1]
+            if inner.size:
+                frac = np.linspace(0.0, 1.0, len(rows))[1:-1]
+                frac = frac if border > seam_row else frac[::-1]
+                verts[inner, 1] = MOUTH_Y + height * frac
+                verts[inner] = project_to_surface(verts[inner])
     verts[n_grid + 2 :] = verts[[vid(seam_row, c) for c in span]]
     n_all = len(verts)
     centre = int(np.argmin(np.abs(theta)))
@@ -327,4 +408,5 @@ def build_skin() -> Skin:
         corners=(vid(seam_row, col_r), vid(seam_row, col_l)),
         neck=neck,
         centre_column=index[kept[:, centre], centre],
+        lip_red=red,
     )

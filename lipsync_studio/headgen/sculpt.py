@@ -16,22 +16,12 @@ from lipsync_studio.headgen.anatomy import (
     LID_RADII,
     MOUTH_HALF_WIDTH,
     MOUTH_Y,
+    lower_vermilion,
+    upper_vermilion,
 )
 from lipsync_studio.headgen.geometry import smoothstep
 from lipsync_studio.headgen.mesh import Skin
 from lipsync_studio.headgen.skin_solid import field_normal
-
-
-def upper_vermilion(x: np.ndarray) -> np.ndarray:
-    """Height (cm) of the upper lip's red above the slit, with a Cupid's bow."""
-    q = np.clip(np.abs(x) / MOUTH_HALF_WIDTH, 0.0, 1.0)
-    bow = -0.10 * np.exp(-((x / 0.32) ** 2)) + 0.07 * np.exp(-(((np.abs(x) - 0.62) / 0.3) ** 2))
-    return (0.80 * (1.0 - q**2) ** 0.5 + bow) * (q < 1.0)
-
-
-def lower_vermilion(x: np.ndarray) -> np.ndarray:
-    q = np.clip(np.abs(x) / (MOUTH_HALF_WIDTH - 0.1), 0.0, 1.0)
-    return 0.98 * (1.0 - q**2) ** 0.55 * (q < 1.0)
 
 
 def sculpt_lips(skin: Skin) -> None:

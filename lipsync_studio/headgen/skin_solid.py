@@ -179,7 +179,7 @@ def adjacency(n: int, tris: np.ndarray) -> sp.csr_matrix:
     return sp.csr_matrix(a)
 
 
-def _project_to_surface(p: np.ndarray, steps: int = 4) -> np.ndarray:
+def project_to_surface(p: np.ndarray, steps: int = 4) -> np.ndarray:
     for _ in range(steps):
         p = p - skin_field(p)[:, None] * field_normal(p)
     return p
@@ -200,7 +200,7 @@ def relax_onto_surface(
     for _ in range(iterations):
         mean = (a @ v) / deg[:, None]
         v[free] = v[free] + 0.6 * (mean[free] - v[free])
-        v[free] = _project_to_surface(v[free])
+        v[free] = project_to_surface(v[free])
     return v
 
 
