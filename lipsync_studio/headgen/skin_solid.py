@@ -216,6 +216,10 @@ def theta_density(t: np.ndarray) -> np.ndarray:
     return 1.0 / 7.0 + (1.0 / 1.25 - 1.0 / 7.0) * smoothstep(68.0, 52.0, np.abs(t))
 
 
+CHEEK_X = (3.4, 4.7)
+CHEEK_Y = (-4.2, 1.6)
+"""Where (|x|, y in cm) the cheeks are plain skin, clear of the mouth, the lids and the jaw line."""
+
 BROWS_TOP = 7.5
 """Height (cm) above which the forehead is plain skin up to the hairline."""
 
@@ -223,15 +227,20 @@ BROWS_TOP = 7.5
 def row_step(theta: float, phi: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Least spacing (degrees) between the grid rows kept at elevations ``phi`` (R,) in the
     column at azimuth ``theta``, whose rays meet the skin at ``points`` (R, 3): 0 keeps every
-    row. The face (brows to chin, ear to ear) and the hairline keep all; the plain forehead,
-    the hair, the underside of the jaw and the back of the head, where no camera looks as
-    closely, keep fewer: the face's fine rows would only make thin slivers between the columns."""
+    row. The face (brows to chin, ear to ear) and the hairline keep all but the plain cheeks;
+    the plain forehead, the hair, the underside of the jaw and the back of the head, where no
+    camera looks as closely, keep fewer: the face's fine rows would only make thin slivers
+    between the columns. Fewer rows on the smooth parts draw faster (each visible triangle costs
+    set-up time) and shade the same."""
     a = abs(theta)
     behind = 0.0 if a < 95.0 else (2.0 if a < 115.0 else 4.0)
     above_line = points[:, 1] - hairline(points)
     forehead = (points[:, 1] > BROWS_TOP) & (above_line < -1.0)
     hair = above_line > 1.0
-    step = np.where(forehead | (phi < -28.0), 2.0, 0.0)
+    # the cheeks between the mouth's corners and the jaw line are smooth: every second row
+    x, y = np.abs(points[:, 0]), points[:, 1]
+    cheek = (x > CHEEK_X[0]) & (x < CHEEK_X[1]) & (y > CHEEK_Y[0]) & (y < CHEEK_Y[1]) & (points[:, 2] > 0.0)
+    step = np.where(forehead | (phi < -28.0), 2.0, np.where(cheek, 2.4, 0.0))
     return np.maximum(behind, np.where(hair, 3.0, step))
 
 
