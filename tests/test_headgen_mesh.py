@@ -1,6 +1,6 @@
 """The default head's mesh: closed and consistently wound, within its triangle budget, no thin
-slivers behind the ears, a clean bottom edge to the bust and a neck that stretches smoothly
-when the jaw moves."""
+slivers behind the ears, a clean bottom edge to the bust, lips whose red ends on their borders
+and a neck that stretches smoothly when the jaw moves."""
 
 from __future__ import annotations
 
@@ -10,6 +10,7 @@ from scipy.spatial import ConvexHull
 
 from lipsync_studio.core.head import Head
 from lipsync_studio.data.heads import load_head
+from lipsync_studio.headgen.anatomy import lower_vermilion, upper_vermilion
 
 MOUTH_Y = -3.2
 """Height (cm) of the default head's mouth slit."""
@@ -66,6 +67,32 @@ def test_no_thin_slivers_behind_the_ears(default: Head) -> None:
     back = (centre[:, 2] < -3.0) & (centre[:, 1] > -8.0) & (kinds == "skin")
     aspect = _aspect(v, t[back])
     assert np.percentile(aspect, 90) < 3.5, f"90th percentile aspect {np.percentile(aspect, 90):.2f}"
+
+
+def test_the_red_of_the_lips_ends_on_the_vermilion_borders(default: Head) -> None:
+    # The edges between the lips' material and the skin's are the borders the head was designed
+    # with, not a saw-tooth of whole triangles on either side of them (the previous head's upper
+    # border strayed 0.17 cm from its curve). The corners, where the red tapers, are left out.
+    kinds = np.array([m.kind for m in default.materials])[default.face_material]
+    t = np.asarray(default.triangles, dtype=np.int64)
+    edges = np.sort(np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]]), axis=1)
+    kind = np.tile(kinds, 3)
+    order = np.lexsort((edges[:, 1], edges[:, 0]))
+    edges, kind = edges[order], kind[order]
+    pair = np.all(edges[1:] == edges[:-1], axis=1)
+    lip_skin = (
+        pair
+        & (kind[1:] != kind[:-1])
+        & np.isin(kind[1:], ["lips", "skin"])
+        & np.isin(kind[:-1], ["lips", "skin"])
+    )
+    border = np.unique(edges[:-1][lip_skin])
+    x, my = default.neutral[border, 0].astype(np.float64), default.neutral[border, 1] - MOUTH_Y
+    inner = np.abs(x) < 2.2
+    upper, lower = inner & (my > 0.0), inner & (my < 0.0)
+    assert upper.sum() >= 20 and lower.sum() >= 20
+    assert np.abs(my[upper] - upper_vermilion(x[upper])).max() < 0.03
+    assert np.abs(-my[lower] - lower_vermilion(x[lower])).max() < 0.03
 
 
 def test_the_bust_ends_on_a_clean_edge(default: Head) -> None:
