@@ -2,7 +2,7 @@
 // its eye's axis, 1 at the iris's edge: pupil, iris with radial fibres, a dark limbal ring and
 // the sclera, each edge smoothed over a pixel, so no triangle edge shows. Lighting comes per
 // vertex (lighting.glsl): v_color is the light for a white albedo, v_eye.z the specular.
-in vec3 v_color;
+centroid in vec3 v_color;
 in vec4 v_eye;
 
 uniform vec3 u_sclera_color;

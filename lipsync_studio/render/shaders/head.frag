@@ -1,6 +1,6 @@
 // Lighting and the display transform are done per vertex (lighting.glsl): only the
 // interpolated display colour is written here. The eyes have their own shader (eye.frag).
-in vec3 v_color;
+centroid in vec3 v_color;
 
 out vec4 f_color;
 

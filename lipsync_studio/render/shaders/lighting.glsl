@@ -52,7 +52,10 @@ vec3 shade(vec3 p, vec3 n, float occlusion, vec3 albedo) {
 // What the fragment shader interpolates. Each program is compiled for one job, with no branch
 // on the material: llvmpipe runs both sides of a branch even when a uniform decides it, so one
 // shader for skin and eyes cost every skin vertex the eye path and every skin pixel the iris.
-out vec3 v_color;
+// Centroid: with MSAA, a pixel only partly covered by a triangle seen edge-on would otherwise
+// take the colour extrapolated to its centre, outside the triangle, and the cheek's outline in
+// front of the side of the head showed as a dotted dark line.
+centroid out vec3 v_color;
 
 #ifdef EYE_PROGRAM
 // The eyes (render/shading.py, MODE_EYE): the linear light that reaches the vertex for a white
