@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import logging
 from concurrent.futures import Future, ThreadPoolExecutor
+from typing import NamedTuple
 
 import moderngl
 import numpy as np
@@ -26,6 +27,7 @@ from lipsync_studio.config import RenderConfig
 from lipsync_studio.core.head import Head
 from lipsync_studio.errors import LipsyncError
 from lipsync_studio.render.camera import OrbitCamera
+from lipsync_studio.render.level_of_detail import coarse_head
 from lipsync_studio.render.mesh_buffers import BlendshapeMesh
 from lipsync_studio.render.renderer import MAX_HEADS, HeadRenderer, prepare_mesh
 from lipsync_studio.ui.compare_canvas import CompareCanvas, canvas_for, draw_compare
@@ -48,6 +50,20 @@ WARM_UP_SIZE = 64
 """Pixels a side of the off-screen target each renderer draws once into when it is built."""
 RENDER_SAMPLES = 0
 """MSAA samples of the widget's surface: llvmpipe draws 0 samples far faster than 4 (see report)."""
+
+
+class LayoutMeshes(NamedTuple):
+    """A head's CPU-side meshes: ``whole`` for one head, ``side_by_side`` for Compare mode, where
+    each head is small enough that a coarser copy (``render.level_of_detail``) looks the same
+    and draws in about three quarters of the time."""
+
+    whole: BlendshapeMesh
+    side_by_side: BlendshapeMesh
+
+
+def layout_meshes(head: Head) -> LayoutMeshes:
+    """Both meshes of ``head``, built off the GUI thread."""
+    return LayoutMeshes(prepare_mesh(head), prepare_mesh(coarse_head(head)))
 
 
 def default_surface_format() -> QSurfaceFormat:
@@ -110,7 +126,7 @@ class HeadSurface(QOpenGLWindow):
         """Paints after which every head shows a newer ``set_frame`` than before (frameDrawn)."""
         self.head_draws = 0
         """Heads drawn, one count per head (several per paint when all are drawn at once)."""
-        self._mesh: Future[BlendshapeMesh] | None = None
+        self._mesh: Future[LayoutMeshes] | None = None
         self._mesh_builder: ThreadPoolExecutor | None = ThreadPoolExecutor(
             max_workers=1, thread_name_prefix="lipsync-mesh"
         )
@@ -143,7 +159,7 @@ class HeadSurface(QOpenGLWindow):
         self._weights, self._labels = [], []
         if self._mesh_builder is None:
             return  # released: the window is closing
-        self._mesh = self._mesh_builder.submit(prepare_mesh, head)
+        self._mesh = self._mesh_builder.submit(layout_meshes, head)
         if self.ctx is not None and self.context() is not None:
             self._prebuild()
         self.update()
@@ -290,9 +306,11 @@ class HeadSurface(QOpenGLWindow):
         renderer = self._renderers.get(n)
         if renderer is None:
             try:
-                shared = self._shared_mesh()
+                shared = self._shared_mesh(n)
+                if shared is None:
+                    return None
                 renderer = HeadRenderer(
-                    self.ctx, self.head, config=RenderConfig(samples=RENDER_SAMPLES), heads=n, mesh=shared
+                    self.ctx, shared.head, config=RenderConfig(samples=RENDER_SAMPLES), heads=n, mesh=shared
                 )
             except LipsyncError as exc:
                 self.glFailed.emit(str(exc))
@@ -304,17 +322,20 @@ class HeadSurface(QOpenGLWindow):
             self._renderers[n] = renderer
         return renderer
 
-    def _shared_mesh(self) -> BlendshapeMesh | None:
-        """The current head's mesh from the builder thread (waits if it is not done yet)."""
+    def _shared_mesh(self, n: int) -> BlendshapeMesh | None:
+        """The current head's mesh for ``n`` heads side by side, from the builder thread (waits
+        if it is not done yet)."""
         if self._mesh is None:
             return None
         try:
-            mesh = self._mesh.result()
+            meshes = self._mesh.result()
         except LipsyncError as exc:
             self.glFailed.emit(str(exc))
             self._mesh = None
             return None
-        return mesh if mesh.head is self.head else None
+        if meshes.whole.head is not self.head:
+            return None
+        return meshes.whole if n == 1 else meshes.side_by_side
 
     def paintGL(self) -> None:
         if self.ctx is None:
