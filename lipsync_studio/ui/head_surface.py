@@ -293,6 +293,16 @@ class HeadSurface(QOpenGLWindow):
             renderer = self._renderer(n)
             if renderer is not None:
                 renderer.draw(target, [neutral] * n, labels=[LABELS["proposed"]] * n)
+            gl = self.context()
+            if renderer is not None and n == 1 and self._canvas is None and gl is not None:
+                # The one-head canvas too, drawn once now: its programs compile at their first
+                # draw, and the first clip's first frame took 62-74 ms (measured in the GUI
+                # bench's conversion phase, against the 50 ms the window keeps to).
+                ratio = self.devicePixelRatio()
+                window = (max(round(self.width() * ratio), 1), max(round(self.height() * ratio), 1))
+                self._canvas, self._canvas_heads = canvas_for(self.ctx, window, 1), 1
+                self._canvas.draw(renderer, [0])
+                self._canvas.show(gl, target, [LABELS["proposed"]])
             self.ctx.finish()
         except LipsyncError as exc:
             self.glFailed.emit(str(exc))
