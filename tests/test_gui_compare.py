@@ -76,21 +76,26 @@ def _pixels(image) -> np.ndarray:  # type: ignore[no-untyped-def]
     return rows[:, : 3 * rgb.width()].reshape(rgb.height(), rgb.width(), 3).astype(int)
 
 
-def _full_resolution(surface, weights: list[np.ndarray]) -> np.ndarray:  # type: ignore[no-untyped-def]
-    """The same heads drawn by the renderer straight into a window-sized target (no canvas)."""
+def _window_sized(surface, draw) -> np.ndarray:  # type: ignore[no-untyped-def]
+    """What ``draw(ctx, target)`` draws into a window-sized target, as (H, W, 3) ints."""
     ctx, size = surface.ctx, SIZE
     surface.makeCurrent()
     colour, depth = ctx.renderbuffer(size, 4), ctx.depth_renderbuffer(size)
     target = ctx.framebuffer(color_attachments=[colour], depth_attachment=depth)
     try:
-        labels = surface.labels
-        surface._renderer(3).draw(target, weights, labels=labels)
+        draw(ctx, target)
         pixels = np.frombuffer(target.read(components=3, alignment=1), np.uint8)
     finally:
         for obj in (target, colour, depth):
             obj.release()
         surface.doneCurrent()
     return pixels.reshape(size[1], size[0], 3)[::-1].astype(int)
+
+
+def _full_resolution(surface, weights: list[np.ndarray]) -> np.ndarray:  # type: ignore[no-untyped-def]
+    """The same heads drawn by the renderer straight into a window-sized target (no canvas)."""
+    renderer, labels = surface._renderer(3), surface.labels
+    return _window_sized(surface, lambda _ctx, target: renderer.draw(target, weights, labels=labels))
 
 
 def test_compare_redraws_every_changed_head_in_one_paint(qtbot, surface) -> None:  # type: ignore[no-untyped-def]
@@ -142,19 +147,10 @@ def _drawn(surface, weights, *, smooth: bool) -> np.ndarray:  # type: ignore[no-
     """The heads drawn into a window-sized target through a canvas, smoothed or not; (H, W, 3)."""
     from lipsync_studio.ui.compare_canvas import draw_compare
 
-    ctx, size = surface.ctx, SIZE
-    surface.makeCurrent()
-    colour, depth = ctx.renderbuffer(size, 4), ctx.depth_renderbuffer(size)
-    target = ctx.framebuffer(color_attachments=[colour], depth_attachment=depth)
-    try:
-        renderer = surface._renderer(len(weights))
-        draw_compare(ctx, surface.context(), renderer, target, weights, [""] * len(weights), smooth=smooth)
-        pixels = np.frombuffer(target.read(components=3, alignment=1), np.uint8)
-    finally:
-        for obj in (target, colour, depth):
-            obj.release()
-        surface.doneCurrent()
-    return pixels.reshape(size[1], size[0], 3)[::-1].astype(int)
+    renderer, gl, labels = surface._renderer(len(weights)), surface.context(), [""] * len(weights)
+    return _window_sized(
+        surface, lambda ctx, target: draw_compare(ctx, gl, renderer, target, weights, labels, smooth=smooth)
+    )
 
 
 def _step_contrast(picture: np.ndarray, where: np.ndarray) -> float:
