@@ -68,10 +68,10 @@ class CompareCanvas:
     window : (width, height) of the window in device pixels
     scale : canvas pixels a side per window pixel, in (0, 1]
     smooth : pass each redrawn head through the edge filter (see the module notes)
-    tight : for a renderer of one head: filter only the pixels it may cover
-        (``HeadRenderer.drawn_region``) and copy the rest as drawn. At the window's full size
-        that halves the filter's pixels for ~0.6 ms of CPU; a third of a reduced canvas is
-        cheaper to filter whole.
+    tight : for a renderer of one head at ``scale`` 1: filter only the pixels it may cover
+        (``HeadRenderer.drawn_region``) and copy the rest as drawn, straight onto the window
+        when shown. At the window's full size that halves the filter's pixels for ~0.2 ms of
+        CPU; a third of a reduced canvas is cheaper to filter whole.
     """
 
     def __init__(
@@ -90,6 +90,7 @@ class CompareCanvas:
         self._depth = ctx.depth_renderbuffer(self.size)
         self._filter = EdgeFilter(ctx) if smooth else None
         self._tight = tight
+        self._region: tuple[int, int, int, int] | None = None
         self._drawn = ctx.texture(self.size, 4) if smooth else None
         self._target = ctx.framebuffer(
             color_attachments=[self._drawn if self._drawn is not None else self._colour],
@@ -123,7 +124,8 @@ class CompareCanvas:
         if self._tight:
             if renderer.n_heads != 1:
                 raise ParameterError(f"a tight canvas shows one head, not {renderer.n_heads}")
-            self._filter.apply(self._target, self._colour_only, region=renderer.drawn_region)
+            # Filtered straight onto the window when shown: one copy of the picture less.
+            self._region = renderer.drawn_region
             return
         for slot in slots:
             region = slot_viewport((0, 0, *self.size), renderer.n_heads, slot)
@@ -137,11 +139,14 @@ class CompareCanvas:
         moderngl's ``copy_framebuffer`` copies pixel for pixel and cannot magnify, so the blit
         goes through Qt's GL functions, on the same context.
         """
-        f = gl.extraFunctions()
-        f.glBindFramebuffer(_GL_READ_FRAMEBUFFER, self._colour_only.glo)
-        f.glBindFramebuffer(_GL_DRAW_FRAMEBUFFER, target.glo)
-        w, h = self.size
-        f.glBlitFramebuffer(0, 0, w, h, 0, 0, *self.window, _GL_COLOR_BUFFER_BIT, _GL_LINEAR)
+        if self._tight and self._filter is not None:
+            self._filter.apply(self._target, target, region=self._region)
+        else:
+            f = gl.extraFunctions()
+            f.glBindFramebuffer(_GL_READ_FRAMEBUFFER, self._colour_only.glo)
+            f.glBindFramebuffer(_GL_DRAW_FRAMEBUFFER, target.glo)
+            w, h = self.size
+            f.glBlitFramebuffer(0, 0, w, h, 0, 0, *self.window, _GL_COLOR_BUFFER_BIT, _GL_LINEAR)
         # Leave the target bound for reading and drawing, as moderngl's use() would.
         target.use()
         for slot, text in enumerate(labels):

@@ -302,7 +302,13 @@ class HeadSurface(QOpenGLWindow):
                 window = (max(round(self.width() * ratio), 1), max(round(self.height() * ratio), 1))
                 self._canvas, self._canvas_heads = canvas_for(self.ctx, window, 1), 1
                 self._canvas.draw(renderer, [0])
-                self._canvas.show(gl, target, [LABELS["proposed"]])
+                # shown as onto the window: a target of its size
+                shown = self.ctx.framebuffer(color_attachments=[self.ctx.renderbuffer(window, 4)])
+                try:
+                    self._canvas.show(gl, shown, [LABELS["proposed"]])
+                finally:
+                    shown.color_attachments[0].release()
+                    shown.release()
             self.ctx.finish()
         except LipsyncError as exc:
             self.glFailed.emit(str(exc))
