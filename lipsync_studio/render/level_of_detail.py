@@ -3,13 +3,12 @@ wide at a reduced scale.
 
 On llvmpipe a head's draw costs per triangle, not per pixel, once the triangles are a few pixels
 big: vertex work and binning on the main thread, triangle set-up in the raster threads. Side by
-side, the default head's 35k triangles are mostly under two pixels each, so most of that work
+side, the default head's 34k triangles are mostly under two pixels each, so most of that work
 draws nothing anyone could see.
 
 The coarse copy is made by vertex clustering (Rossignac and Borrel, 1993): the drawn vertices are
 binned on a grid of cells a few edges wide, and each cell's vertices are welded into one at their
-mean (welded onto one of them, the outline of the chin and jaw zigzagged); triangles that lose a
-corner go. Two rules make it safe for blendshapes:
+mean; triangles that lose a corner go. Two rules make it safe for blendshapes:
 - vertices are welded only within one material, so lips, eyes and teeth keep their edges;
 - vertices are welded only if every shape moves them alike (within a share of the cell), so the
   lips, which lie together at rest and part under jawOpen, or the lids, are never welded shut.
@@ -91,15 +90,15 @@ def coarse_head(head: Head, *, cell_edges: float = CELL_EDGES) -> Head:
     unique = np.sort(np.unique(np.sort(t, axis=1), axis=0, return_index=True)[1])
     t, material = t[unique], material[unique]
     neutral = average @ np.asarray(head.neutral, dtype=np.float64)
-    coarse_deltas = np.zeros((head.n_blendshapes, labels.size, 3))
-    for j in range(head.n_blendshapes):
-        coarse_deltas[j] = average @ deltas[j].astype(np.float64)
+    # every shape's deltas averaged in one product: (N, J*3) -> (N', J*3)
+    by_vertex = deltas.transpose(1, 0, 2).reshape(n, -1).astype(np.float64)
+    coarse_deltas = (average @ by_vertex).reshape(labels.size, head.n_blendshapes, 3).transpose(1, 0, 2)
     return dataclasses.replace(
         head,
         name=f"{head.name} (coarse)",
         neutral=neutral.astype(np.float32),
         triangles=t.astype(np.int32),
-        deltas=coarse_deltas.astype(np.float32),
+        deltas=np.ascontiguousarray(coarse_deltas, dtype=np.float32),
         landmark_vertices=cluster[np.asarray(head.landmark_vertices)],
         face_material=material.astype(np.asarray(head.face_material).dtype),
         uv=None if head.uv is None else (average @ np.asarray(head.uv, dtype=np.float64)).astype(np.float32),

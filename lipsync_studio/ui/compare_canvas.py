@@ -19,10 +19,10 @@ silhouettes, the lip line). Each redrawn head's part of the canvas goes through 
 FXAA-style pass as off-screen renders (``render/edge_filter.py``) before it is shown; at the
 canvas's scale that costs about a tenth of drawing the head.
 
-With the canvas, every changed head redrawn in one paint and the meshes blended only in the
-paint (``head_surface``), each head in Compare mode is redrawn 0.72 and 0.50 times as often as
-one head is on the same clip (``lipsync bench --gui``: ``compare_vs_one_head``), against 0.39
-and 0.28 before, measured in alternate runs on a busy machine (load 17-23 on 2 cores).
+With the canvas, every changed head redrawn in one paint, the meshes blended only in the paint
+and a coarser head side by side (``head_surface``), each head in Compare mode is redrawn 28.3
+and 32.9 times a second, 0.55 and 0.62 times as often as one head is on the same clip
+(``lipsync bench --gui``: ``compare_vs_one_head``, load 1.4-2.1 on 2 cores).
 """
 
 from __future__ import annotations
@@ -85,21 +85,22 @@ class CompareCanvas:
     ) -> None:
         self.window = (int(window[0]), int(window[1]))
         self.size = canvas_size(self.window, scale=scale)
-        # What is shown: the heads as drawn, or, when smoothed, as the edge filter left them.
-        self._colour = ctx.renderbuffer(self.size, 4)
-        self._depth = ctx.depth_renderbuffer(self.size)
         self._filter = EdgeFilter(ctx) if smooth else None
-        self._tight = tight
+        self._tight = tight and smooth
         self._region: tuple[int, int, int, int] | None = None
-        self._drawn = ctx.texture(self.size, 4) if smooth else None
-        self._target = ctx.framebuffer(
-            color_attachments=[self._drawn if self._drawn is not None else self._colour],
-            depth_attachment=self._depth,
-        )
+        # What is drawn into (a texture when the edge filter reads it), and what is blitted onto
+        # the window: the heads as drawn, or as the filter left them. A tight canvas is filtered
+        # straight onto the window and needs no second picture.
+        self._drawn = ctx.texture(self.size, 4) if smooth else ctx.renderbuffer(self.size, 4)
+        self._depth = ctx.depth_renderbuffer(self.size)
+        self._target = ctx.framebuffer(color_attachments=[self._drawn], depth_attachment=self._depth)
+        self._colour = None if self._tight or not smooth else ctx.renderbuffer(self.size, 4)
         # Blitting depth into the window's own depth buffer fails when the formats differ
         # (GL_INVALID_OPERATION, measured), and a linear blit may not carry depth at all: the
         # canvas is shown through a colour-only view.
-        self._colour_only = ctx.framebuffer(color_attachments=[self._colour])
+        self._colour_only = ctx.framebuffer(
+            color_attachments=[self._colour if self._colour is not None else self._drawn]
+        )
         self._ctx = ctx
         self._label_program = ctx.program(
             vertex_shader=shader_source("label.vert"), fragment_shader=shader_source("label.frag")
@@ -139,7 +140,8 @@ class CompareCanvas:
         moderngl's ``copy_framebuffer`` copies pixel for pixel and cannot magnify, so the blit
         goes through Qt's GL functions, on the same context.
         """
-        if self._tight and self._filter is not None:
+        if self._tight:
+            assert self._filter is not None
             self._filter.apply(self._target, target, region=self._region)
         else:
             f = gl.extraFunctions()
@@ -175,11 +177,11 @@ class CompareCanvas:
         self._label_textures.release()
         for obj in (self._label_vao, self._label_program, self._colour_only, self._target):
             obj.release()
-        if self._filter is not None and self._drawn is not None:
+        if self._filter is not None:
             self._filter.release()
-            self._drawn.release()
-        self._colour.release()
-        self._depth.release()
+        for attachment in (self._drawn, self._colour, self._depth):
+            if attachment is not None:
+                attachment.release()
 
 
 def canvas_for(
@@ -203,8 +205,8 @@ def draw_compare(
     smooth: bool = True,
 ) -> None:
     """Every head of ``renderer`` at ``weights`` [each shape=(J,)] drawn onto ``target`` as the
-    window shows them: through the ``canvas_for`` ``target``'s size (``smooth`` as there),
-    then freed."""
+    window shows them: through the canvas ``canvas_for`` makes for ``target``'s size (``smooth``
+    as there), then freed."""
     canvas = canvas_for(ctx, (int(target.size[0]), int(target.size[1])), len(weights), smooth=smooth)
     try:
         for slot, w in enumerate(weights):

@@ -302,7 +302,7 @@ class HeadSurface(QOpenGLWindow):
                 window = (max(round(self.width() * ratio), 1), max(round(self.height() * ratio), 1))
                 self._canvas, self._canvas_heads = canvas_for(self.ctx, window, 1), 1
                 self._canvas.draw(renderer, [0])
-                # shown as onto the window: a target of its size
+                # shown onto a target of the window's size, as a paint shows it
                 shown = self.ctx.framebuffer(color_attachments=[self.ctx.renderbuffer(window, 4)])
                 try:
                     self._canvas.show(gl, shown, [LABELS["proposed"]])
