@@ -31,6 +31,10 @@ def _require(ok: bool, message: str) -> None:
         raise ParameterError(message)
 
 
+VTLN_WARPS: tuple[float, ...] = (0.80, 0.84, 0.88, 0.92, 0.96, 1.00, 1.04, 1.08, 1.12)
+"""The vocal-tract-length warps a speaker's is chosen from (``FeatureConfig.vtln_warp``): about a
+child's or a high voice's tract (0.8) to a large adult's (1.12), against the training speaker's."""
+
 NORMALISATIONS: tuple[str, ...] = ("running_cmvn", "none")
 """Feature normalisations (``FeatureConfig.normalisation``)."""
 
@@ -55,6 +59,11 @@ class FeatureConfig:
     stacked with it and reduced by PCA to ``context_dims`` features (``core.context``); P = D = 0
     leaves the frame alone. D > 0 adds D x 10 ms of latency, so such models convert files only;
     the default is 4 past frames to 20 features, and no look-ahead.
+
+    ``vtln_warp`` (alpha) is a vocal-tract-length normalisation of the mel filterbank: the
+    filters read the spectrum at frequencies scaled by alpha (``core.features.warp_frequencies``),
+    so a voice whose formants lie higher than the training speaker's (alpha < 1) is heard where
+    his lie. A model is trained at 1; a voice calibration sets its speaker's warp.
     """
 
     sample_rate: int = SAMPLE_RATE
@@ -74,6 +83,7 @@ class FeatureConfig:
     context_past: int = 4
     context_ahead: int = 0
     context_dims: int = 20
+    vtln_warp: float = 1.0
 
     def __post_init__(self) -> None:
         _require(
@@ -94,6 +104,10 @@ class FeatureConfig:
             0 <= self.context_past <= 20 and 0 <= self.context_ahead <= 10,
             "context frames must be 0-20 past and 0-10 ahead, "
             f"got {self.context_past} and {self.context_ahead}",
+        )
+        _require(
+            VTLN_WARPS[0] <= self.vtln_warp <= VTLN_WARPS[-1],
+            f"vtln_warp must be between {VTLN_WARPS[0]} and {VTLN_WARPS[-1]}, got {self.vtln_warp}",
         )
         width = (1 + self.context_past + self.context_ahead) * self.n_mfcc
         _require(

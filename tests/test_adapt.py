@@ -22,7 +22,7 @@ def test_map_means_follow_relevance_map(rng: np.random.Generator) -> None:
     weights = np.array([0.5, 0.5])
     means = np.array([[0.0, 0.0, 1.0], [50.0, 50.0, -1.0]])
     covariances = np.stack([np.diag([1.0, 1.0, 0.5])] * 2)
-    gmm = JointGMM.from_params(weights, means, covariances, dx=2)
+    gmm = JointGMM.from_arrays({"weights": weights, "means": means, "covariances": covariances, "dx": 2})
     x = rng.normal([0.8, -0.4], 1.0, size=(40, 2))
     tau = 10.0
     adapted = map_means(gmm, x, adapt_dims=2, relevance=tau)
@@ -84,7 +84,7 @@ def test_adapt_then_convert_with_the_voice(
     speech = [str(grid_utts / f"{n}.wav") for n in grid_names[400:403]]
     proc = _cli("adapt", *speech, "-o", str(tmp_path / "voice.npz"), "--model", str(model))
     assert proc.returncode == 0, proc.stderr
-    assert re.search(r"from 8\.\d s of speech in 3 file\(s\)", proc.stderr), proc.stderr
+    assert re.search(r"from 3 file\(s\), 8\.\d s of speech", proc.stderr), proc.stderr
     clip = str(grid_utts / f"{grid_names[410]}.wav")
     plain, voiced = tmp_path / "plain.json", tmp_path / "voiced.json"
     assert _cli("convert", clip, "-o", str(plain), "--model", str(model)).returncode == 0

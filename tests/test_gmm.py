@@ -14,7 +14,7 @@ def test_mmse_two_mixture_hand_computed() -> None:
     w = np.array([0.3, 0.7])
     mu = np.array([[0.0, 1.0], [2.0, -1.0]])
     cov = np.array([[[1.0, 0.5], [0.5, 2.0]], [[0.5, -0.2], [-0.2, 1.0]]])
-    gmm = JointGMM.from_params(w, mu, cov, dx=1)
+    gmm = JointGMM.from_arrays({"weights": w, "means": mu, "covariances": cov, "dx": 1})
     x = np.array([[-1.0], [0.7], [3.0]])
     # By hand: p(m|x) proportional to w_m N(x; mu_x, s_xx); E_m = mu_y + s_yx / s_xx (x - mu_x).
     lik = np.stack([w[m] * norm.pdf(x[:, 0], mu[m, 0], np.sqrt(cov[m, 0, 0])) for m in range(2)], axis=1)
@@ -74,7 +74,7 @@ def test_every_row_across_chunk_boundaries_matches_a_per_frame_reference(
     included, must equal eq. 3-5 computed for that frame alone from the raw parameters."""
     dx, dy = 3, 2
     w, mu, cov = _random_joint_gmm(rng, m=4, dx=dx, dy=dy)
-    gmm = JointGMM.from_params(w, mu, cov, dx=dx)
+    gmm = JointGMM.from_arrays({"weights": w, "means": mu, "covariances": cov, "dx": dx})
     x = 1.5 * rng.standard_normal((n_frames, dx))
     # Independent reference: p(m|x) from scipy's densities, E_m = mu_y + S_yx S_xx^-1 (x - mu_x).
     lik = np.stack(

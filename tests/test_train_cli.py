@@ -84,15 +84,23 @@ def test_landmarks_corpus_end_to_end(grid_utts: Path, grid_names: list[str], tmp
     result = json.loads(proc.stdout)
     assert result["utterances"] == 20 and result["frames"] > 4000
     assert set(result["methods"]) == {"conventional", "proposed", "trajectory"}
+    # The same speaker as the model's: every measure, RMSE first.
+    assert result["own_speaker"] and result["face_distance_iod_pct"] < 1.0
     for r in result["methods"].values():
-        assert set(r) == {"rmse", "mouth_rmse_iod_pct", "smoothness_ratio", "corr"}
         assert 0 < r["mouth_rmse_iod_pct"] < 5 and r["corr"] > 0.1
+        assert 0 < r["motion_error_iod_pct"] < 5 and r["lip_gap_r"] > 0.5
     methods = result["methods"]
     assert methods["proposed"]["smoothness_ratio"] < methods["conventional"]["smoothness_ratio"]
-    # Beside the methods, the training-mean baseline that a model which learnt anything beats.
-    baseline = result["baseline"]
-    assert baseline["smoothness_ratio"] == 0.0 and baseline["corr"] == 0.0
+    # Beside the methods, the training-mean baseline that a model which learnt anything beats,
+    # and the volume-driven mouth, whose lip-gap r it beats too.
+    baseline = result["baselines"]["training mean"]
+    assert baseline["smoothness_ratio"] == 0.0 and baseline["corr"] == 0.0 and baseline["lip_gap_r"] is None
     assert all(r["rmse"] < baseline["rmse"] for r in methods.values())
+    assert all(r["motion_error_iod_pct"] < baseline["motion_error_iod_pct"] for r in methods.values())
+    volume = result["baselines"]["volume-driven mouth"]
+    assert result["below_volume"] == []
+    assert all(r["lip_gap_r"] > volume["lip_gap_r"] for r in methods.values())
+    assert len(result["per_utterance"]) >= 20
 
 
 @pytest.mark.slow

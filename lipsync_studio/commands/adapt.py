@@ -1,49 +1,116 @@
-"""`lipsync adapt SPEECH... -o VOICE.npz [--model M]`: calibrate a model to a voice from its speech."""
+"""`lipsync adapt SPEECH... -o VOICE.npz` or `lipsync adapt --video VIDEO_OR_FOLDER... -o VOICE.npz`:
+calibrate a model to a speaker, from recordings of their voice or from video of them speaking."""
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import sys
 from pathlib import Path
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
-    from lipsync_studio.core.adapt import RELEVANCE
+    from lipsync_studio.core.adapt import REGRESSION_RELEVANCE, RELEVANCE
 
     p = subparsers.add_parser(
         "adapt",
-        help="calibrate the model to a voice from recordings of it (no video needed)",
-        description="MAP-adapt the audio side of the model's GMMs to one voice's unlabelled speech; "
-        "then `lipsync convert --voice VOICE.npz` converts that voice with it.",
+        help="calibrate the model to a speaker: from recordings of the voice, or from video (voice and face)",
+        description="From recordings (no video needed): choose the voice's vocal-tract-length warp and fit "
+        "the audio side of every GMM to it. From video (--video, about 1-5 minutes): track the face, then "
+        "adapt the audio and visual sides of every GMM to the speaker, on the speaker's own face. Then "
+        "`lipsync convert --voice VOICE.npz` (and batch, live, the app) use the calibration.",
     )
+    p.add_argument("speech", nargs="*", help="recordings of the voice (audio files or folders)")
     p.add_argument(
-        "speech", nargs="+", help="recordings of the voice (audio files or folders)"
+        "--video",
+        nargs="+",
+        type=Path,
+        default=None,
+        metavar="VIDEO_OR_FOLDER",
+        help="videos of the speaker, folders of them, or a corpus folder tracked by `lipsync track`",
     )
     p.add_argument("-o", "--output", required=True, help="voice calibration to write (.npz)")
     p.add_argument("--model", default=None, help="model file (default: the bundled model)")
     p.add_argument(
+        "--tracked",
+        type=Path,
+        default=None,
+        help="with --video: where the videos are tracked to (default: the user cache)",
+    )
+    p.add_argument("--jobs", type=int, default=2, help="with --video: videos tracked at once")
+    p.add_argument(
         "--relevance",
         type=float,
-        default=RELEVANCE,
-        help=f"MAP relevance tau: frames weighing as much as the trained mean (default {RELEVANCE:g})",
+        default=None,
+        help=f"MAP relevance: of the audio means (default {RELEVANCE:g} frames), or with --video of each "
+        f"mixture's regression (default {REGRESSION_RELEVANCE:g})",
     )
     p.set_defaults(run=run)
 
 
+def tracked_dir(videos: list[Path]) -> Path:
+    """Where a set of videos given one by one is tracked: the user cache, keyed by their paths."""
+    import platformdirs
+
+    key = hashlib.sha1("\n".join(sorted(str(v.resolve()) for v in videos)).encode()).hexdigest()[:10]
+    return Path(platformdirs.user_cache_dir("lipsync-studio", appauthor=False)) / "tracked" / f"adapt-{key}"
+
+
+def speaker_corpus(inputs: list[Path], *, cache: Path | None, jobs: int) -> Path:
+    """The tracked corpus of ``inputs``: a corpus folder as it is, one folder of videos tracked
+    into its cache as `lipsync train` does, or videos (and folders) tracked together."""
+    from lipsync_studio.commands.track import corpus_from_videos, track_videos
+    from lipsync_studio.errors import ParameterError, TrackingError
+    from lipsync_studio.io.video import find_videos
+    from lipsync_studio.pipeline.tracking.corpus import is_video_folder
+
+    if len(inputs) == 1 and inputs[0].is_dir():
+        if is_video_folder(inputs[0]) or any(inputs[0].glob("*.npz")):
+            return corpus_from_videos(inputs[0], cache=cache, jobs=jobs, command="adapt")
+    videos = find_videos(inputs)
+    if not videos:
+        raise ParameterError(f"no videos in {', '.join(map(str, inputs))}")
+    out = cache if cache is not None else tracked_dir(videos)
+    print(f"lipsync adapt: tracking {len(videos)} video(s) into {out}", file=sys.stderr)
+    done, _ = track_videos(videos, out, jobs=jobs, command="adapt")
+    if done == 0:
+        raise TrackingError("none of the videos could be tracked (reasons above)")
+    return out
+
+
 def run(args: argparse.Namespace) -> int:
+    from lipsync_studio.commands.common import progress_bar
     from lipsync_studio.commands.convert import expand_inputs
+    from lipsync_studio.core.adapt import REGRESSION_RELEVANCE, RELEVANCE
+    from lipsync_studio.data.corpus import read_corpus
+    from lipsync_studio.errors import ParameterError
     from lipsync_studio.io.audio import load_audio
     from lipsync_studio.io.voice_file import save_voice
     from lipsync_studio.pipeline import Pipeline
+    from lipsync_studio.pipeline.calibration import calibrate_from_corpus
 
+    if bool(args.speech) == bool(args.video):
+        raise ParameterError("give recordings of the voice, or --video VIDEO_OR_FOLDER..., not both")
     pipeline = Pipeline.load(args.model)
-    rate = pipeline.model.feature_config.sample_rate
-    audio = [load_audio(path, rate) for path in expand_inputs(args.speech)]
-    adapted = pipeline.calibrate(audio, relevance=args.relevance)
-    path = save_voice(Path(args.output), adapted, base=pipeline.model)
-    seconds = adapted.meta["voice"]["seconds"]
+    model = pipeline.model
+    if args.video:
+        corpus_dir = speaker_corpus(list(args.video), cache=args.tracked, jobs=args.jobs)
+        with progress_bar("reading corpus", "utt") as update:
+            corpus = read_corpus(corpus_dir, feature_config=model.feature_config, progress=update)
+        relevance = REGRESSION_RELEVANCE if args.relevance is None else args.relevance
+        with progress_bar("adapting", "step") as update:
+            info = {"videos": len(corpus.utterances), "source": ", ".join(str(v) for v in args.video)}
+            adapted = calibrate_from_corpus(model, corpus, relevance=relevance, info=info, progress=update)
+        what = f"the voice and face of {adapted.meta['voice']['utterances']} utterance(s)"
+    else:
+        rate = model.feature_config.sample_rate
+        audio = [load_audio(path, rate) for path in expand_inputs(args.speech)]
+        adapted = pipeline.calibrate(audio, relevance=RELEVANCE if args.relevance is None else args.relevance)
+        what = f"a voice calibration from {len(audio)} file(s)"
+    path = save_voice(Path(args.output), adapted, base=model)
+    voice = adapted.meta["voice"]
     print(
-        f"wrote {path}: a voice calibration from {seconds:.1f} s of speech in {len(audio)} file(s)",
+        f"wrote {path}: {what}, {voice['seconds']:.1f} s of speech (vocal-tract warp {voice['warp']:.2f})",
         file=sys.stderr,
     )
     return 0

@@ -1,6 +1,7 @@
 """`lipsync evaluate CORPUS [--model MODEL] [--methods ...] [--json]`: each method beside the
-training-mean baseline; with `--perturb`, on copies of the held-out utterances whose voice or
-channel is changed (``pipeline.robustness``)."""
+volume-driven mouth and the training mean, on any speaker's corpus (``pipeline.evaluate``); with
+`--perturb`, on copies of the held-out utterances whose voice or channel is changed
+(``pipeline.robustness``)."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ import argparse
 import json
 import sys
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from lipsync_studio.commands.common import check_methods, name_list, positive_float, progress_bar
 from lipsync_studio.config import METHODS
@@ -18,14 +19,21 @@ if TYPE_CHECKING:
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser("evaluate", help="RMSE, mouth error, smoothness and correlation per method")
+    p = subparsers.add_parser(
+        "evaluate",
+        help="lip-gap r and motion error on any speaker; RMSE, smoothness and correlation on the model's own",
+    )
     p.add_argument("corpus", help="corpus folder of <utt>.wav + <utt>.npz")
     p.add_argument("--model", default=None, help="model file (default: the bundled model)")
+    p.add_argument(
+        "--voice", default=None, metavar="VOICE.npz", help="a calibration of the model (`lipsync adapt`)"
+    )
     p.add_argument("--methods", type=name_list, default=METHODS)
     p.add_argument("--history", type=int, default=None, help="L for the proposed method")
     p.add_argument("--held-out", action="store_true", help="only the utterances the model was not trained on")
     p.add_argument("--limit", type=int, default=None, help="only the first N utterances")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p.add_argument("--per-utterance", action="store_true", help="also the lip-gap r of every utterance")
     p.add_argument(
         "--perturb",
         nargs="?",
@@ -47,15 +55,18 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from lipsync_studio.core.evaluation import TRAINING_MEAN, evaluate_model
-    from lipsync_studio.core.training import make_segments
-    from lipsync_studio.data.corpus import list_utterances, read_corpus
-    from lipsync_studio.errors import CorpusError, ParameterError
+    from lipsync_studio.data.corpus import list_utterances
+    from lipsync_studio.errors import ParameterError
     from lipsync_studio.io.model_file import load_model
+    from lipsync_studio.pipeline.evaluate import evaluate_corpus
     from lipsync_studio.resources import default_model_path
 
     methods = check_methods(tuple(args.methods), METHODS)
     model = load_model(args.model or default_model_path())
+    if args.voice:
+        from lipsync_studio.io.voice_file import load_voice
+
+        model = load_voice(args.voice, model)
     names = [w.stem for w, _ in list_utterances(Path(args.corpus))]
     if args.perturb is not None:
         return _run_perturbed(args, model, methods, names)
@@ -64,32 +75,80 @@ def run(args: argparse.Namespace) -> int:
         if not held:
             raise ParameterError("this model lists no held-out utterances; train it with --hold-out")
         names = [n for n in names if n in held]
+        if not names:
+            raise ParameterError(f"{args.corpus} holds none of the utterances this model held out")
     if args.limit:
         names = names[: args.limit]
     with progress_bar("reading corpus", "utt") as update:
-        corpus = read_corpus(args.corpus, names=names, feature_config=model.feature_config, progress=update)
-    if corpus.kind != model.kind:
-        raise CorpusError(
-            f"{args.corpus} is a {corpus.kind} corpus but the model was trained on a {model.kind} corpus"
+        result = evaluate_corpus(
+            model, args.corpus, methods, names=names, history=args.history, progress=update
         )
-    segments = make_segments(corpus.utterances, model.visual_model, model.feature_config)
-    table = evaluate_model(model, segments, methods, history=args.history)
-    result: dict[str, object] = {
-        "utterances": len({s.utterance for s in segments}),
-        "frames": int(sum(len(s.y) for s in segments)),
-        "methods": {m: table[m] for m in methods},
-        "baseline": table[TRAINING_MEAN],
-    }
     if args.json:
         print(json.dumps(result))
         return 0
-    print(f"{result['utterances']} utterances, {result['frames']} frames", file=sys.stderr)
-    print(f"{'method':<15}{'rmse':>8}{'mouth %IOD':>12}{'smooth':>9}{'corr':>7}")
-    for method, r in table.items():
-        mouth = "-" if r["mouth_rmse_iod_pct"] is None else f"{r['mouth_rmse_iod_pct']:.3f}"
-        print(f"{method:<15}{r['rmse']:>8.3f}{mouth:>12}{r['smoothness_ratio']:>9.2f}{r['corr']:>7.3f}")
-    print(f"({TRAINING_MEAN}: every frame predicted as the training mean; a method must beat its rmse)")
+    print_result(result, per_utterance=args.per_utterance)
     return 0
+
+
+def _cell(value: float | None, width: int, digits: int) -> str:
+    return f"{'-':>{width}}" if value is None else f"{value:>{width}.{digits}f}"
+
+
+def print_result(result: dict[str, Any], *, per_utterance: bool = False) -> None:
+    """The table of ``pipeline.evaluate.evaluate_corpus``'s result, and what it says."""
+    from lipsync_studio.core.evaluation import TRAINING_MEAN, VOLUME_MOUTH
+
+    own = result["own_speaker"]
+    rows = {**result["methods"], **result["baselines"]}
+    print(f"{result['utterances']} utterances, {result['frames']} frames", file=sys.stderr)
+    if result["face_distance_iod_pct"] is not None:
+        whose = "the model's own speaker" if own else "not a speaker the model knows"
+        print(
+            f"the corpus's mean face is {result['face_distance_iod_pct']:.2f} % of the inter-ocular "
+            f"distance from the nearest face the model knows: {whose}",
+            file=sys.stderr,
+        )
+    shapes = any(r["lip_gap_r"] is not None for r in rows.values())
+    header = f"{'':<21}"
+    if shapes:
+        header += f"{'lip-gap r':>10}{'median r':>10}{'motion %IOD':>13}"
+    if own:
+        header += f"{'rmse':>8}{'mouth %IOD':>12}{'smooth':>9}{'corr':>7}"
+    print(header)
+    for name, r in rows.items():
+        line = f"{name:<21}"
+        if shapes:
+            line += _cell(r["lip_gap_r"], 10, 3) + _cell(r["lip_gap_r_median"], 10, 3)
+            line += _cell(r["motion_error_iod_pct"], 13, 2)
+        if own:
+            line += _cell(r["rmse"], 8, 3) + _cell(r["mouth_rmse_iod_pct"], 12, 3)
+            line += _cell(None if name == VOLUME_MOUTH else r["smoothness_ratio"], 9, 2)
+            line += _cell(r["corr"], 7, 3)
+        print(line)
+    if per_utterance and shapes:
+        names = [n for n in rows if any(u.get(n) is not None for u in result["per_utterance"])]
+        print("\nlip-gap r per utterance")
+        print(f"{'utterance':<21}" + "".join(f"{n[:12]:>13}" for n in names))
+        for u in result["per_utterance"]:
+            print(f"{u['utterance']:<21}" + "".join(_cell(u.get(n), 13, 3) for n in names))
+    if own:
+        print(f"({TRAINING_MEAN}: every frame predicted as the training mean; a method must beat its rmse)")
+    else:
+        print(
+            "(RMSE of the PCA coefficients compares faces, not motion, on a speaker the model does not "
+            "know: only the measures that do not depend on the face's shape are shown)"
+        )
+    if VOLUME_MOUTH in rows and rows[VOLUME_MOUTH]["lip_gap_r"] is not None:
+        floor = rows[VOLUME_MOUTH]["lip_gap_r"]
+        below = result["below_volume"]
+        if below:
+            for m in below:
+                r = result["methods"][m]["lip_gap_r"]
+                value = "no lip-gap r" if r is None else f"lip-gap r {r:.3f}"
+                print(f"{m} does NOT beat the volume-driven mouth here ({value} against {floor:.3f})")
+        else:
+            margin = min(result["methods"][m]["lip_gap_r"] for m in result["methods"]) - floor
+            print(f"every method beats the volume-driven mouth ({floor:.3f}) by {margin:.3f} or more")
 
 
 def _run_perturbed(

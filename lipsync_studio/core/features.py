@@ -15,20 +15,67 @@ import scipy.fft
 from lipsync_studio.config import FeatureConfig
 from lipsync_studio.errors import ParameterError
 
+WARP_EDGE = 0.85
+"""Share of the Nyquist frequency up to which ``warp_frequencies`` scales linearly."""
 
-@lru_cache(maxsize=8)
-def _mel_basis(config: FeatureConfig) -> np.ndarray:
-    """The filterbank for one feature config, built once per process (librosa is slow at it)."""
+
+def warp_frequencies(freqs: np.ndarray, *, warp: float, nyquist: float) -> np.ndarray:
+    """The piecewise-linear vocal-tract-length warp of a frequency axis (Lee and Rose).
+
+    f' = alpha f up to f0 = ``WARP_EDGE`` nyquist min(1, 1 / alpha), then a straight line to
+    the Nyquist frequency, so the warped axis still spans [0, nyquist].
+
+    Parameters
+    ----------
+    freqs : np.ndarray [shape=(n,)], Hz, in [0, nyquist]
+    warp : alpha > 0
+
+    Returns
+    -------
+    np.ndarray [shape=(n,)]
+    """
+    f0 = WARP_EDGE * nyquist * min(1.0, 1.0 / warp)
+    upper = warp * f0 + (nyquist - warp * f0) * (freqs - f0) / (nyquist - f0)
+    return np.asarray(np.where(freqs <= f0, warp * freqs, upper))
+
+
+def _warped_filterbank(config: FeatureConfig) -> np.ndarray:
+    """librosa's HTK-mel triangles (Slaney area normalisation) evaluated at the warped frequency
+    of each FFT bin, [shape=(n_mels, n_fft // 2 + 1)]."""
     import librosa
 
-    basis = librosa.filters.mel(
-        sr=config.sample_rate,
-        n_fft=config.n_fft,
-        n_mels=config.n_mels,
-        fmin=config.fmin,
-        fmax=config.fmax,
-        htk=True,
+    nyquist = config.sample_rate / 2
+    bins = warp_frequencies(
+        np.linspace(0.0, nyquist, 1 + config.n_fft // 2), warp=config.vtln_warp, nyquist=nyquist
     )
+    edges = librosa.mel_frequencies(config.n_mels + 2, fmin=config.fmin, fmax=config.fmax, htk=True)
+    widths = np.diff(edges)
+    ramps = edges[:, None] - bins[None, :]
+    rising = -ramps[:-2] / widths[:-1, None]
+    falling = ramps[2:] / widths[1:, None]
+    weights = np.maximum(0.0, np.minimum(rising, falling))
+    return np.asarray(weights * (2.0 / (edges[2:] - edges[:-2]))[:, None])
+
+
+@lru_cache(maxsize=16)
+def _mel_basis(config: FeatureConfig) -> np.ndarray:
+    """The filterbank for one feature config, built once per process (librosa is slow at it).
+
+    Unwarped, it is librosa's own filterbank, bit for bit as models were trained with it.
+    """
+    import librosa
+
+    if config.vtln_warp == 1.0:
+        basis = librosa.filters.mel(
+            sr=config.sample_rate,
+            n_fft=config.n_fft,
+            n_mels=config.n_mels,
+            fmin=config.fmin,
+            fmax=config.fmax,
+            htk=True,
+        )
+    else:
+        basis = _warped_filterbank(config)
     basis = np.ascontiguousarray(basis.T.astype(np.float64))
     basis.flags.writeable = False
     return basis

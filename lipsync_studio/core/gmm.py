@@ -126,10 +126,10 @@ class JointGMM:
         return self
 
     @classmethod
-    def from_params(
+    def _from_parameters(
         cls, weights: np.ndarray, means: np.ndarray, covariances: np.ndarray, dx: int
     ) -> JointGMM:
-        """Rebuild a fitted GMM from its parameters (as stored in a model file)."""
+        """Rebuild a fitted GMM from its parameters (``from_arrays`` reads them by name)."""
         weights = np.asarray(weights, dtype=np.float64)
         means = np.asarray(means, dtype=np.float64)
         covariances = np.asarray(covariances, dtype=np.float64)
@@ -167,8 +167,9 @@ class JointGMM:
         return arrays
 
     @classmethod
-    def from_arrays(cls, arrays: Mapping[str, np.ndarray]) -> JointGMM:
-        """Inverse of ``to_arrays``; the fit statistics are optional (older files lack them).
+    def from_arrays(cls, arrays: Mapping[str, Any]) -> JointGMM:
+        """Inverse of ``to_arrays``: ``weights`` (M,), ``means`` (M, D), ``covariances`` (M, D, D)
+        and ``dx``; the fit statistics are optional (older files lack them).
 
         Raises
         ------
@@ -178,7 +179,9 @@ class JointGMM:
         missing = [k for k in ("weights", "means", "covariances", "dx") if k not in arrays]
         if missing:
             raise ModelFileError(f"GMM parameters {', '.join(missing)} are missing")
-        gmm = cls.from_params(arrays["weights"], arrays["means"], arrays["covariances"], int(arrays["dx"]))
+        gmm = cls._from_parameters(
+            arrays["weights"], arrays["means"], arrays["covariances"], int(arrays["dx"])
+        )
         if "n_iter" in arrays:
             gmm.fit_seconds_ = float(arrays["fit_seconds"])
             gmm.n_iter_ = int(arrays["n_iter"])

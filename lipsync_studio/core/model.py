@@ -81,6 +81,9 @@ class AudioVisualModel:
     variance_scales: dict[str, np.ndarray] = field(default_factory=dict)
     feature_names: tuple[str, ...] = ()
     meta: dict[str, Any] = field(default_factory=dict)
+    source_transform: np.ndarray | None = None
+    """W = [A b], [shape=(dx, dx + 1)]: a voice calibration's x' = A x + b of the standardised
+    source features (``core.adapt.fit_source_transform``), or None."""
 
     @property
     def methods(self) -> tuple[str, ...]:
@@ -96,9 +99,14 @@ class AudioVisualModel:
         return self.proposed.histories if self.proposed else ()
 
     def standardise_x(self, features: np.ndarray) -> np.ndarray:
-        """Standardised, range-clipped front-end features, frame by frame, [shape=(T, dx)]."""
+        """Standardised, range-clipped front-end features, frame by frame, [shape=(T, dx)]:
+        with a voice calibration's ``source_transform`` applied before the clip."""
         lo, hi = self.x_clip
-        return np.clip(self.x_norm(np.asarray(features, dtype=np.float64)), lo, hi)
+        x = self.x_norm(np.asarray(features, dtype=np.float64))
+        if self.source_transform is not None:
+            w = self.source_transform
+            x = x @ w[:, :-1].T + w[:, -1]
+        return np.clip(x, lo, hi)
 
     def normaliser(self) -> RunningCMVN | None:
         """A fresh causal feature normaliser of this model's front end, or None (the paper's)."""
@@ -250,7 +258,9 @@ class AudioVisualModel:
     def fingerprint(self) -> str:
         """A short hash of the front end, the standardisation and the GMMs every L builds on
         (conventional, auxiliary, trajectory): principal GMMs trained later for a new L keep it."""
-        h = hashlib.sha256(repr(sorted(vars(self.feature_config).items())).encode())
+        # A voice calibration sets the warp; the model it calibrates is the same model.
+        front_end = {k: v for k, v in vars(self.feature_config).items() if k != "vtln_warp"}
+        h = hashlib.sha256(repr(sorted(front_end.items())).encode())
         arrays = [self.x_norm.mean, self.x_norm.scale, self.x_clip[0], self.x_clip[1]]
         if self.context is not None:
             arrays += [self.context.mean, self.context.basis]
@@ -266,7 +276,7 @@ class AudioVisualModel:
     def to_arrays(self) -> dict[str, np.ndarray]:
         """Flat dict of plain numeric/str arrays: loadable without pickle."""
         arrays: dict[str, np.ndarray] = {}
-        for k, v in self.visual_model.params().items():
+        for k, v in self.visual_model.to_arrays().items():
             arrays[f"visual/{k}"] = np.asarray(v)
         arrays["x_norm/mean"], arrays["x_norm/scale"] = self.x_norm.mean, self.x_norm.scale
         arrays["x_clip/lo"], arrays["x_clip/hi"] = self.x_clip
@@ -326,9 +336,9 @@ class AudioVisualModel:
             kind = header["kind"]
             visual: ShapeModel | FeatureModel
             if kind == "landmarks":
-                visual = ShapeModel.from_params(group("visual/"))
+                visual = ShapeModel.from_arrays(group("visual/"))
             elif kind == "features":
-                visual = FeatureModel.from_params(group("visual/"))
+                visual = FeatureModel.from_arrays(group("visual/"))
             else:
                 raise ModelFileError(f"{source}: unknown corpus kind {kind!r}")
 

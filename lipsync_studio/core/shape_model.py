@@ -9,10 +9,13 @@ origin, at the corpus's mean size, so PCA coefficients and reconstruction errors
 standardisation), then PCA.
 
 Both follow scikit-learn conventions: ``__init__`` stores parameters, ``fit`` returns self, and
-fitted attributes end in ``_``.
+fitted attributes end in ``_``; ``to_arrays`` and ``from_arrays`` store and restore them, as
+every fitted part of a model does.
 """
 
 from __future__ import annotations
+
+from collections.abc import Mapping
 
 import numpy as np
 
@@ -20,7 +23,9 @@ from lipsync_studio.errors import ParameterError
 
 N_LANDMARKS = 68
 MOUTH = np.arange(48, 68)
-INNER_LIP_TOP, INNER_LIP_BOTTOM = 62, 66
+INNER_LIP_TOP = np.array([61, 62, 63])
+INNER_LIP_BOTTOM = np.array([67, 66, 65])
+"""The inner lip's upper points and, in the same order, the lower points facing them."""
 EYE_OUTER_RIGHT, EYE_OUTER_LEFT = 36, 45
 
 
@@ -51,8 +56,13 @@ def interocular_distance(shapes: np.ndarray) -> np.ndarray:
 
 
 def inner_lip_gap(shapes: np.ndarray) -> np.ndarray:
-    """Vertical inner-lip opening |y_66 - y_62| over the inter-ocular distance, (T,)."""
-    gap = np.linalg.norm(shapes[:, INNER_LIP_BOTTOM] - shapes[:, INNER_LIP_TOP], axis=-1)
+    """The inner-lip opening over the inter-ocular distance, [shape=(T, 68, 2)] -> (T,).
+
+    The opening is the mean distance of the inner lip's upper points 61-63 from the lower points
+    67-65 facing them; over the inter-ocular distance it does not depend on the face's size,
+    position or rotation.
+    """
+    gap = np.linalg.norm(shapes[:, INNER_LIP_BOTTOM] - shapes[:, INNER_LIP_TOP], axis=-1).mean(axis=1)
     return gap / interocular_distance(shapes)
 
 
@@ -77,7 +87,15 @@ class _PCA:
 
 
 class ShapeModel(_PCA):
-    """Procrustes alignment + PCA of 68-point landmark shapes.
+    """Procrustes alignment + PCA of 68-point landmark shapes, speaker by speaker.
+
+    Every shape is aligned to one mean shape by a similarity transform. Each speaker's shapes
+    are then taken about that speaker's own mean aligned shape, their face, and PCA of this
+    motion keeps ``n_components`` coefficients y_t (the paper's visual features): the PCA
+    describes articulation, not identity. A shape is its face plus the motion,
+    s_t = face + C^T y_t. The model's own face (``data_mean_``) is its first speaker's, and
+    ``with_face`` gives the same model on another speaker's face. With one speaker this is the
+    paper's PCA of aligned shapes.
 
     Parameters
     ----------
@@ -93,9 +111,19 @@ class ShapeModel(_PCA):
         self.n_components = n_components
         self.n_iter = n_iter
 
-    def fit(self, shapes: np.ndarray) -> ShapeModel:
-        """Fit the mean shape and PCA on shapes [shape=(T, 68, 2)] (finite, image pixels)."""
+    def fit(self, shapes: np.ndarray, *, speakers: np.ndarray | None = None) -> ShapeModel:
+        """Fit the mean shape, the faces and the PCA of motion.
+
+        Parameters
+        ----------
+        shapes : np.ndarray [shape=(T, 68, 2)], finite, image pixels
+        speakers : np.ndarray [shape=(T,), int] or None
+            Which speaker each shape is of, 0 for the model's own (first) speaker; None: one.
+        """
         shapes = self._check(shapes)
+        labels = np.zeros(len(shapes), dtype=np.int64) if speakers is None else np.asarray(speakers)
+        if labels.shape != (len(shapes),) or labels.min() != 0:
+            raise ParameterError("speakers must label every shape, the model's own speaker as 0")
         centred = shapes - shapes.mean(axis=1, keepdims=True)
         size = np.sqrt((centred**2).sum(axis=(1, 2))).mean()
         mean = centred[0]
@@ -105,7 +133,15 @@ class ShapeModel(_PCA):
             mean = mean - mean.mean(axis=0)
             mean *= size / np.sqrt((mean**2).sum())
         self.mean_shape_ = mean
-        self._fit_pca(similarity_align(shapes, mean).reshape(len(shapes), -1), self.n_components)
+        aligned = similarity_align(shapes, mean).reshape(len(shapes), -1)
+        faces = np.stack([aligned[labels == k].mean(axis=0) for k in range(int(labels.max()) + 1)])
+        if len(faces) == 1:
+            self._fit_pca(aligned, self.n_components)
+        else:
+            # Each speaker's motion about their face, on the first speaker's face: the PCA's mean
+            # is that face, and its components span motion only.
+            self._fit_pca(aligned - faces[labels] + faces[0], self.n_components)
+        self.faces_ = faces.reshape(-1, N_LANDMARKS, 2)
         return self
 
     def _check(self, shapes: np.ndarray) -> np.ndarray:
@@ -116,29 +152,48 @@ class ShapeModel(_PCA):
             raise ParameterError("landmark shapes hold NaN; drop those frames first")
         return shapes
 
+    @property
+    def face_(self) -> np.ndarray:
+        """The face shapes are built on: the mean aligned shape of a speaker, [shape=(68, 2)]."""
+        return np.asarray(self.data_mean_.reshape(N_LANDMARKS, 2))
+
+    def with_face(self, face: np.ndarray) -> ShapeModel:
+        """This model on another speaker's face (their mean aligned shape, [shape=(68, 2)]):
+        the same alignment and components, so the same coefficients are the same motion."""
+        face = np.asarray(face, dtype=np.float64)
+        if face.shape != (N_LANDMARKS, 2) or not np.all(np.isfinite(face)):
+            raise ParameterError(f"a face must be a finite (68, 2) shape, got {face.shape}")
+        other = ShapeModel.from_arrays(self.to_arrays())
+        other.data_mean_ = face.reshape(-1)
+        return other
+
     def align(self, shapes: np.ndarray) -> np.ndarray:
         """Shapes in the aligned frame, [shape=(T, 68, 2)]."""
         return similarity_align(self._check(shapes), self.mean_shape_)
 
     def transform(self, shapes: np.ndarray) -> np.ndarray:
-        """PCA coefficients y_t of raw shapes, [shape=(T, 68, 2)] -> [shape=(T, K)]."""
+        """PCA coefficients y_t of raw shapes about this model's face, [shape=(T, 68, 2)] ->
+        [shape=(T, K)]."""
         return self._project(self.align(shapes).reshape(len(shapes), -1))
 
     def inverse_transform(self, y: np.ndarray) -> np.ndarray:
-        """Aligned-frame shapes s_t from coefficients, [shape=(T, K)] -> [shape=(T, 68, 2)]."""
+        """Aligned-frame shapes s_t = face + C^T y_t, [shape=(T, K)] -> [shape=(T, 68, 2)]."""
         return self._reconstruct(np.atleast_2d(y)).reshape(-1, N_LANDMARKS, 2)
 
-    def params(self) -> dict[str, np.ndarray]:
-        return {
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        out = {
             "mean_shape": self.mean_shape_,
             "data_mean": self.data_mean_,
             "components": self.components_,
             "explained_variance": self.explained_variance_,
             "explained_variance_ratio": self.explained_variance_ratio_,
         }
+        if hasattr(self, "faces_"):
+            out["faces"] = self.faces_
+        return out
 
     @classmethod
-    def from_params(cls, params: dict[str, np.ndarray]) -> ShapeModel:
+    def from_arrays(cls, params: Mapping[str, np.ndarray]) -> ShapeModel:
         model = cls(int(params["components"].shape[0]))
         model.mean_shape_ = params["mean_shape"]
         model.data_mean_ = params["data_mean"]
@@ -146,6 +201,8 @@ class ShapeModel(_PCA):
         model.explained_variance_ = params["explained_variance"]
         model.explained_variance_ratio_ = params["explained_variance_ratio"]
         model.n_components_ = int(model.components_.shape[0])
+        # Models from before speaker-normalised training had one speaker, whose face is the mean.
+        model.faces_ = np.asarray(params.get("faces", model.data_mean_.reshape(1, N_LANDMARKS, 2)))
         return model
 
 
@@ -226,7 +283,7 @@ class FeatureModel(_PCA):
         """[shape=(T, K)] -> [shape=(T, D)]."""
         return self._reconstruct(np.atleast_2d(y)) * self.feature_scale_ + self.feature_mean_
 
-    def params(self) -> dict[str, np.ndarray]:
+    def to_arrays(self) -> dict[str, np.ndarray]:
         return {
             "feature_mean": self.feature_mean_,
             "feature_scale": self.feature_scale_,
@@ -237,7 +294,7 @@ class FeatureModel(_PCA):
         }
 
     @classmethod
-    def from_params(cls, params: dict[str, np.ndarray]) -> FeatureModel:
+    def from_arrays(cls, params: Mapping[str, np.ndarray]) -> FeatureModel:
         model = cls(int(params["components"].shape[0]))
         for key in (
             "feature_mean",

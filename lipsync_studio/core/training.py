@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -56,6 +56,8 @@ class UtteranceLike(Protocol):
     def fps(self) -> float: ...
     @property
     def silent(self) -> np.ndarray: ...
+    @property
+    def speaker(self) -> str: ...
 
 
 @dataclass
@@ -69,6 +71,7 @@ class Segment:
     y : np.ndarray [shape=(T, K)], visual PCA coefficients (unstandardised)
     shapes : np.ndarray [shape=(T, 68, 2)] or None, aligned tracked shapes (landmarks corpora)
     silent : np.ndarray [shape=(T,), bool]
+    speaker : str, whose utterance it is
     """
 
     utterance: str
@@ -76,6 +79,7 @@ class Segment:
     y: np.ndarray
     shapes: np.ndarray | None
     silent: np.ndarray
+    speaker: str = ""
 
 
 FACE_REGION_PREFIXES: tuple[str, ...] = ("eye", "brow", "cheek", "nose", "tongue", "tooth", "teeth")
@@ -108,6 +112,11 @@ def mouth_channels(names: Sequence[str], choice: str = "auto") -> np.ndarray | N
     return None
 
 
+def speakers_of(utterances: Sequence[UtteranceLike]) -> list[str]:
+    """The speakers of ``utterances`` in the order they first appear: the first is the model's own."""
+    return list(dict.fromkeys(u.speaker for u in utterances))
+
+
 def fit_visual_model(
     utterances: Sequence[UtteranceLike],
     kind: str,
@@ -116,11 +125,14 @@ def fit_visual_model(
     scaling: str = "common",
     channels: np.ndarray | None = None,
 ) -> ShapeModel | FeatureModel:
-    """Fit the shape model (landmarks) or feature model (features: its channels scaled by
-    ``scaling``, PCA over ``channels``; see ``FeatureModel``) on all finite visual frames."""
+    """Fit the shape model (landmarks: each speaker's motion about their own face, see
+    ``ShapeModel``) or feature model (features: its channels scaled by ``scaling``, PCA over
+    ``channels``; see ``FeatureModel``) on all finite visual frames."""
     frames = np.concatenate([u.visual[u.valid] for u in utterances])
     if kind == "landmarks":
-        return ShapeModel(n_components).fit(frames)
+        index = {name: k for k, name in enumerate(speakers_of(utterances))}
+        labels = np.concatenate([np.full(int(u.valid.sum()), index[u.speaker]) for u in utterances])
+        return ShapeModel(n_components).fit(frames, speakers=labels)
     k = min(n_components, frames.shape[1] if channels is None else int(np.sum(channels)))
     return FeatureModel(k, scaling=scaling, channels=channels).fit(frames)
 
@@ -129,18 +141,28 @@ def make_segments(
     utterances: Sequence[UtteranceLike],
     visual_model: ShapeModel | FeatureModel,
     feature_config: FeatureConfig,
+    *,
+    faces: Mapping[str, np.ndarray] | None = None,
 ) -> list[Segment]:
     """Visual tracks through the model's own alignment/PCA, interpolated to MFCC frame times.
 
     Only frames inside both streams (and between two finite visual frames) are kept; a NaN gap
-    splits an utterance into separate segments.
+    splits an utterance into separate segments. ``faces`` gives speakers' faces
+    (``ShapeModel.with_face``): an utterance of such a speaker is taken about its speaker's face,
+    any other about the model's own.
     """
     segments: list[Segment] = []
+    models: dict[str, ShapeModel | FeatureModel] = {}
     for u in utterances:
+        model = visual_model
+        if faces and u.speaker in faces and isinstance(visual_model, ShapeModel):
+            if u.speaker not in models:
+                models[u.speaker] = visual_model.with_face(faces[u.speaker])
+            model = models[u.speaker]
         times = mfcc_frame_times(len(u.mfcc), feature_config)
         valid_frames = u.visual[u.valid]
         coeffs = np.full((len(u.visual), visual_model.n_components_), np.nan)
-        coeffs[u.valid] = visual_model.transform(valid_frames)
+        coeffs[u.valid] = model.transform(valid_frames)
         y, mask = interpolate_track(coeffs, u.fps, u.valid, times)
         shapes = None
         if isinstance(visual_model, ShapeModel):
@@ -157,6 +179,7 @@ def make_segments(
                     y=y[start:stop],
                     shapes=None if shapes is None else shapes[start:stop].reshape(-1, 68, 2),
                     silent=u.silent[start:stop],
+                    speaker=u.speaker,
                 )
             )
     return segments
@@ -170,6 +193,7 @@ def neutral_from_silence(segments: Sequence[Segment], visual_model: ShapeModel |
     the median of all frames, since outside the mouth the rest pose is the speaker's usual face
     and silent frames differ from it only by posture. Aligned frame, (68, 2).
     For features corpora: the median feature vector of silent frames, (D,).
+    The segments are one speaker's (``training_neutral`` picks the model's own).
     """
     if isinstance(visual_model, ShapeModel):
         every = np.concatenate([s.shapes for s in segments if s.shapes is not None])
@@ -219,9 +243,14 @@ def prepare(
     visual = fit_visual_model(
         utterances, kind, train_config.pca_dims, scaling=train_config.feature_scaling, channels=channels
     )
-    segments = make_segments(utterances, visual, feature_config)
+    speakers = speakers_of(utterances)
+    faces = None
+    if isinstance(visual, ShapeModel):
+        faces = {name: visual.faces_[k] for k, name in enumerate(speakers)}
+    segments = make_segments(utterances, visual, feature_config, faces=faces)
     if not segments:
         raise ParameterError("no frames lie inside both the audio and the visual streams")
+    own = [seg for seg in segments if seg.speaker == speakers[0]]
     prior = cmvn_prior_variance(segments) if feature_config.normalisation != "none" else None
     if prior is not None:
         z = [RunningCMVN(feature_config, prior)(s.x) for s in segments]
@@ -248,7 +277,7 @@ def prepare(
         x_norm=x_norm,
         x_clip=clip,
         y_norm=y_norm,
-        neutral=neutral_from_silence(segments, visual),
+        neutral=neutral_from_silence(own, visual),
         history=train_config.history,
         cmvn_prior_variance=prior,
         context=context,
@@ -351,6 +380,16 @@ def train_model(
     all_gmms = dict(fitted) | {f"principal_L{h}": g for h, g in principal.items()}
     model.meta = {
         "corpus": corpus_name,
+        "speakers": [
+            {
+                "name": name,
+                "utterances": len({seg.utterance for seg in segments if seg.speaker == name}),
+                "seconds": round(
+                    sum(len(seg.x) for seg in segments if seg.speaker == name) / fcfg.frame_rate, 1
+                ),
+            }
+            for name in speakers_of(utterances)
+        ],
         "utterances": len({s.utterance for s in segments}),
         "multi_condition_copies": sum(1 for u in utterances if getattr(u, "condition", "")),
         "segments": len(segments),

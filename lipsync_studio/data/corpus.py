@@ -51,6 +51,7 @@ class Utterance:
     silent : np.ndarray [shape=(Ta,), bool], audio frames in silence
     condition : str, "" as recorded, else which multi-condition copy this is (its MFCCs are of
         altered audio; its visual track is the recording's)
+    speaker : str, whose utterance it is: the corpus's speaker (``corpus_speaker``)
     """
 
     name: str
@@ -61,6 +62,14 @@ class Utterance:
     fps: float
     silent: np.ndarray
     condition: str = ""
+    speaker: str = ""
+
+
+def corpus_speaker(root: str | Path) -> str:
+    """The name a corpus's speaker goes by: its folder's name, or, for a folder named ``utts``
+    (as in ``grid_s1/utts``), its parent's."""
+    path = Path(root).resolve()
+    return path.parent.name if path.name == "utts" and path.parent.name else path.name
 
 
 @dataclass
@@ -184,6 +193,7 @@ def read_corpus(
     augment_copies: int = 0,
     random_state: int = 0,
     alignments: bool = True,
+    speaker: str | None = None,
 ) -> Corpus:
     """Read a corpus folder: audio to MFCCs, the visual track, and silence marks.
 
@@ -199,6 +209,7 @@ def read_corpus(
     alignments : read ``<utt>.align`` silence marks where they exist; False ignores them and
         marks silence by the energy detector (``core.vad.silent_frames``), as for a corpus that
         has none
+    speaker : whose corpus it is (default ``corpus_speaker(root)``): a corpus is one speaker's
     """
     if augment_copies < 0:
         raise CorpusError(f"augment_copies must be 0 or more, got {augment_copies}")
@@ -255,6 +266,7 @@ def read_corpus(
             valid=valid,
             fps=fps,
             silent=silent,
+            speaker=speaker or corpus_speaker(root),
         )
         utterances.append(recorded)
         report.audio_frames += int(len(mfcc))

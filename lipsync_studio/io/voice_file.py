@@ -1,36 +1,77 @@
-"""Voice calibrations: the audio means of a model's GMMs adapted to one voice (``core.adapt``).
+"""Voice calibrations: a model adapted to one speaker (``core.adapt``), kept in a file.
 
-A voice file holds, for each GMM of the model it was made for, the adapted means, and the
-fingerprint of that model: it applies to that model only, and any other is refused with a
-message. Plain arrays and a JSON header, no pickle.
+A voice file holds what the calibration changed, and the fingerprint of the model it was made
+for: it applies to that model only, and any other is refused with a message. Plain arrays and
+a JSON header, no pickle:
+
+- the header's ``voice``: what the calibration is (``kind`` "audio" or "video", seconds of
+  speech, ``warp``, the vocal-tract-length warp of the filterbank, and where it came from);
+- ``source_transform``: the feature-space transform [A b] of the standardised source features;
+- ``face/mean`` and ``face/neutral`` (from video): the speaker's face and neutral, aligned frame;
+- ``gmm/<name>/means`` for every GMM, and ``gmm/<name>/covariances`` for those whose visual side
+  was adapted (the weights are the model's).
+
+Version 1 files (audio means only, ``means/<name>``) are still read.
 """
 
 from __future__ import annotations
 
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
+
+import numpy as np
 
 from lipsync_studio.core.conversion import ProposedConverter, TrajectoryConverter
 from lipsync_studio.core.gmm import JointGMM
 from lipsync_studio.core.model import AudioVisualModel
-from lipsync_studio.errors import ModelFileError
+from lipsync_studio.core.shape_model import ShapeModel
+from lipsync_studio.errors import ModelFileError, ParameterError
 from lipsync_studio.io.npz_file import read_npz, write_npz
 
 VOICE_FORMAT = "lipsync-studio.voice"
-VOICE_VERSION = 1
+VOICE_VERSION = 2
+READS_VERSIONS = (1, 2)
 
 
 def save_voice(path: str | Path, adapted: AudioVisualModel, *, base: AudioVisualModel) -> Path:
-    """Write the calibration that turns ``base`` into ``adapted`` (from ``core.adapt.adapt_model``)."""
+    """Write the calibration that turns ``base`` into ``adapted`` (``pipeline.calibration``)."""
     path = Path(path)
+    voice = dict(adapted.meta.get("voice", {}))
+    voice.pop("path", None)
+    voice["warp"] = adapted.feature_config.vtln_warp
     header = {
         "format": VOICE_FORMAT,
         "version": VOICE_VERSION,
         "model": base.fingerprint(),
-        "voice": adapted.meta.get("voice", {}),
+        "voice": voice,
     }
-    arrays = {f"means/{name}": gmm.means_ for name, gmm in adapted.gmms().items()}
+    arrays: dict[str, np.ndarray] = {}
+    if adapted.source_transform is not None:
+        arrays["source_transform"] = adapted.source_transform
+    if adapted.visual_model is not base.visual_model and isinstance(adapted.visual_model, ShapeModel):
+        arrays["face/mean"] = adapted.visual_model.face_
+        arrays["face/neutral"] = np.asarray(adapted.neutral)
+    trained = base.gmms()
+    for name, gmm in adapted.gmms().items():
+        arrays[f"gmm/{name}/means"] = gmm.means_
+        if name in trained and not np.array_equal(gmm.covariances_, trained[name].covariances_):
+            arrays[f"gmm/{name}/covariances"] = gmm.covariances_
     return write_npz(path, header, arrays)
+
+
+def _gmm(path: Path, name: str, gmm: JointGMM, arrays: dict[str, np.ndarray], version: int) -> JointGMM:
+    """The calibrated version of the model's GMM ``name`` from the file's arrays."""
+    means = arrays.get(f"means/{name}" if version == 1 else f"gmm/{name}/means")
+    covariances = arrays.get(f"gmm/{name}/covariances", gmm.covariances_)
+    if means is None and name.startswith("principal_L"):
+        # An L trained after the calibration: it listens with the trained GMM.
+        return gmm
+    if means is None or means.shape != gmm.means_.shape or covariances.shape != gmm.covariances_.shape:
+        raise ModelFileError(f"{path}: the voice file lacks the {name} GMM of this model; calibrate again")
+    return JointGMM.from_arrays(
+        {"weights": gmm.weights_, "means": means, "covariances": covariances, "dx": gmm.dx_}
+    )
 
 
 def load_voice(path: str | Path, model: AudioVisualModel) -> AudioVisualModel:
@@ -48,31 +89,48 @@ def load_voice(path: str | Path, model: AudioVisualModel) -> AudioVisualModel:
         raise ModelFileError(f"{exc}; make one with `lipsync adapt`") from exc
     if header.get("format") != VOICE_FORMAT:
         raise ModelFileError(f"{path}: not a voice file; make one with `lipsync adapt`")
-    if header.get("version") != VOICE_VERSION:
-        raise ModelFileError(f"{path}: voice file version {header.get('version')} is not supported")
+    version = header.get("version")
+    if version not in READS_VERSIONS:
+        raise ModelFileError(
+            f"{path}: voice file version {version} is not supported (this program reads versions "
+            f"{', '.join(map(str, READS_VERSIONS))}); calibrate again with `lipsync adapt`"
+        )
     if header.get("model") != model.fingerprint():
         raise ModelFileError(
             f"{path}: this voice was calibrated for another model; calibrate it again for this one "
             "(`lipsync adapt ... --model M`)"
         )
-    adapted: dict[str, JointGMM] = {}
-    for name, gmm in model.gmms().items():
-        means = arrays.get(f"means/{name}")
-        if means is None and name.startswith("principal_L"):
-            # An L trained after the calibration: it listens with the trained means.
-            adapted[name] = gmm
-            continue
-        if means is None or means.shape != gmm.means_.shape:
-            raise ModelFileError(f"{path}: the voice file lacks the means of the {name} GMM; calibrate again")
-        adapted[name] = JointGMM.from_params(gmm.weights_, means, gmm.covariances_, gmm.dx_)
+    voice: dict[str, Any] = dict(header.get("voice", {}))
+    adapted = {name: _gmm(path, name, gmm, arrays, int(version)) for name, gmm in model.gmms().items()}
     proposed = None
     if model.proposed is not None:
         principal = {h: adapted[f"principal_L{h}"] for h in model.proposed.principal_gmms}
         proposed = ProposedConverter(adapted["auxiliary"], principal)
+    try:
+        feature_config = replace(model.feature_config, vtln_warp=float(voice.get("warp", 1.0)))
+    except ParameterError as exc:
+        raise ModelFileError(f"{path}: {exc}; calibrate again") from exc
+    transform = arrays.get("source_transform")
+    dx = model.x_norm.mean.shape[0]
+    if transform is not None and transform.shape != (dx, dx + 1):
+        raise ModelFileError(f"{path}: its feature transform is not for this model's {dx} features")
+    visual_model, neutral = model.visual_model, model.neutral
+    if "face/mean" in arrays:
+        if not isinstance(model.visual_model, ShapeModel):
+            raise ModelFileError(f"{path}: a face calibration needs a landmarks model")
+        try:
+            visual_model = model.visual_model.with_face(arrays["face/mean"])
+        except ParameterError as exc:
+            raise ModelFileError(f"{path}: {exc}") from exc
+        neutral = arrays["face/neutral"]
     return replace(
         model,
+        feature_config=feature_config,
+        visual_model=visual_model,
+        neutral=neutral,
+        source_transform=transform,
         conventional=adapted.get("conventional"),
         proposed=proposed,
         trajectory=TrajectoryConverter(adapted["trajectory"]) if "trajectory" in adapted else None,
-        meta=dict(model.meta, voice=dict(header.get("voice", {}), path=str(path))),
+        meta=dict(model.meta, voice=dict(voice, path=str(path))),
     )

@@ -138,23 +138,26 @@ class Pipeline:
         return cls(av, the_head, model_path=str(path))
 
     def with_model(self, model: AudioVisualModel) -> Pipeline:
-        """This pipeline with another version of its model (a voice calibration of it), on the
-        same head and shape model."""
-        if model.visual_model is not self.model.visual_model:
+        """This pipeline with another version of its model (a voice calibration of it, which may
+        put it on the speaker's own face), on the same head and shape model."""
+        mine, theirs = self.model.visual_model, model.visual_model
+        if theirs is not mine and not np.array_equal(theirs.components_, mine.components_):
             raise ParameterError("a calibrated model must keep its shape model; calibrate this model's")
         return Pipeline(model, self.head, model_path=self.model_path)
 
     def calibrate(self, audio: list[Audio], *, relevance: float | None = None) -> AudioVisualModel:
-        """This pipeline's model adapted to the voice of ``audio`` (``core.adapt.adapt_model``).
+        """This pipeline's model calibrated to the voice of ``audio``
+        (``pipeline.calibration.calibrate_voice``: warp, feature transform and audio means).
 
         Parameters
         ----------
         audio : recordings of one voice at the model's rate; 20 s or more adapts well
         """
-        from lipsync_studio.core.adapt import RELEVANCE, adapt_model
+        from lipsync_studio.core.adapt import RELEVANCE
+        from lipsync_studio.pipeline.calibration import calibrate_voice
 
-        mfccs = [self.mfcc(a) for a in audio]
-        return adapt_model(self.model, mfccs, relevance=RELEVANCE if relevance is None else relevance)
+        signals = [a.samples for a in audio]
+        return calibrate_voice(self.model, signals, relevance=RELEVANCE if relevance is None else relevance)
 
     def calibrated_to_file(self, path: str | Path) -> Pipeline:
         """This pipeline calibrated to the voice of the file at ``path`` itself (offline, where
