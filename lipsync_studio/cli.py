@@ -29,6 +29,7 @@ _COMMANDS = (
     "render",
     "export",
     "bench",
+    "blender-addon",
 )
 
 

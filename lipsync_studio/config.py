@@ -316,3 +316,27 @@ class RenderConfig:
     def __post_init__(self) -> None:
         _require(16 <= self.width <= 8192 and 16 <= self.height <= 8192, "size must be 16..8192 pixels")
         _require(self.samples in (0, 1, 2, 4, 8, 16), "samples must be 0, 1, 2, 4, 8 or 16")
+
+
+@dataclass(frozen=True)
+class BlenderAddonConfig:
+    """The Blender add-on's timing and limits; ``lipsync blender-addon`` writes them into it.
+
+    ``bake_poll_s`` is how often a bake running in the background checks on its ``lipsync
+    convert`` child; ``live_poll_s`` how often the live receiver drains its socket (VMC frames
+    come 100 a second, a viewport redraws at most about 60 times); ``live_max_datagrams`` caps
+    the datagrams one drain reads, so a flood cannot stall Blender's interface; and
+    ``live_receive_buffer`` is the socket's receive buffer in bytes (an unbundled VMC frame is 53
+    datagrams).
+    """
+
+    bake_poll_s: float = 0.1
+    live_poll_s: float = 0.008
+    live_max_datagrams: int = 4096
+    live_receive_buffer: int = 1 << 20
+
+    def __post_init__(self) -> None:
+        _require(0.0 < self.bake_poll_s <= 5.0, f"bake_poll_s must be in (0, 5] s, got {self.bake_poll_s}")
+        _require(0.0 < self.live_poll_s <= 1.0, f"live_poll_s must be in (0, 1] s, got {self.live_poll_s}")
+        _require(self.live_max_datagrams >= 1, "live_max_datagrams must be at least 1")
+        _require(self.live_receive_buffer >= 4096, "live_receive_buffer must be at least 4096 bytes")
