@@ -825,6 +825,7 @@ def ict_bake(addon_zip: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[
     options = ["--fps", "25", "--head", "ict", "--method", "conventional", "--solver", "lbfgs"]
     track = convert(demo, folder / "ict.json", *options, "--voice", "auto", "--gltf", str(folder / "ict.glb"))
     frames = list(range(1, 1 + len(track["weights"])))
+    ict = settings(demo, head="ict", method="conventional", solver="lbfgs", voice="auto")
     plan = {
         "scene": "bake",
         "zip": str(addon_zip),
@@ -834,17 +835,21 @@ def ict_bake(addon_zip: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[
         "steps": [
             {"do": "import", "path": str(folder / "ict.glb"), "name": "ICT"},
             {"do": "rename", "object": "ICT", "renames": ICT_RENAMED},
-            {
-                "do": "bake",
-                "object": "ICT",
-                "label": "ict",
-                "options": settings(demo, head="ict", method="conventional", solver="lbfgs", voice="auto"),
-            },
+            {"do": "bake_modal", "object": "ICT", "label": "cancelled", "options": ict, "cancel": True},
+            {"do": "state", "object": "ICT", "label": "cancelled", "frames": frames[:2]},
+            {"do": "bake_modal", "object": "ICT", "label": "ict", "options": ict},
             {"do": "state", "object": "ICT", "label": "ict", "frames": frames},
         ],
     }
     out = run_blender(plan, folder)
-    return {"track": track, "bake": out["steps"][2], "state": out["steps"][3]}
+    steps = out["steps"]
+    return {
+        "track": track,
+        "cancelled": steps[2],
+        "after cancel": steps[3],
+        "bake": steps[4],
+        "state": steps[5],
+    }
 
 
 def test_a_bake_on_the_ict_head_equals_lipsync_convert_at_every_frame(ict_bake) -> None:
@@ -865,6 +870,26 @@ def test_a_bake_on_the_ict_head_equals_lipsync_convert_at_every_frame(ict_bake) 
         )
     assert [(s["type"], s["frame_start"]) for s in state["strips"]] == [("SOUND", 1)]
     assert max(state["values"]["JawOpen"]) > 0.2
+
+
+def test_from_the_interface_a_bake_runs_in_the_background_with_progress(ict_bake) -> None:
+    bake = ict_bake["bake"]
+    assert bake["invoke"] == ["RUNNING_MODAL"] and bake["other_event"] == ["PASS_THROUGH"]
+    assert bake["result"] == ["FINISHED"] and bake["polls"] >= 2
+    assert bake["progress"] == [["begin", 0, 100], 5, 80, 100, "end"]
+    assert "converting" in bake["status"][0] and "Esc cancels" in bake["status"][0]
+    assert bake["status"][-1] is None and bake["timers_left"] == 0 and bake["running"] == []
+    assert bake["reports"] == [[["WARNING"], bake["message"]]]
+
+
+def test_esc_cancels_a_bake_and_stops_its_conversion(ict_bake) -> None:
+    cancelled = ict_bake["cancelled"]
+    assert cancelled["result"] == ["CANCELLED"] and cancelled["polls"] == 0
+    assert cancelled["reports"] == [[["WARNING"], "bake cancelled; nothing was keyed"]]
+    assert cancelled["child_ended"] and not cancelled["scratch_left"]
+    assert cancelled["progress"][-1] == "end" and cancelled["timers_left"] == 0 and cancelled["running"] == []
+    after = ict_bake["after cancel"]
+    assert after["keyframes"] == {} and after["strips"] == []
 
 
 def test_keys_in_other_casings_take_their_channels_and_the_rest_are_reported(ict_bake) -> None:

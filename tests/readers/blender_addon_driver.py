@@ -84,6 +84,109 @@ def bake(options=None):
     return result == {"FINISHED"}, settings.last_bake
 
 
+class _WindowManager:
+    """The window manager of Blender's interface, as far as a modal bake uses it (a headless
+    Blender has no window to add a timer to): it records the progress bar."""
+
+    def __init__(self):
+        self.progress = []
+        self.timers = []
+
+    def event_timer_add(self, step, window=None):
+        self.timers.append(object())
+        return self.timers[-1]
+
+    def event_timer_remove(self, timer):
+        self.timers.remove(timer)
+
+    def modal_handler_add(self, operator):
+        pass
+
+    def progress_begin(self, low, high):
+        self.progress.append(["begin", low, high])
+
+    def progress_update(self, value):
+        self.progress.append(value)
+
+    def progress_end(self):
+        self.progress.append("end")
+
+
+class _Workspace:
+    def __init__(self):
+        self.status = []
+
+    def status_text_set(self, text):
+        self.status.append(text)
+
+
+class _Event:
+    def __init__(self, kind, value="NOTHING", timer=None):
+        self.type, self.value, self.timer = kind, value, timer
+
+
+class _InterfaceContext:
+    """bpy.context with a window, that window manager and a workspace."""
+
+    def __init__(self):
+        self.window = object()
+        self.window_manager = _WindowManager()
+        self.workspace = _Workspace()
+
+    def __getattr__(self, name):
+        return getattr(bpy.context, name)
+
+
+def bake_from_the_interface(module, options, cancel):
+    """Run the bake operator's invoke and modal as Blender's interface does: timer events until
+    it ends, or Esc at once when ``cancel``."""
+    settings = bpy.context.scene.lipsync
+    for k, v in options.items():
+        setattr(settings, k, v)
+    operator = addon(module, "bake").LIPSYNC_OT_bake
+
+    class Interactive:
+        invoke, modal, _done, _status, _end = (
+            operator.invoke,
+            operator.modal,
+            operator._done,
+            operator._status,
+            operator._end,
+        )
+
+        def __init__(self):
+            self.reports = []
+
+        def report(self, kind, text):
+            self.reports.append([sorted(kind), text])
+
+    op, context = Interactive(), _InterfaceContext()
+    out = {"invoke": sorted(op.invoke(context, _Event("LEFTMOUSE", "PRESS")))}
+    out["other_event"] = sorted(op.modal(context, _Event("MOUSEMOVE")))
+    polls = 0
+    while True:
+        if cancel:
+            result = op.modal(context, _Event("ESC", "PRESS"))
+        else:
+            time.sleep(0.05)
+            result = op.modal(context, _Event("TIMER", timer=context.window_manager.timers[0]))
+            polls += 1
+        if result != {"PASS_THROUGH"}:
+            break
+    out.update(
+        result=sorted(result),
+        polls=polls,
+        reports=op.reports,
+        progress=context.window_manager.progress,
+        status=context.workspace.status,
+        timers_left=len(context.window_manager.timers),
+        child_ended=op._job.done(),
+        scratch_left=op._job.folder.exists(),
+        running=list(addon(module, "bake")._running),
+    )
+    return out
+
+
 def key_state(name, frames):
     """Every shape key's value at each frame (frame_set, as the viewport shows it), keyframe
     counts and the earlier-bakes record of the object called ``name``."""
@@ -184,6 +287,14 @@ def scene_bake(plan):
             record["keyed"] = list(result.keyed) if result and record["ok"] else None
             if "fps" in step:
                 bpy.context.scene.render.fps, bpy.context.scene.render.fps_base = plan["fps"], 1.0
+        elif kind == "bake_modal":
+            activate(bpy.data.objects[step["object"]])
+            record.update(bake_from_the_interface(module, step["options"], step.get("cancel", False)))
+            result = addon(module, "bake").last_result
+            record["unmatched"] = list(result.unmatched) if result else None
+            record["keyed"] = list(result.keyed) if result else None
+            record["message"] = bpy.context.scene.lipsync.last_bake
+            record["ok"] = record["result"] == ["FINISHED"]
         elif kind == "state":
             record.update(key_state(step["object"], step["frames"]))
             record["strips"] = strips()
