@@ -22,12 +22,14 @@ ICON = REPO / "assets" / "icons" / "lipsync-studio.png"
 # on Linux the .desktop file names it.
 EXE_ICON = str(ICON) if sys.platform in ("win32", "darwin") else None
 
-# Where resources.py, renderer.py and json_track.py look for them in the frozen app:
-# <_internal>/lipsync_studio/assets, .../render/shaders, .../io/schemas.
+# Where resources.py, renderer.py, json_track.py and `lipsync blender-addon` look for them in the
+# frozen app: <_internal>/lipsync_studio/assets, .../render/shaders, .../io/schemas, .../blender_addon
+# (the Blender add-on's source, zipped as it is, never imported by the app).
 datas = [
     (str(REPO / "assets"), "lipsync_studio/assets"),
     (str(REPO / "lipsync_studio" / "render" / "shaders"), "lipsync_studio/render/shaders"),
     (str(REPO / "lipsync_studio" / "io" / "schemas"), "lipsync_studio/io/schemas"),
+    (str(REPO / "lipsync_studio" / "blender_addon"), "lipsync_studio/blender_addon"),
 ]
 # librosa resolves its public names through lazy_loader stubs (__init__.pyi files read at import
 # time) and ships example/filter data; the contrib hook collects the data, the stubs need asking.

@@ -12,6 +12,7 @@ import json
 import os
 import subprocess
 import sys
+import zipfile
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -181,6 +182,22 @@ def launch_gui(executable: Path, audio: Path, desktop: dict[str, str], home: Pat
     return png
 
 
+def assert_addon_written_by(cli: Path, tmp_path: Path, env: dict[str, str]) -> None:
+    """`lipsync blender-addon` of a delivered form zips the checkout's add-on source as it is and
+    records that form's own `lipsync` as the command the add-on runs."""
+    from lipsync_studio.commands.blender_addon import ADDON_PACKAGE, addon_files, addon_source
+
+    out = tmp_path / "addon.zip"
+    must(run([cli, "blender-addon", "-o", out], cwd=tmp_path, env=env, timeout=120), "lipsync blender-addon")
+    root = addon_source()
+    with zipfile.ZipFile(out) as z:
+        for path in addon_files():
+            name = f"{ADDON_PACKAGE}/{path.relative_to(root).as_posix()}"
+            assert z.read(name) == path.read_bytes(), f"{name} differs from the checkout's"
+        product = json.loads(z.read(f"{ADDON_PACKAGE}/product.json"))
+    assert product["command"] == str(cli)
+
+
 def assert_same_track(produced: Path, reference: dict, *, atol: float) -> None:
     track = json.loads(produced.read_text())
     assert track["names"] == reference["names"]
@@ -258,6 +275,8 @@ def test_built_cli_converts_renders_and_rejects_bad_audio(
     assert "Traceback" not in bad.stderr and len(bad.stderr.strip().splitlines()) == 1, bad.stderr
     assert not (tmp_path / "bad.json").exists()
 
+    assert_addon_written_by(cli, tmp_path, env)
+
 
 def test_pip_install_into_a_fresh_venv_gives_both_commands(
     tmp_path: Path, gui_clip: Path, desktop: dict[str, str], reference_track: dict
@@ -301,6 +320,7 @@ def test_pip_install_into_a_fresh_venv_gives_both_commands(
     )
     # pip may resolve other (newer) library versions than the project venv has.
     assert_same_track(out, reference_track, atol=1e-3)
+    assert_addon_written_by(bin_dir / "lipsync", tmp_path, user)
 
     home = tmp_path / "gui"
     home.mkdir()
