@@ -667,6 +667,13 @@ def default_head_bakes(
                 "label": "no match in the map",
                 "options": settings(utt, name_map=str(folder / "map.json")),
             },
+            {
+                "do": "bake",
+                "object": "head",
+                "label": "edit mode",
+                "edit_mode": True,
+                "options": settings(utt),
+            },
             {"do": "cube", "name": "bare", "keys": []},
             {"do": "bake", "object": "bare", "label": "no keys", "options": settings(utt)},
             {
@@ -792,6 +799,7 @@ def test_a_mesh_without_matching_keys_and_a_missing_command_each_give_one_line(d
         "no match": f"{cube} an ARKit blendshape name",
         "no match in the map": f"{cube} a channel of the name map",
         "no keys": "'bare' has no shape keys to bake onto",
+        "edit mode": "'head' is in Edit Mode; go back to Object Mode to bake",
         "missing command": "the lipsync command set in the add-on's preferences, /no/such/lipsync, "
         "does not exist",
         "broken command": "broken-lipsync convert failed (exit 139): Segmentation fault",

@@ -275,6 +275,8 @@ def scene_bake(plan):
             bpy.ops.ed.undo_push(message="cube")
         elif kind == "bake":
             activate(bpy.data.objects[step["object"]])
+            if step.get("edit_mode"):
+                bpy.ops.object.mode_set(mode="EDIT")
             if "command" in step:
                 set_command(module, step["command"])
             if "fps" in step:
@@ -287,6 +289,8 @@ def scene_bake(plan):
             record["keyed"] = list(result.keyed) if result and record["ok"] else None
             if "fps" in step:
                 bpy.context.scene.render.fps, bpy.context.scene.render.fps_base = plan["fps"], 1.0
+            if step.get("edit_mode"):
+                bpy.ops.object.mode_set(mode="OBJECT")
         elif kind == "bake_modal":
             activate(bpy.data.objects[step["object"]])
             record.update(bake_from_the_interface(module, step["options"], step.get("cancel", False)))
