@@ -653,6 +653,12 @@ def default_head_bakes(
             state | {"object": "head", "label": "two undos"},
             {"do": "copy", "from": "head", "name": "mapped", "renames": MAPPED},
             {
+                "do": "hand_keys",
+                "object": "mapped",
+                "key": "JawDrop",
+                "keys": [[5, 0.25, "CONSTANT"], [200, 0.75, "BEZIER"], [40, 0.5, "CONSTANT"]],
+            },
+            {
                 "do": "bake",
                 "object": "mapped",
                 "label": "mapped",
@@ -790,6 +796,10 @@ def test_a_mesh_with_other_names_bakes_through_a_name_map(default_head_bakes) ->
         state["values"]["Smiles"], (first["mouthSmile_L"] + first["mouthSmile_R"]) / 2, atol=2e-6 + TOLERANCE
     )
     assert len(state["keyframes"]) == 4
+    # Keys outside the bake's frames are kept as they were; the one inside is replaced.
+    count, _, outside = state["keyframes"]['key_blocks["JawDrop"].value']
+    assert count == len(b["frames"]) + 2
+    assert outside == [[5.0, 0.25, "CONSTANT"], [200.0, 0.75, "BEZIER"]]
 
 
 def test_a_mesh_without_matching_keys_and_a_missing_command_each_give_one_line(default_head_bakes) -> None:

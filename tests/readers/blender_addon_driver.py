@@ -211,10 +211,11 @@ def key_state(name, frames):
         else:
             curves = list(animation.action.fcurves)
         for fc in curves:
-            counts[fc.data_path] = [
-                len(fc.keyframe_points),
-                [kp.interpolation for kp in fc.keyframe_points][:1],
-            ]
+            points = fc.keyframe_points
+            counts[fc.data_path] = [len(points), [kp.interpolation for kp in points][:1]]
+            outside = [[kp.co[0], kp.co[1], kp.interpolation] for kp in points if int(kp.co[0]) not in frames]
+            if outside:  # keys off the frames asked for: what a bake must leave alone
+                counts[fc.data_path].append(outside)
     return {"values": values, "keyframes": counts, "bakes": key.get("lipsync_bakes")}
 
 
@@ -262,6 +263,14 @@ def scene_bake(plan):
             dup = copy_with_keys_renamed(bpy.data.objects[step["from"]], step["name"], step["renames"])
             bpy.ops.ed.undo_push(message="copied")
             record["keys"] = [kb.name for kb in dup.data.shape_keys.key_blocks]
+        elif kind == "hand_keys":
+            block = bpy.data.objects[step["object"]].data.shape_keys.key_blocks[step["key"]]
+            for frame, value, interpolation in step["keys"]:
+                block.value = value
+                block.keyframe_insert("value", frame=frame)
+                curve = addon(module, "bake")._fcurve(block.id_data, block)
+                next(p for p in curve.keyframe_points if p.co[0] == frame).interpolation = interpolation
+            bpy.ops.ed.undo_push(message="hand keys")
         elif kind == "rename":
             for old, new in step["renames"].items():
                 bpy.data.objects[step["object"]].data.shape_keys.key_blocks[old].name = new

@@ -308,11 +308,20 @@ def replace_keys(
     """
     points = curve.keyframe_points
     old = _read_points(points)
-    inside = [any(lo - 0.5 <= old["co"][2 * i] <= hi + 0.5 for lo, hi in ranges) for i in range(len(points))]
-    kept = [i for i in range(len(points)) if not inside[i]]
-    total = len(kept) + len(frames)
+    kept = [
+        i
+        for i in range(len(points))
+        if not any(lo - 0.5 <= old["co"][2 * i] <= hi + 0.5 for lo, hi in ranges)
+    ]
     points.clear()
-    points.add(total)
+    points.add(len(kept) + len(frames))
+    if not kept:  # a first bake, or one over every key: only the new keys' own fields to write
+        co = array.array("f", [x for pair in zip(frames, values, strict=True) for x in pair])
+        for name in ("co", "handle_left", "handle_right"):
+            points.foreach_set(name, co)
+        points.foreach_set("interpolation", array.array("i", [_LINEAR]) * len(frames))
+        curve.update()
+        return
     fresh = _read_points(points)  # a new key's defaults, from the user's preferences
     order = sorted(
         [(old["co"][2 * i], 0, i) for i in kept] + [(float(f), 1, k) for k, f in enumerate(frames)]
