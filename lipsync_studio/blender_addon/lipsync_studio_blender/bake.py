@@ -202,10 +202,16 @@ def prepare(context: Any) -> BakeRequest:
     command.check_frame_rate(fps, PRODUCT.frame_rates)
     executable = command.find_command(preferences(context).command, PRODUCT.command)
 
+    head = settings.head if settings.head != "file" else _abspath(settings.head_file)
+    if not head:
+        raise BakeError("choose the head file, or the default or ICT-FaceKit head")
+    voice = {"none": "", "auto": "auto", "file": _abspath(settings.voice_file)}[settings.voice]
+    if settings.voice == "file" and not voice:
+        raise BakeError("choose the voice calibration file, or set Voice to None or Auto")
     strip = sound_strip(scene) if settings.use_sound_strip else None
     scratch = None
     if strip is not None:
-        audio, scratch = _strip_audio(strip)
+        audio, scratch = _strip_audio(strip)  # last: a packed sound is written out
         start = int(round(strip.frame_start))
     else:
         audio = _abspath(settings.audio_file)
@@ -214,12 +220,6 @@ def prepare(context: Any) -> BakeRequest:
         if not Path(audio).is_file():
             raise BakeError(f"the audio file {audio} does not exist")
         start = scene.frame_start
-    head = settings.head if settings.head != "file" else _abspath(settings.head_file)
-    if not head:
-        raise BakeError("choose the head file, or the default or ICT-FaceKit head")
-    voice = {"none": "", "auto": "auto", "file": _abspath(settings.voice_file)}[settings.voice]
-    if settings.voice == "file" and not voice:
-        raise BakeError("choose the voice calibration file, or set Voice to None or Auto")
     options = command.ConvertOptions(
         fps=fps,
         method=settings.method,
@@ -249,11 +249,12 @@ def _channelbag_fcurves(key: Any) -> Any | None:
     animation = key.animation_data
     if animation is None or animation.action is None:
         return None
-    slot = getattr(animation, "action_slot", None)
-    if slot is not None:  # Blender 4.4 and later: layered actions, F-curves per slot
-        from bpy_extras import anim_utils
+    from bpy_extras import anim_utils
 
-        bag = anim_utils.action_get_channelbag_for_slot(animation.action, slot)
+    slot = getattr(animation, "action_slot", None)
+    channelbag = getattr(anim_utils, "action_get_channelbag_for_slot", None)
+    if slot is not None and channelbag is not None:  # Blender 4.4 and later: layered actions
+        bag = channelbag(animation.action, slot)
         return bag.fcurves if bag is not None else None
     return animation.action.fcurves
 

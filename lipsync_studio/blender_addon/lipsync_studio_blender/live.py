@@ -55,6 +55,7 @@ class _Session:
     matched_for: tuple[tuple[str, ...], tuple[str, ...]] = ((), ())
     match: channels.Match | None = None
     status: str = ""
+    """Why the newest frame could not be shown, else empty."""
 
 
 _session: _Session | None = None
@@ -76,6 +77,8 @@ def status() -> tuple[str, ...]:
     ]
     if s.status:
         lines.append(s.status)
+    if r.last_error:
+        lines.append(r.last_error)
     return tuple(lines)
 
 
@@ -147,7 +150,6 @@ def drain(*, record: bool | None = None) -> DrainResult:
             message = message or s.status
         _redraw()
     if got.message:
-        s.status = got.message
         logger.warning("Lipsync Studio live: %s", got.message)
     return DrainResult(
         datagrams=got.datagrams,
