@@ -530,6 +530,7 @@ def test_the_addon_installs_and_registers(addon_zip: Path, tmp_path: Path, kind:
     assert out["panels"] == ["LIPSYNC_PT_bake", "LIPSYNC_PT_bake_options", "LIPSYNC_PT_live"]
     assert out["settings"] == {"method": "proposed", "solver": "paper", "beta": 10.0, "live_port": 39539}
     assert out["drain"].startswith("DrainResult(datagrams=0, frames=0")
+    assert out["command_preference"] == ""
 
 
 def convert(audio: Path, out: Path, *options: str) -> dict[str, Any]:

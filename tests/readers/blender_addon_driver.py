@@ -346,6 +346,7 @@ def scene_install(plan):
             k: getattr(bpy.context.scene.lipsync, k) for k in ("method", "solver", "beta", "live_port")
         },
         "drain": repr(addon(module, "live").drain()),
+        "command_preference": bpy.context.preferences.addons[module].preferences.command,
     }
 
 
