@@ -268,7 +268,7 @@ def scene_bake(plan):
             for frame, value, interpolation in step["keys"]:
                 block.value = value
                 block.keyframe_insert("value", frame=frame)
-                curve = addon(module, "bake")._fcurve(block.id_data, block)
+                curve = addon(module, "keying")._fcurve(block.id_data, block)
                 next(p for p in curve.keyframe_points if p.co[0] == frame).interpolation = interpolation
             bpy.ops.ed.undo_push(message="hand keys")
         elif kind == "rename":
