@@ -285,6 +285,10 @@ class VADConfig:
             _require(getattr(self, name) >= 0, f"{name} must be 0 or more, got {getattr(self, name)}")
 
 
+VTLN_MODES: tuple[str, ...] = ("auto", "off")
+"""How an uncalibrated voice's vocal-tract warp is found (``ConvertConfig.vtln``)."""
+
+
 @dataclass(frozen=True)
 class ConvertConfig:
     """What ``lipsync convert`` and the GUI run: method, L, articulation, solver and output rate.
@@ -292,6 +296,10 @@ class ConvertConfig:
     ``articulation`` (0 to 1) scales the conversion's variance towards the truth's, per PCA
     coefficient (``AudioVisualModel.articulation_gain``): GMM conversion under-opens the mouth,
     and 1 restores the training truth's variance at a small cost in RMSE.
+
+    ``vtln`` is how a voice with no calibration is heard: ``"auto"`` through its own
+    vocal-tract-length warp, found from a file's whole speech or, live, as the voice is heard
+    (``core.vtln``); ``"off"`` through the model's own filterbank. A calibration fixes the warp.
     """
 
     method: str = "proposed"
@@ -300,6 +308,7 @@ class ConvertConfig:
     fps: float = 100.0
     solver: SolverConfig = field(default_factory=SolverConfig)
     rest_gate: RestGateConfig = field(default_factory=RestGateConfig)
+    vtln: str = "auto"
 
     def __post_init__(self) -> None:
         _require(
@@ -314,6 +323,7 @@ class ConvertConfig:
         _require(
             0.0 <= self.articulation <= 1.0, f"articulation must be between 0 and 1, got {self.articulation}"
         )
+        _require(self.vtln in VTLN_MODES, f"vtln must be one of {', '.join(VTLN_MODES)}, got {self.vtln!r}")
 
 
 @dataclass(frozen=True)

@@ -144,3 +144,53 @@ def test_bad_arguments_exit_2_with_one_line(args: list[str]) -> None:
     proc = _cli(*args)
     assert proc.returncode == 2
     assert proc.stderr.strip().count("\n") == 0 and "Traceback" not in proc.stderr
+
+
+@pytest.mark.slow
+def test_two_speakers_train_one_model_of_their_motion(
+    grid_utts: Path, grid_names: list[str], tmp_path: Path
+) -> None:
+    """GRID s1 and s4 in one model: each speaker's motion about their own face, s4 heard through
+    a warp below 1 (her formants lie higher), s1 the model's own face; s4's clips that were not
+    trained on are recognised as a speaker the model knows."""
+    from shared_data import require_shared
+
+    s4 = require_shared("grid_s4", "utts")
+    s4_names = sorted(p.stem for p in s4.glob("*.wav"))
+    train1 = _link_corpus(grid_utts, grid_names[:40], tmp_path / "grid_s1")
+    train4 = tmp_path / "grid_s4"
+    train4.mkdir()
+    for n in s4_names[:12]:
+        for ext in (".wav", ".npz"):
+            (train4 / f"{n}{ext}").symlink_to(s4 / f"{n}{ext}")
+    model_path = tmp_path / "two.npz"
+    proc = _cli(
+        "train", str(train1), str(train4), "-o", str(model_path), "--speaker-copies", "1", *SMALL_TRAINING
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "model of 2 speaker(s)" in proc.stdout
+    from lipsync_studio.io.model_file import load_model
+
+    model = load_model(model_path)
+    speakers = model.meta["speakers"]
+    assert [s["name"] for s in speakers] == ["grid_s1", "grid_s4"]
+    assert speakers[0]["warp"] == 1.0 and speakers[1]["warp"] < 0.95
+    assert speakers[1]["copies"] == 1 and len(speakers[1]["train_utterances"]) == 12
+    faces = model.visual_model.faces_
+    assert faces.shape == (2, 68, 2)
+    np.testing.assert_allclose(model.visual_model.face_, faces[0], atol=1e-9)
+    test4 = tmp_path / "s4_rest"
+    test4.mkdir()
+    for n in s4_names[12:]:
+        for ext in (".wav", ".npz"):
+            (test4 / f"{n}{ext}").symlink_to(s4 / f"{n}{ext}")
+    proc = _cli("evaluate", str(test4), "--model", str(model_path), "--json")
+    assert proc.returncode == 0, proc.stderr
+    result = json.loads(proc.stdout)
+    assert result["own_speaker"] and result["face_distance_iod_pct"] < 1.5
+    assert (
+        result["methods"]["proposed"]["lip_gap_r"] > result["baselines"]["volume-driven mouth"]["lip_gap_r"]
+    )
+    # Two corpora of one name are refused in one line.
+    proc = _cli("train", str(train1), str(train1), "-o", str(tmp_path / "x.npz"), *SMALL_TRAINING)
+    assert proc.returncode == 2 and "both named" in proc.stderr.strip().splitlines()[-1]

@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from lipsync_studio.commands.common import check_methods, name_list, positive_float, progress_bar
-from lipsync_studio.config import METHODS
+from lipsync_studio.config import METHODS, VTLN_MODES, ConvertConfig
 
 if TYPE_CHECKING:
     from lipsync_studio.core.model import AudioVisualModel
@@ -34,6 +34,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--limit", type=int, default=None, help="only the first N utterances")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument("--per-utterance", action="store_true", help="also the lip-gap r of every utterance")
+    p.add_argument(
+        "--vtln",
+        choices=VTLN_MODES,
+        default=ConvertConfig().vtln,
+        help="auto: with no calibration each utterance is heard through its own vocal-tract warp, as "
+        "`lipsync convert` hears a file; off: through the model's filterbank",
+    )
     p.add_argument(
         "--perturb",
         nargs="?",
@@ -81,7 +88,7 @@ def run(args: argparse.Namespace) -> int:
         names = names[: args.limit]
     with progress_bar("reading corpus", "utt") as update:
         result = evaluate_corpus(
-            model, args.corpus, methods, names=names, history=args.history, progress=update
+            model, args.corpus, methods, names=names, history=args.history, vtln=args.vtln, progress=update
         )
     if args.json:
         print(json.dumps(result))
@@ -96,11 +103,20 @@ def _cell(value: float | None, width: int, digits: int) -> str:
 
 def print_result(result: dict[str, Any], *, per_utterance: bool = False) -> None:
     """The table of ``pipeline.evaluate.evaluate_corpus``'s result, and what it says."""
+    import numpy as np
+
     from lipsync_studio.core.evaluation import TRAINING_MEAN, VOLUME_MOUTH
 
     own = result["own_speaker"]
     rows = {**result["methods"], **result["baselines"]}
     print(f"{result['utterances']} utterances, {result['frames']} frames", file=sys.stderr)
+    if result["vtln_warps"]:
+        warps = np.array(result["vtln_warps"])
+        print(
+            f"each heard through its own vocal-tract warp: median {np.median(warps):.2f} "
+            f"({warps.min():.2f} to {warps.max():.2f}); --vtln off hears them unwarped",
+            file=sys.stderr,
+        )
     if result["face_distance_iod_pct"] is not None:
         whose = "the model's own speaker" if own else "not a speaker the model knows"
         print(

@@ -18,11 +18,13 @@ from lipsync_studio.config import METHODS, SHIPPED_HISTORIES, TrainConfig
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     d = TrainConfig()
-    p = subparsers.add_parser("train", help="train the GMMs of every method on a corpus")
+    p = subparsers.add_parser("train", help="train the GMMs of every method on one or more speakers' corpora")
     p.add_argument(
         "corpus",
-        help="corpus folder of <utt>.wav + <utt>.npz (landmarks or features), or a folder of videos "
-        "(tracked first, see `lipsync track`)",
+        nargs="+",
+        help="corpus folders of <utt>.wav + <utt>.npz (landmarks or features), or folders of videos "
+        "(tracked first, see `lipsync track`), one speaker each; the first is the model's own speaker, "
+        "whose face and neutral it draws",
     )
     p.add_argument(
         "--tracked",
@@ -78,6 +80,21 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         default=0.0,
         help="fraction of utterances kept out of training (listed in the model)",
     )
+    p.add_argument(
+        "--speaker-copies",
+        type=int,
+        default=None,
+        metavar="K",
+        help="multi-condition copies of each utterance of the speakers after the first (default: as "
+        "--augment); more copies give a short corpus more weight",
+    )
+    p.add_argument(
+        "--speaker-warps",
+        choices=("auto", "none"),
+        default="auto",
+        help="auto: each speaker after the first is heard through the vocal-tract warp that brings "
+        "their voice nearest the first speaker's (chosen by likelihood); none: no warps",
+    )
     p.add_argument("--jobs", type=int, default=2, help="parallel EM fits")
     p.set_defaults(run=run)
 
@@ -87,10 +104,10 @@ def run(args: argparse.Namespace) -> int:
 
     from lipsync_studio.commands.track import corpus_from_videos
     from lipsync_studio.core.training import train_model
-    from lipsync_studio.data.corpus import list_utterances, read_corpus
+    from lipsync_studio.data.corpus import corpus_speaker
     from lipsync_studio.errors import ParameterError
     from lipsync_studio.io.model_file import save_model
-    from lipsync_studio.pipeline.crossval import fold_names
+    from lipsync_studio.pipeline.training_corpora import SpeakerCorpus, read_speakers
 
     cfg = TrainConfig(
         mixtures=args.mixtures,
@@ -107,41 +124,46 @@ def run(args: argparse.Namespace) -> int:
     features = front_end_config(args)
     if not 0.0 <= args.hold_out < 1.0:
         raise ParameterError(f"--hold-out must be in [0, 1), got {args.hold_out}")
-    corpus_dir = corpus_from_videos(Path(args.corpus), cache=args.tracked, jobs=args.jobs)
-    names = [w.stem for w, _ in list_utterances(corpus_dir)]
-    held_out: list[str] = []
-    if args.hold_out > 0:
-        k = int(round(1.0 / args.hold_out))
-        held_out = sorted(fold_names(names, k, cfg.random_state)[0])
-        names = [n for n in names if n not in set(held_out)]
+    if args.speaker_copies is not None and args.speaker_copies < 0:
+        raise ParameterError(f"--speaker-copies must be 0 or more, got {args.speaker_copies}")
+    if args.tracked is not None and len(args.corpus) > 1:
+        raise ParameterError("--tracked takes one folder of videos; track several with `lipsync track` first")
+    speakers = []
+    for i, given in enumerate(args.corpus):
+        path = Path(given)
+        folder = corpus_from_videos(path, cache=args.tracked, jobs=args.jobs)
+        copies = cfg.augment_copies if i == 0 or args.speaker_copies is None else args.speaker_copies
+        speakers.append(SpeakerCorpus(name=corpus_speaker(path), root=folder, copies=copies))
     with progress_bar("reading corpus", "utt") as update:
-        corpus = read_corpus(
-            corpus_dir,
-            names=names,
-            progress=update,
-            augment_copies=cfg.augment_copies,
-            random_state=cfg.random_state,
+        corpora = read_speakers(
+            speakers,
             feature_config=features,
+            train_config=cfg,
+            hold_out=args.hold_out,
+            warps=args.speaker_warps == "auto",
+            progress=update,
         )
-    print(corpus.report.summary(), file=sys.stderr)
+    for speaker in corpora.speakers:
+        warp = f", vocal-tract warp {speaker.warp:.2f}" if len(corpora.speakers) > 1 else ""
+        print(f"{speaker.name}: {speaker.report}{warp}", file=sys.stderr)
     with progress_bar("EM fits", "fit") as update:
         model = train_model(
-            corpus.utterances,
-            corpus.kind,
+            corpora.utterances,
+            corpora.kind,
             train_config=cfg,
             feature_config=features,
-            feature_names=corpus.feature_names,
+            feature_names=corpora.feature_names,
             n_jobs=args.jobs,
             progress=lambda stage, done, total: update(done, total, stage),
-            corpus_name=Path(args.corpus).resolve().name,
-            held_out=held_out,
+            corpus_name=corpora.speakers[0].corpus_name,
+            held_out=corpora.held_out,
         )
-    model.meta["report"] = corpus.report.summary()
+    corpora.record(model)
     path = save_model(model, args.output)
     fits = model.meta["fits"]
     print(
-        f"wrote {path}: {model.kind} model, methods {', '.join(model.methods)}, "
-        f"L in {list(model.histories)}, {model.meta['frames']} frames "
+        f"wrote {path}: {model.kind} model of {len(corpora.speakers)} speaker(s), methods "
+        f"{', '.join(model.methods)}, L in {list(model.histories)}, {model.meta['frames']} frames "
         f"({int(np.sum([f['seconds'] for f in fits.values()]))} s of EM)"
     )
     return 0

@@ -92,13 +92,25 @@ def marginal_log_likelihood(gmm: JointGMM, x: np.ndarray) -> np.ndarray:
     return np.asarray(peak + np.log(np.exp(log_joint - peak[:, None]).sum(axis=1)))
 
 
-def choose_warp(model: AudioVisualModel, mfccs_by_warp: Mapping[float, Sequence[np.ndarray]]) -> float:
+WARP_MARGIN = 0.05
+"""How much more likely, in nats a frame, another warp must make a voice than the model's own
+warp for the voice to be heard through it: the training speaker's own voice stays unwarped."""
+
+
+def choose_warp(
+    model: AudioVisualModel,
+    mfccs_by_warp: Mapping[float, Sequence[np.ndarray]],
+    *,
+    margin: float = WARP_MARGIN,
+) -> float:
     """The vocal-tract-length warp under which a speaker's speech is most likely.
 
     Parameters
     ----------
     mfccs_by_warp : alpha -> the speaker's raw MFCCs [shape=(T_i, 13)] with the filterbank
         warped by alpha (the same utterances for every alpha)
+    margin : nats a frame by which a warp must beat the model's own (``vtln_warp``), when that
+        is among the choices
 
     Returns
     -------
@@ -111,7 +123,11 @@ def choose_warp(model: AudioVisualModel, mfccs_by_warp: Mapping[float, Sequence[
     for warp, mfccs in mfccs_by_warp.items():
         x = np.vstack([model.source_features(m) for m in mfccs if len(m)])
         scores[warp] = float(marginal_log_likelihood(gmm, x).mean())
-    return max(scores, key=lambda w: scores[w])
+    best = max(scores, key=lambda w: scores[w])
+    own = model.feature_config.vtln_warp
+    if own in scores and scores[best] < scores[own] + margin:
+        return own
+    return best
 
 
 def fit_source_transform(

@@ -119,6 +119,29 @@ class MFCCExtractor:
         out[1:] = y[1:] - a * y[:-1]
         return out
 
+    def power_spectrum(self, frames: np.ndarray) -> np.ndarray:
+        """|X|^2 of pre-emphasised, windowed frames, [shape=(T, win_length)] ->
+        [shape=(T, n_fft // 2 + 1)]: what every warp of the filterbank reads."""
+        spectrum = np.fft.rfft(frames * self.window, n=self.config.n_fft, axis=1)
+        # |X|^2 from the spectrum's own (re, im) pairs, squared in place: no complex temporaries.
+        pairs = spectrum.view(np.float64)
+        np.multiply(pairs, pairs, out=pairs)
+        return np.asarray(pairs[:, 0::2] + pairs[:, 1::2])
+
+    def log_mel(self, power: np.ndarray, basis: np.ndarray | None = None) -> np.ndarray:
+        """Log mel energies of power spectra through ``basis`` (default: this config's filterbank),
+        [shape=(T, n_fft // 2 + 1)] -> [shape=(T, n_mels)]."""
+        c = self.config
+        # The floor maps digital silence to a very quiet room instead of log(0).
+        mel = power @ (self.mel_basis if basis is None else basis)
+        mel += c.power_floor
+        return np.log(np.maximum(mel, c.log_floor, out=mel), out=mel)
+
+    def cepstrum(self, log_mel: np.ndarray) -> np.ndarray:
+        """MFCCs of log mel energies, [shape=(T, n_mels)] -> [shape=(T, n_mfcc)]."""
+        # Copy the kept columns, so the (T, n_mels) DCT output is not held alive by a view.
+        return scipy.fft.dct(log_mel, type=2, norm="ortho", axis=1)[:, : self.config.n_mfcc].copy()
+
     def frames_to_mfcc(self, frames: np.ndarray) -> np.ndarray:
         """MFCCs of pre-emphasised frames.
 
@@ -130,19 +153,7 @@ class MFCCExtractor:
         -------
         np.ndarray [shape=(T, n_mfcc)], float64
         """
-        c = self.config
-        spectrum = np.fft.rfft(frames * self.window, n=c.n_fft, axis=1)
-        # |X|^2 from the spectrum's own (re, im) pairs, squared in place: no complex temporaries
-        # (a third of the front end's time on a minute of audio went to them).
-        pairs = spectrum.view(np.float64)
-        np.multiply(pairs, pairs, out=pairs)
-        power = pairs[:, 0::2] + pairs[:, 1::2]
-        # The floor maps digital silence to a very quiet room instead of log(0).
-        mel = power @ self.mel_basis
-        mel += c.power_floor
-        log_mel = np.log(np.maximum(mel, c.log_floor, out=mel), out=mel)
-        # Copy the kept columns, so the (T, n_mels) DCT output is not held alive by a view.
-        return scipy.fft.dct(log_mel, type=2, norm="ortho", axis=1)[:, : c.n_mfcc].copy()
+        return self.cepstrum(self.log_mel(self.power_spectrum(frames)))
 
     def __call__(self, y: np.ndarray) -> np.ndarray:
         """MFCCs of a whole mono signal at ``config.sample_rate``.
@@ -187,6 +198,14 @@ class StreamingMFCC:
 
     def push(self, block: np.ndarray) -> np.ndarray:
         """Append samples [shape=(n,)] and return the newly completed frames [shape=(k, n_mfcc)]."""
+        frames = self.next_frames(block)
+        if len(frames) == 0:
+            return np.zeros((0, self._n_mfcc))
+        return self.extractor.frames_to_mfcc(frames)
+
+    def next_frames(self, block: np.ndarray) -> np.ndarray:
+        """Append samples [shape=(n,)] and return the pre-emphasised frames they complete,
+        [shape=(k, win_length)] (``push`` without the features)."""
         block = np.asarray(block, dtype=np.float64).reshape(-1)
         c = self.extractor.config
         if len(block):
@@ -195,12 +214,11 @@ class StreamingMFCC:
             self._buffer = np.concatenate([self._buffer, pre])
         t = self.extractor.n_frames(len(self._buffer))
         if t == 0:
-            return np.zeros((0, self._n_mfcc))
+            return np.zeros((0, c.win_length))
         frames = np.lib.stride_tricks.sliding_window_view(self._buffer, c.win_length)[:: c.hop_length][:t]
-        out = self.extractor.frames_to_mfcc(frames)
         self._buffer = self._buffer[t * c.hop_length :]
         self.frames_emitted += t
-        return out
+        return frames
 
 
 CMVN_BLOCK = 30000

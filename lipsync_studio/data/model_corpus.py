@@ -9,15 +9,18 @@ settings and put through its own shape model.
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 from lipsync_studio.core.model import AudioVisualModel
 from lipsync_studio.core.training import Segment, make_segments
 from lipsync_studio.errors import CorpusError
 
 
-def corpus_root(model: AudioVisualModel) -> Path:
-    """The folder of the model's training corpus, found from ``model.meta["corpus"]``.
+def corpus_root(model: AudioVisualModel, speaker: dict[str, Any] | None = None) -> Path:
+    """The folder of the model's training corpus, found from ``model.meta["corpus"]`` (or of one
+    of its speakers, from that speaker's ``corpus`` and ``train_utterances``).
 
     Looked for as an absolute path, ``$LIPSYNC_DATA/<corpus>`` or ``$LIPSYNC_DATA/*/<corpus>``
     (the bundled model records ``"utts"``, found as ``$LIPSYNC_DATA/grid_s1/utts``); the first
@@ -31,7 +34,8 @@ def corpus_root(model: AudioVisualModel) -> Path:
     """
     from lipsync_studio.resources import shared_data_dir
 
-    name = str(model.meta.get("corpus", "") or "")
+    source = speaker if speaker is not None else model.meta
+    name = str(source.get("corpus", "") or "")
     data = shared_data_dir()
     if not name:
         raise CorpusError(
@@ -41,7 +45,7 @@ def corpus_root(model: AudioVisualModel) -> Path:
     candidates = [Path(name), data / name, *sorted(data.glob(f"*/{name}"))]
     # A bare folder name such as "utts" can match several corpora (one per speaker); only a
     # folder holding the utterances the model lists (trained on or held out) is its corpus.
-    listed = [str(n) for n in (model.meta.get("train_utterances") or model.meta.get("held_out") or [])]
+    listed = [str(n) for n in (source.get("train_utterances") or source.get("held_out") or [])]
     rejected = []
     for path in candidates:
         if not (path.is_absolute() and path.is_dir() and any(path.glob("*.npz"))):
@@ -93,6 +97,9 @@ def training_segments(
     """
     from lipsync_studio.data.corpus import read_corpus
 
+    speakers = [sp for sp in model.meta.get("speakers", []) if "train_utterances" in sp]
+    if len(speakers) > 1 and root is None and names is None:
+        return _speakers_segments(model, speakers, progress)
     root = root if root is not None else corpus_root(model)
     names = names if names is not None else training_names(model, root)
     if not names:
@@ -108,3 +115,38 @@ def training_segments(
     if corpus.kind != model.kind:
         raise CorpusError(f"{root}: a {corpus.kind} corpus cannot train this {model.kind} model")
     return make_segments(corpus.utterances, model.visual_model, model.feature_config)
+
+
+def _speakers_segments(
+    model: AudioVisualModel, speakers: list[dict[str, Any]], progress: Callable[[int, int], None] | None
+) -> list[Segment]:
+    """``training_segments`` of a model of several speakers: each speaker's corpus read as it was
+    trained (its warp and copies) and taken about that speaker's face."""
+    from lipsync_studio.core.shape_model import ShapeModel
+    from lipsync_studio.data.corpus import Utterance, read_corpus
+
+    total = sum(len(sp["train_utterances"]) for sp in speakers)
+    done = 0
+    utterances: list[Utterance] = []
+    for sp in speakers:
+        offset = done
+
+        def step(i: int, _: int, offset: int = offset) -> None:
+            if progress:
+                progress(offset + i, total)
+
+        corpus = read_corpus(
+            corpus_root(model, sp),
+            feature_config=replace(model.feature_config, vtln_warp=float(sp.get("warp", 1.0))),
+            names=[str(n) for n in sp["train_utterances"]],
+            progress=step,
+            augment_copies=int(sp.get("copies", model.meta.get("augment_copies", 0))),
+            random_state=int(model.meta.get("random_state", 0)),
+            speaker=str(sp["name"]),
+        )
+        utterances += corpus.utterances
+        done += len(sp["train_utterances"])
+    faces = None
+    if isinstance(model.visual_model, ShapeModel):
+        faces = {str(sp["name"]): face for sp, face in zip(speakers, model.visual_model.faces_, strict=False)}
+    return make_segments(utterances, model.visual_model, model.feature_config, faces=faces)

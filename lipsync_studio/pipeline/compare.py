@@ -127,7 +127,7 @@ def convert_clip(
         smoothness) of every method against the truth, empty without one.
     """
     chosen = list(methods) if methods is not None else compared_methods(pipeline, config.method)
-    mfcc = pipeline.mfcc(audio)
+    mfcc = pipeline.mfcc(audio, config)
     result = ClipResult(fps=config.fps)
     for method in chosen:
         conversion = pipeline.convert_mfcc(mfcc, audio.seconds, replace(config, method=method))

@@ -12,6 +12,7 @@ training mean.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -21,8 +22,10 @@ from lipsync_studio.core.evaluation import TRAINING_MEAN, VOLUME_MOUTH, evaluate
 from lipsync_studio.core.model import AudioVisualModel
 from lipsync_studio.core.shape_model import ShapeModel, interocular_distance
 from lipsync_studio.core.training import Segment, make_segments
+from lipsync_studio.core.vtln import own_warp_mfcc
 from lipsync_studio.data.corpus import read_corpus
 from lipsync_studio.errors import CorpusError
+from lipsync_studio.io.audio import load_audio
 
 SHAPE_FREE = ("lip_gap_r", "lip_gap_r_median", "motion_error_iod_pct")
 """The measures that do not depend on the face's shape (landmarks models)."""
@@ -36,10 +39,10 @@ percent) are one person's: the same speaker's sessions differ by a few tenths, t
 several (GRID s1 against s4: 4.9)."""
 
 
-def face_distance_iod_pct(model: AudioVisualModel, segments: Sequence[Segment]) -> float | None:
-    """How far the mean face of ``segments`` lies from the nearest face the model knows (those it
-    was trained on, and a calibration's), RMS point distance over the inter-ocular distance, in
-    percent (None for a features model)."""
+def nearest_face(model: AudioVisualModel, segments: Sequence[Segment]) -> tuple[np.ndarray, float] | None:
+    """The face the model knows (its own, a calibration's, those it was trained on) nearest the
+    mean face of ``segments``, and how far it lies: RMS point distance over the inter-ocular
+    distance, in percent (None for a features model)."""
     visual = model.visual_model
     if not isinstance(visual, ShapeModel):
         return None
@@ -47,8 +50,9 @@ def face_distance_iod_pct(model: AudioVisualModel, segments: Sequence[Segment]) 
     face = shapes.mean(axis=0)
     iod = float(interocular_distance(face[None])[0])
     known = [visual.face_, *visual.faces_]
-    gaps = [np.sqrt(np.mean(np.sum((face - f) ** 2, axis=-1))) for f in known]
-    return float(100.0 * min(gaps) / iod)
+    gaps = [float(np.sqrt(np.mean(np.sum((face - f) ** 2, axis=-1)))) for f in known]
+    k = int(np.argmin(gaps))
+    return known[k], 100.0 * gaps[k] / iod
 
 
 def evaluate_corpus(
@@ -58,20 +62,25 @@ def evaluate_corpus(
     *,
     names: Sequence[str] | None = None,
     history: int | None = None,
+    vtln: str = "auto",
     progress: Callable[[int, int], None] | None = None,
 ) -> dict[str, Any]:
     """Each method of ``model`` on the corpus at ``corpus_dir``, beside the baselines.
+
+    Each utterance is heard as ``lipsync convert`` hears a file: with ``vtln`` "auto" and no
+    calibration, through its own vocal-tract warp (``core.vtln.own_warp_mfcc``).
 
     Returns
     -------
     dict with
         ``utterances``, ``frames`` : what was scored
         ``own_speaker`` : whether the corpus's face is one the model knows (nearer than
-            ``SAME_FACE_IOD_PCT``, ``face_distance_iod_pct``); when not, the own-speaker
-            measures are None
+            ``SAME_FACE_IOD_PCT``, ``nearest_face``), whose coefficients are then taken about
+            it; when not, the own-speaker measures are None
         ``methods`` : method -> measures (``core.evaluation.evaluate_predictions``)
         ``baselines`` : ``TRAINING_MEAN`` and (landmarks models) ``VOLUME_MOUTH`` -> measures
         ``per_utterance`` : [{"utterance": name, method or baseline: lip-gap r}, ...]
+        ``vtln_warps`` : the warp each utterance was heard through, when they found their own
         ``below_volume`` : the methods whose pooled lip-gap r does not beat the volume-driven
             mouth's (landmarks models)
     """
@@ -83,12 +92,26 @@ def evaluate_corpus(
         raise CorpusError(
             f"{corpus_dir} is a {corpus.kind} corpus but the model was trained on a {model.kind} corpus"
         )
-    segments = make_segments(corpus.utterances, model.visual_model, model.feature_config)
+    utterances = list(corpus.utterances)
+    warps: list[float] = []
+    if vtln == "auto" and not model.meta.get("voice"):
+        for i, u in enumerate(utterances):
+            mfcc, warp = own_warp_mfcc(
+                model, load_audio(u.audio_path, model.feature_config.sample_rate).samples
+            )
+            utterances[i] = replace(u, mfcc=mfcc)
+            warps.append(warp)
+    segments = make_segments(utterances, model.visual_model, model.feature_config)
     if not segments:
         raise CorpusError(f"{corpus_dir}: no frame has both audio and a tracked face")
-    table = evaluate_model(model, segments, methods, history=history, volume=model.kind == "landmarks")
-    distance = face_distance_iod_pct(model, segments)
+    nearest = nearest_face(model, segments)
+    distance = None if nearest is None else nearest[1]
     own = distance is None or distance < SAME_FACE_IOD_PCT
+    if nearest is not None and own:
+        # A speaker the model was trained on beside its own: their coefficients about their face.
+        faces = {u.speaker: nearest[0] for u in utterances}
+        segments = make_segments(utterances, model.visual_model, model.feature_config, faces=faces)
+    table = evaluate_model(model, segments, methods, history=history, volume=model.kind == "landmarks")
     for row in table.values():
         each = row.pop("lip_gap_r_each")
         row["_each"] = each
@@ -115,6 +138,7 @@ def evaluate_corpus(
         "frames": int(sum(len(s.y) for s in segments)),
         "own_speaker": own,
         "face_distance_iod_pct": distance,
+        "vtln_warps": warps,
         "methods": {m: table[m] for m in methods},
         "baselines": baselines,
         "per_utterance": per_utterance,

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +28,7 @@ from lipsync_studio.core.rest_gate import RestGate
 from lipsync_studio.core.shape_model import ShapeModel
 from lipsync_studio.core.timing import interpolate_track, mfcc_frame_times
 from lipsync_studio.core.track import WeightTrack
+from lipsync_studio.core.vtln import WarpTracker
 from lipsync_studio.errors import ParameterError
 from lipsync_studio.io.audio import Audio, AudioInfo, audio_info, iter_audio_blocks, load_audio
 
@@ -69,6 +70,7 @@ class Conversion:
     ----------
     pca : np.ndarray [shape=(T, K)], at ``fps``
     weights : np.ndarray [shape=(T, J)], at ``fps``
+    vtln_warp : the vocal-tract warp the voice was heard through (``ConvertConfig.vtln``)
 
     Landmark shapes are not kept (an hour of them is 120 MB); ``Pipeline.shapes(pca)`` gives them.
     """
@@ -77,6 +79,7 @@ class Conversion:
     fps: float
     pca: np.ndarray
     weights: np.ndarray
+    vtln_warp: float = 1.0
 
 
 class Pipeline:
@@ -107,6 +110,7 @@ class Pipeline:
             self.key_shapes = key_shapes(head.landmarks_3d(), head.deltas[:, lm, :], self.neutral_shape)
             self.solver = BlendshapeSolver(self.key_shapes.K, self.key_shapes.active)
         self._solvers: dict[str, BlendshapeSolver] = {"all": self.solver} if self.solver else {}
+        self._last_mfcc: tuple[np.ndarray, bool, np.ndarray, float] | None = None
 
     @classmethod
     def load(
@@ -202,9 +206,35 @@ class Pipeline:
         return solver
 
     # -- batch ----------------------------------------------------------------------------------
-    def mfcc(self, audio: Audio) -> np.ndarray:
-        """MFCCs [shape=(T, 13)] at 100 fps."""
-        return self.extractor(audio.samples)
+    def finds_warp(self, config: ConvertConfig | None) -> bool:
+        """Whether converting with ``config`` finds the voice's vocal-tract warp itself:
+        ``vtln`` "auto" and no calibration that fixes one."""
+        return config is not None and config.vtln == "auto" and not self.model.meta.get("voice")
+
+    def mfcc(self, audio: Audio, config: ConvertConfig | None = None) -> np.ndarray:
+        """MFCCs [shape=(T, 13)] at 100 fps; when ``finds_warp(config)``, at the warp under which
+        the whole recording is most likely (``core.vtln.own_warp_mfcc``)."""
+        return self.mfcc_and_warp(audio, config)[0]
+
+    def mfcc_and_warp(self, audio: Audio, config: ConvertConfig | None = None) -> tuple[np.ndarray, float]:
+        """``mfcc`` and the vocal-tract warp it was computed at.
+
+        The last recording's features are kept, so converting it again (another method, L or
+        solver) does not search its warp again.
+        """
+        finds = self.finds_warp(config)
+        last = self._last_mfcc
+        # The samples themselves are kept and compared by identity: an id alone could be reused.
+        if last is not None and last[0] is audio.samples and last[1] == finds:
+            return last[2], last[3]
+        if finds:
+            from lipsync_studio.core.vtln import own_warp_mfcc
+
+            mfcc, warp = own_warp_mfcc(self.model, audio.samples)
+        else:
+            mfcc, warp = self.extractor(audio.samples), self.model.feature_config.vtln_warp
+        self._last_mfcc = (audio.samples, finds, mfcc, warp)
+        return mfcc, warp
 
     def shapes(self, pca: np.ndarray) -> np.ndarray | None:
         """Aligned shapes s_t [shape=(T, 68, 2)] from PCA coefficients, or None for features."""
@@ -258,7 +288,8 @@ class Pipeline:
         return Conversion(config.method, config.fps, pca, weights)
 
     def convert_audio(self, audio: Audio, config: ConvertConfig) -> Conversion:
-        return self.convert_mfcc(self.mfcc(audio), audio.seconds, config)
+        mfcc, warp = self.mfcc_and_warp(audio, config)
+        return replace(self.convert_mfcc(mfcc, audio.seconds, config), vtln_warp=warp)
 
     def track(self, conversion: Conversion, audio: Audio | AudioInfo, config: ConvertConfig) -> WeightTrack:
         """Package a conversion as a WeightTrack with provenance."""
@@ -283,6 +314,8 @@ class Pipeline:
                 "max_iter": config.solver.max_iter,
                 "solver": config.solver.solver,
                 "shapes": config.solver.shapes,
+                "vtln": config.vtln,
+                "vtln_warp": conversion.vtln_warp,
             },
         )
 
@@ -296,17 +329,29 @@ class Pipeline:
         config = config or ConvertConfig()
         info = audio_info(path)
         if info is not None and info.seconds > LONG_AUDIO_SECONDS:
-            mfcc = self.mfcc_from_blocks(path)
-            return self.track(self.convert_mfcc(mfcc, info.seconds, config), info, config)
+            mfcc, warp = self.mfcc_from_blocks(path, config)
+            conversion = replace(self.convert_mfcc(mfcc, info.seconds, config), vtln_warp=warp)
+            return self.track(conversion, info, config)
         audio = load_audio(path, self.model.feature_config.sample_rate)
         return self.track(self.convert_audio(audio, config), audio, config)
 
-    def mfcc_from_blocks(self, path: str | Path) -> np.ndarray:
-        """MFCCs [shape=(T, 13)] of a file read block by block."""
-        features = StreamingMFCC(self.model.feature_config)
+    def mfcc_from_blocks(
+        self, path: str | Path, config: ConvertConfig | None = None
+    ) -> tuple[np.ndarray, float]:
+        """MFCCs [shape=(T, 13)] of a file read block by block, and the warp of its last frames
+        (when ``finds_warp(config)``, found as the voice is heard, ``core.vtln.WarpTracker``)."""
+        features = self.streaming_features(config)
         _, blocks = iter_audio_blocks(path, self.model.feature_config.sample_rate)
         parts = [features.push(block) for block in blocks]
-        return np.vstack(parts) if parts else np.zeros((0, self.model.feature_config.n_mfcc))
+        mfcc = np.vstack(parts) if parts else np.zeros((0, self.model.feature_config.n_mfcc))
+        return mfcc, getattr(features, "warp", self.model.feature_config.vtln_warp)
+
+    def streaming_features(self, config: ConvertConfig | None) -> StreamingMFCC | WarpTracker:
+        """Causal MFCCs block by block: with ``finds_warp(config)`` at a warp found as the voice
+        is heard (``core.vtln.WarpTracker``), else through the model's filterbank."""
+        if self.finds_warp(config):
+            return WarpTracker(self.model)
+        return StreamingMFCC(self.model.feature_config)
 
     def model_info(self) -> dict[str, Any]:
         meta = self.model.meta
@@ -396,7 +441,7 @@ class StreamingSession:
     def __init__(self, pipeline: Pipeline, config: ConvertConfig) -> None:
         self.pipeline = pipeline
         self.config = config
-        self.features = StreamingMFCC(pipeline.model.feature_config)
+        self.features = pipeline.streaming_features(config)
         self.converter: StreamingConverter = pipeline.model.streaming(
             config.method, config.history, articulation=config.articulation
         )
