@@ -189,6 +189,10 @@ def test_a_minute_of_video_adapts_the_bundled_model_to_another_speaker(
     assert proc.returncode == 0, proc.stderr
     track = json.loads(out.read_text())
     assert track["model"]["voice"]["kind"] == "video" and track["model"]["voice"]["utterances"] == 10
+    # ... and `lipsync live` streams with it.
+    proc = cli("live", "--file", clip, "--voice", str(voice), "--output", "none", "--seconds", "1")
+    assert proc.returncode == 0, proc.stderr
+    assert f"with the calibration {voice}" in proc.stderr and "done" in proc.stdout
 
 
 def test_audio_alone_calibrates_the_voice_to_another_speaker(s4_folders: tuple[Path, Path]) -> None:

@@ -11,7 +11,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from lipsync_studio.commands.common import name_list, progress_bar
+from lipsync_studio.commands.common import add_vtln_option, name_list, progress_bar
 from lipsync_studio.config import EXPORT_FPS, METHODS, SHAPE_SETS, SOLVERS, ConvertConfig, SolverConfig
 
 
@@ -58,6 +58,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         help="output formats, comma-separated: json, fbx, gltf, csv (default: json)",
     )
     p.add_argument("--method", choices=METHODS, default=d.method)
+    add_vtln_option(p)
     p.add_argument("--model", default=None, help="model file (default: the bundled model)")
     p.add_argument("--head", default=None, help="head: default, ict, or a head file/folder")
     p.add_argument("--voice", default=None, metavar="VOICE.npz", help="voice calibration, or 'auto'")
@@ -96,6 +97,7 @@ def run(args: argparse.Namespace) -> int:
         history=args.history,
         articulation=args.articulation,
         fps=args.fps,
+        vtln=args.vtln,
         solver=SolverConfig(beta=args.beta, max_iter=args.max_iter, solver=args.solver, shapes=args.shapes),
     )
     settings = LineSettings(

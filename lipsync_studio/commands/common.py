@@ -87,6 +87,19 @@ FRONT_ENDS = ("default", "paper")
 absolute MFCCs (no normalisation, the 1e-7 floor, no context), for reproducing its Fig. 5."""
 
 
+def add_vtln_option(p: argparse.ArgumentParser) -> None:
+    """``--vtln auto|off``: how a voice with no calibration is heard (``ConvertConfig.vtln``)."""
+    from lipsync_studio.config import VTLN_MODES, ConvertConfig
+
+    p.add_argument(
+        "--vtln",
+        choices=VTLN_MODES,
+        default=ConvertConfig().vtln,
+        help="auto: a voice with no calibration is heard through its own vocal-tract warp (found from "
+        "a file's speech, or live as it is heard); off: through the model's own filterbank",
+    )
+
+
 def add_front_end_options(p: argparse.ArgumentParser) -> None:
     """The MFCC front end a model is trained with: ``--front-end`` and the acoustic context."""
     from lipsync_studio.config import FeatureConfig

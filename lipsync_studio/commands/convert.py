@@ -8,6 +8,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from lipsync_studio.commands.common import add_vtln_option
 from lipsync_studio.config import EXPORT_FPS, METHODS, SHAPE_SETS, SOLVERS, ConvertConfig, SolverConfig
 
 if TYPE_CHECKING:
@@ -29,6 +30,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "--jobs", type=int, default=0, help="parallel conversions for many files (0: one per core)"
     )
     p.add_argument("--method", choices=METHODS, default=d.method)
+    add_vtln_option(p)
     p.add_argument("--model", default=None, help="model file (default: the bundled model)")
     p.add_argument(
         "--voice",
@@ -97,6 +99,7 @@ def run(args: argparse.Namespace) -> int:
         history=args.history,
         articulation=args.articulation,
         fps=args.fps,
+        vtln=args.vtln,
         solver=SolverConfig(
             beta=args.beta, r=args.r, max_iter=args.max_iter, solver=args.solver, shapes=args.shapes
         ),

@@ -11,8 +11,14 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from lipsync_studio.commands.common import check_methods, name_list, positive_float, progress_bar
-from lipsync_studio.config import METHODS, VTLN_MODES, ConvertConfig
+from lipsync_studio.commands.common import (
+    add_vtln_option,
+    check_methods,
+    name_list,
+    positive_float,
+    progress_bar,
+)
+from lipsync_studio.config import METHODS
 
 if TYPE_CHECKING:
     from lipsync_studio.core.model import AudioVisualModel
@@ -34,13 +40,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--limit", type=int, default=None, help="only the first N utterances")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument("--per-utterance", action="store_true", help="also the lip-gap r of every utterance")
-    p.add_argument(
-        "--vtln",
-        choices=VTLN_MODES,
-        default=ConvertConfig().vtln,
-        help="auto: with no calibration each utterance is heard through its own vocal-tract warp, as "
-        "`lipsync convert` hears a file; off: through the model's filterbank",
-    )
+    add_vtln_option(p)
     p.add_argument(
         "--perturb",
         nargs="?",

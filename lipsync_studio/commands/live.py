@@ -12,6 +12,7 @@ import dataclasses
 import sys
 import threading
 
+from lipsync_studio.commands.common import add_vtln_option
 from lipsync_studio.config import METHODS, SAMPLE_RATE, SHAPE_SETS, ConvertConfig, SolverConfig
 from lipsync_studio.io.audio_device.devices import BLOCK_FRAMES
 from lipsync_studio.io.live_out import CASINGS, DEFAULT_PORTS, StreamTarget, parse_address
@@ -60,6 +61,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         help="with --file: output device name or index, or 'none' to stream on the wall clock without sound",
     )
     p.add_argument("--method", choices=METHODS, default=d.method, help="trajectory only with --file")
+    add_vtln_option(p)
     p.add_argument(
         "--history", type=int, default=None, help="L of the proposed method (default: the model's)"
     )
@@ -75,6 +77,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--fps", type=float, default=t.fps, help="Live Link frame rate of the frame times")
     p.add_argument("--seconds", type=float, default=None, help="stop after streaming this many seconds")
     p.add_argument("--model", default=None, help="model file (default: the bundled model)")
+    p.add_argument(
+        "--voice",
+        default=None,
+        metavar="VOICE.npz",
+        help="a voice calibration from `lipsync adapt` for this model",
+    )
     p.add_argument("--head", default=None, help="head: default, ict, or a head file/folder")
     p.set_defaults(run=run)
 
@@ -124,8 +132,10 @@ def run(args: argparse.Namespace) -> int:
     if args.seconds is not None and args.seconds <= 0:
         raise ParameterError(f"--seconds must be positive, got {args.seconds:g}")
     blocksize = block_frames(args.block_ms if args.block_ms is not None else default_block_ms())
-    config = ConvertConfig(method=args.method, history=args.history, solver=SolverConfig(shapes=args.shapes))
-    pipeline = Pipeline.load(args.model, args.head)
+    config = ConvertConfig(
+        method=args.method, history=args.history, vtln=args.vtln, solver=SolverConfig(shapes=args.shapes)
+    )
+    pipeline = Pipeline.load(args.model, args.head, voice=args.voice)
     senders = open_senders(targets, channel_names=pipeline.names)
     stop = threading.Event()
 
@@ -141,8 +151,9 @@ def run(args: argparse.Namespace) -> int:
             stream = MicrophoneStream(
                 pipeline, senders, config=config, device=_device(args.input), blocksize=blocksize
             )
+        heard = "with the calibration " + str(args.voice) if args.voice else "uncalibrated"
         print(
-            f"streaming {stream.source} to {', '.join(t.text for t in targets)}; Ctrl-C stops",
+            f"streaming {stream.source} ({heard}) to {', '.join(t.text for t in targets)}; Ctrl-C stops",
             file=sys.stderr,
             flush=True,
         )

@@ -78,7 +78,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "--hold-out",
         type=float,
         default=0.0,
-        help="fraction of utterances kept out of training (listed in the model)",
+        help="fraction of the first corpus's utterances kept out of training (listed in the model)",
     )
     p.add_argument(
         "--speaker-copies",

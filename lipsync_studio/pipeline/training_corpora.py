@@ -144,8 +144,9 @@ def read_speakers(
     warps: bool = True,
     progress: Callable[[int, int], None] | None = None,
 ) -> TrainingCorpora:
-    """Read every speaker's corpus, holding out ``hold_out`` of each, and (``warps``) each later
-    speaker through their vocal-tract warp.
+    """Read every speaker's corpus, holding out ``hold_out`` of the first speaker's (the model's
+    own, whose held-out RMSE of eq. 15 means something), and (``warps``) each later speaker
+    through their vocal-tract warp.
 
     Raises
     ------
@@ -169,7 +170,8 @@ def read_speakers(
     reference: AudioVisualModel | None = None
     for k, speaker in enumerate(speakers):
         all_names = [w.stem for w, _ in list_utterances(speaker.root)]
-        speaker.train, speaker.held_out = _hold_out(all_names, hold_out, train_config.random_state)
+        share = hold_out if k == 0 else 0.0
+        speaker.train, speaker.held_out = _hold_out(all_names, share, train_config.random_state)
         if k > 0 and warps:
             if reference is None:
                 first = corpora[0]
