@@ -11,6 +11,7 @@ from functools import cached_property, lru_cache
 
 import numpy as np
 import scipy.fft
+import scipy.signal
 
 from lipsync_studio.config import FeatureConfig
 from lipsync_studio.errors import ParameterError
@@ -304,8 +305,6 @@ class RunningCMVN:
         """The recursion a_t = a_{t-1} + (x_t - a_{t-1}) / n_t over frames following ``previous``
         (a after ``self._n`` frames), vectorised: growing memory as cumulative sums, then
         exponential forgetting as a first-order filter."""
-        import scipy.signal
-
         w, n0 = self.window, self._n
         out = np.empty_like(x)
         head = min(len(x), w - n0)
