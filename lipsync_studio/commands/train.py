@@ -81,6 +81,14 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         help="fraction of the first corpus's utterances kept out of training (listed in the model)",
     )
     p.add_argument(
+        "--keep-out",
+        type=Path,
+        default=None,
+        metavar="NAMES.txt",
+        help="a file naming utterances (one a line, of any corpus) also kept out of training and "
+        "listed in the model as held out",
+    )
+    p.add_argument(
         "--speaker-copies",
         type=int,
         default=None,
@@ -128,6 +136,14 @@ def run(args: argparse.Namespace) -> int:
         raise ParameterError(f"--speaker-copies must be 0 or more, got {args.speaker_copies}")
     if args.tracked is not None and len(args.corpus) > 1:
         raise ParameterError("--tracked takes one folder of videos; track several with `lipsync track` first")
+    keep_out: set[str] = set()
+    if args.keep_out is not None:
+        try:
+            keep_out = {line.strip() for line in args.keep_out.read_text().splitlines() if line.strip()}
+        except OSError as exc:
+            raise ParameterError(
+                f"--keep-out {args.keep_out}: cannot read it ({exc.strerror or exc})"
+            ) from exc
     speakers = []
     for i, given in enumerate(args.corpus):
         path = Path(given)
@@ -140,6 +156,7 @@ def run(args: argparse.Namespace) -> int:
             feature_config=features,
             train_config=cfg,
             hold_out=args.hold_out,
+            keep_out=keep_out,
             warps=args.speaker_warps == "auto",
             progress=update,
         )

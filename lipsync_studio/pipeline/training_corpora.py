@@ -12,7 +12,7 @@ visual side needs nothing here: training takes each speaker's motion about their
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Collection, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -141,12 +141,13 @@ def read_speakers(
     feature_config: FeatureConfig,
     train_config: TrainConfig,
     hold_out: float = 0.0,
+    keep_out: Collection[str] = (),
     warps: bool = True,
     progress: Callable[[int, int], None] | None = None,
 ) -> TrainingCorpora:
     """Read every speaker's corpus, holding out ``hold_out`` of the first speaker's (the model's
-    own, whose held-out RMSE of eq. 15 means something), and (``warps``) each later speaker
-    through their vocal-tract warp.
+    own, whose held-out RMSE of eq. 15 means something) and the utterances named in ``keep_out``
+    (of any speaker), and (``warps``) each later speaker through their vocal-tract warp.
 
     Raises
     ------
@@ -171,7 +172,11 @@ def read_speakers(
     for k, speaker in enumerate(speakers):
         all_names = [w.stem for w, _ in list_utterances(speaker.root)]
         share = hold_out if k == 0 else 0.0
-        speaker.train, speaker.held_out = _hold_out(all_names, share, train_config.random_state)
+        train, held = _hold_out(all_names, share, train_config.random_state)
+        speaker.train = [n for n in train if n not in keep_out]
+        speaker.held_out = sorted(set(held) | (set(all_names) & set(keep_out)))
+        if not speaker.train:
+            raise CorpusError(f"{speaker.root}: every utterance is kept out; nothing is left to train on")
         if k > 0 and warps:
             if reference is None:
                 first = corpora[0]
