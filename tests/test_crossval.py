@@ -59,7 +59,12 @@ def test_sweep_on_a_local_cluster_equals_the_local_run(
     grid_utts: Path, grid_names: list[str], tmp_path: Path
 ) -> None:
     """The fits are the part that runs on the cluster; every figure of the table is computed
-    from them here, so equal fits give an equal table. The local run fits in this process."""
+    from them here, so equal fits give an equal table. The local run fits in this process.
+
+    Equal means the same EM run: the same iterations (integer fields exactly), and every
+    parameter within 1e-9 of its array's largest magnitude. The two runs differ only in how the
+    BLAS on each process orders its sums (a few 1e-16 on this data); one EM iteration fewer
+    moves an unconverged fit's parameters by 0.4-16 % of that scale."""
     import numpy as np
     import psutil
 
@@ -84,8 +89,14 @@ def test_sweep_on_a_local_cluster_equals_the_local_run(
         ):
             assert sorted(a.files) == sorted(b.files)
             for key in a.files:
-                if key not in ("header", "fit_seconds"):
-                    np.testing.assert_array_equal(a[key], b[key], err_msg=f"{file}: {key}")
+                if key in ("header", "fit_seconds"):
+                    continue
+                where = f"{file}: {key}"
+                if np.issubdtype(a[key].dtype, np.floating):
+                    atol = 1e-9 * float(np.abs(a[key]).max())
+                    np.testing.assert_allclose(b[key], a[key], rtol=0, atol=atol, err_msg=where)
+                else:
+                    np.testing.assert_array_equal(b[key], a[key], err_msg=where)
     # multiprocessing's resource tracker stays for this process's lifetime, whoever spawned first.
     left = [
         p for p in psutil.Process().children(recursive=True)

@@ -22,7 +22,7 @@ from lipsync_studio.headgen.anatomy import (
 )
 from lipsync_studio.headgen.blendshapes import blendshape_deltas, teeth_clearance
 from lipsync_studio.headgen.fields import skin_fields
-from lipsync_studio.headgen.geometry import smoothstep
+from lipsync_studio.headgen.geometry import pick, smoothstep
 from lipsync_studio.headgen.hair import brow_density, raise_hair
 from lipsync_studio.headgen.landmarks import landmark_vertices
 from lipsync_studio.headgen.mesh import Mesh, build_skin
@@ -73,7 +73,7 @@ def build_default_head() -> Head:
     skin_idx = mesh.add("skin", skin.vertices, skin.triangles, skin_mat)
     lining = add_lip_lining(mesh, skin, skin_idx)
     add_eyeballs(mesh)
-    centre_seam = skin.seam_upper[np.argmin(np.abs(skin.vertices[skin.seam_upper, 0]))]
+    centre_seam = pick(skin.seam_upper, np.abs(skin.vertices[skin.seam_upper, 0]))
     add_mouth(mesh, float(skin.vertices[centre_seam, 2]))
     add_ears(mesh)
     verts, tris, face_mat = mesh.arrays()

@@ -1,9 +1,37 @@
 """Small geometry helpers: smooth steps, smooth minimum and maximum, ellipsoid distances,
-Gaussian bumps and rotations."""
+Gaussian bumps, rotations, and the one rule every choice of a vertex, row or column follows."""
 
 from __future__ import annotations
 
 import numpy as np
+
+TIE = 1e-6
+"""Scores (centimetres or degrees) closer than this are a tie. The mesh is mirror-symmetric, so
+twins either side of the mid-line score the same but for rounding (at most about 1e-13 on the
+skin), which differs from machine to machine; anything the build tells apart differs by far more."""
+
+
+def pick(candidates: np.ndarray, score: np.ndarray) -> int:
+    """The candidate with the least score, ties (within ``TIE``) going to the first in order.
+
+    Parameters
+    ----------
+    candidates : np.ndarray [shape=(K,), int]
+        Vertex (row, column) indices in ascending order, or a boolean mask (N,) of them.
+    score : np.ndarray [shape=(K,)]
+        Each candidate's score; negate it to pick the greatest.
+
+    Returns
+    -------
+    int
+        The chosen index. Candidates are ascending, so of two mirror twins in a grid row this is
+        the one on the subject's right (-x), whatever the rounding.
+    """
+    index = np.nonzero(candidates)[0] if candidates.dtype == bool else np.asarray(candidates)
+    score = np.asarray(score, dtype=np.float64)
+    if len(index) == 0 or len(index) != len(score):
+        raise ValueError(f"pick needs one score per candidate, got {len(score)} for {len(index)}")
+    return int(index[np.nonzero(score <= score.min() + TIE)[0][0]])
 
 
 def smoothstep(e0: float | np.ndarray, e1: float | np.ndarray, x: np.ndarray) -> np.ndarray:

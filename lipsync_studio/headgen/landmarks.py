@@ -13,14 +13,15 @@ from lipsync_studio.headgen.anatomy import (
     MOUTH_HALF_WIDTH,
     MOUTH_Y,
 )
+from lipsync_studio.headgen.geometry import pick
 from lipsync_studio.headgen.mesh import Skin
 from lipsync_studio.headgen.sculpt import fissure, lower_vermilion, upper_vermilion
 
 
 def _nearest(v: np.ndarray, candidates: np.ndarray, target_xy: tuple[float, float]) -> int:
+    """The candidate (a mask (N,)) whose frontal projection is nearest ``target_xy``."""
     c = np.nonzero(candidates)[0]
-    d = np.hypot(v[c, 0] - target_xy[0], v[c, 1] - target_xy[1])
-    return int(c[np.argmin(d)])
+    return pick(c, np.hypot(v[c, 0] - target_xy[0], v[c, 1] - target_xy[1]))
 
 
 def landmark_vertices(v: np.ndarray, skin: Skin, skin_idx: np.ndarray, normals: np.ndarray) -> np.ndarray:
@@ -50,7 +51,7 @@ def landmark_vertices(v: np.ndarray, skin: Skin, skin_idx: np.ndarray, normals: 
         face = on_skin & ~neck & (z > min_z) & (normals[:, 2] > min_nz)
         close = face & (np.abs(((ang - a) + 180.0) % 360.0 - 180.0) < 2.0)
         idx = np.nonzero(close)[0]
-        lm[k] = idx[np.argmax(rad[idx])]
+        lm[k] = pick(idx, -rad[idx])
 
     # brows 17-26: along the brow's middle line, outer to inner on the right then inner to outer
     front = on_skin & (z > 6.0)
@@ -63,11 +64,11 @@ def landmark_vertices(v: np.ndarray, skin: Skin, skin_idx: np.ndarray, normals: 
     col = skin.centre_column
     col_v = v[col]
     nose_col = col[(col_v[:, 1] > -0.5) & (col_v[:, 1] < 4.5)]
-    tip = int(nose_col[np.argmax(v[nose_col, 2])])
+    tip = pick(nose_col, -v[nose_col, 2])
     nasion_y = 3.65
     for k, t in enumerate((0.0, 1.0 / 3.0, 2.0 / 3.0)):
         target = nasion_y + t * (v[tip, 1] - nasion_y)
-        lm[27 + k] = int(nose_col[np.argmin(np.abs(v[nose_col, 1] - target))])
+        lm[27 + k] = pick(nose_col, np.abs(v[nose_col, 1] - target))
     lm[30] = tip
     nose_base = on_skin & (z > 9.5)
     for k, nx in enumerate((-1.2, -0.6, 0.0, 0.6, 1.2)):
@@ -115,6 +116,6 @@ def landmark_vertices(v: np.ndarray, skin: Skin, skin_idx: np.ndarray, normals: 
         lm[55 + k] = _nearest(v, mouth & lower, (ox, MOUTH_Y - float(lower_vermilion(np.array([ox]))[0])))
     lm[60], lm[64] = corner_r, corner_l
     for k, ox in enumerate((-1.0, 0.0, 1.0)):
-        lm[61 + k] = seam_u[np.argmin(np.abs(v[seam_u, 0] - ox))]
-        lm[65 + k] = seam_l[np.argmin(np.abs(v[seam_l, 0] + ox))]
+        lm[61 + k] = pick(seam_u, np.abs(v[seam_u, 0] - ox))
+        lm[65 + k] = pick(seam_l, np.abs(v[seam_l, 0] + ox))
     return lm

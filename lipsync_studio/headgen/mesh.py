@@ -15,6 +15,7 @@ from lipsync_studio.headgen.anatomy import (
     lower_vermilion,
     upper_vermilion,
 )
+from lipsync_studio.headgen.geometry import pick
 from lipsync_studio.headgen.skin_solid import (
     bust_edge,
     cast_rays,
@@ -144,7 +145,7 @@ def _snap_lip_borders(grid: np.ndarray, seam_row: int) -> tuple[np.ndarray, np.n
         for side, (height, sign) in enumerate(zip(heights, (-1.0, 1.0), strict=True)):
             target = MOUTH_Y + sign * height
             rows = np.arange(seam_row + 1, len(grid)) if sign > 0 else np.arange(seam_row)
-            k = int(rows[np.argmin(np.abs(grid[rows, c, 1] - target))])
+            k = pick(rows, np.abs(grid[rows, c, 1] - target))
             # a border nearer the slit than the next row would only make a sliver
             nearest_row = abs(grid[seam_row + int(sign), c, 1] - MOUTH_Y)
             if height > 0.5 * nearest_row and abs(k - seam_row) < 12:
@@ -179,7 +180,7 @@ def _lip_keys(phi_grid: np.ndarray, seam_row: int, lower: np.ndarray, upper: np.
 def _column_levels(theta: np.ndarray) -> np.ndarray:
     """Each column's level: the largest power of two (up to ``COARSEST``) that divides its
     count from the mid-line; the sparse columns at the sides and back are all coarsest."""
-    k = np.arange(len(theta)) - int(np.argmin(np.abs(theta)))
+    k = np.arange(len(theta)) - pick(np.arange(len(theta)), np.abs(theta))
     level = np.ones(len(theta), dtype=np.int64)
     step = 2
     while step <= COARSEST:
@@ -283,7 +284,7 @@ def build_skin() -> Skin:
         [graded_samples(-86.0, 0.0, phi_density, 46), graded_samples(0.0, 86.0, phi_density, 64)[1:]]
     )
     n_rows, n_cols = len(phi), len(theta)
-    seam_row = int(np.argmin(np.abs(phi)))
+    seam_row = pick(np.arange(n_rows), np.abs(phi))
     # Below the chest the rows follow the bust's bottom edge: in every column one row lies on
     # the edge, the rows above it are spread evenly up to the first row at BUST_ROWS_TOP and
     # those below over the flat underside, so the edge is a clean line of the mesh.
@@ -309,7 +310,7 @@ def build_skin() -> Skin:
     # across the dropped column, so there are no T-junctions.
     level = _column_levels(theta)
     bounds = {
-        k: (int(np.argmin(np.abs(phi - lo))), int(np.argmin(np.abs(phi - hi))))
+        k: (pick(np.arange(n_rows), np.abs(phi - lo)), pick(np.arange(n_rows), np.abs(phi - hi)))
         for k, (lo, hi) in LEVEL_ROWS.items()
     }
     bounds[COARSEST] = (0, n_rows - 1)
@@ -331,8 +332,9 @@ def build_skin() -> Skin:
     # Mouth corners: the columns whose surface point lies nearest the mouth's half width.
     seam_x = verts[[vid(seam_row, c) for c in range(n_cols)], 0]
     front = np.abs(theta) < 60.0
-    col_l = int(np.argmin(np.where(front & (theta > 0), np.abs(seam_x - MOUTH_HALF_WIDTH), np.inf)))
-    col_r = int(np.argmin(np.where(front & (theta < 0), np.abs(seam_x + MOUTH_HALF_WIDTH), np.inf)))
+    left, right = front & (theta > 0), front & (theta < 0)
+    col_l = pick(left, np.abs(seam_x[left] - MOUTH_HALF_WIDTH))
+    col_r = pick(right, np.abs(seam_x[right] + MOUTH_HALF_WIDTH))
     span = [c for c in range(n_cols) if theta[col_r] < theta[c] < theta[col_l]]
     bottom_pole, top_pole = n_grid, n_grid + 1
     lower_copy = {vid(seam_row, c): n_grid + 2 + k for k, c in enumerate(span)}
@@ -387,7 +389,7 @@ def build_skin() -> Skin:
                 verts[inner] = project_to_surface(verts[inner])
     verts[n_grid + 2 :] = verts[[vid(seam_row, c) for c in span]]
     n_all = len(verts)
-    centre = int(np.argmin(np.abs(theta)))
+    centre = pick(np.arange(n_cols), np.abs(theta))
     theta_v = np.concatenate([theta[cols_k], [0.0, 0.0], theta[span]])
     phi_v = np.concatenate([phi_grid[rows_k, cols_k], [-90.0, 90.0], np.zeros(len(span))])
     lower_side = np.zeros(n_all, dtype=bool)

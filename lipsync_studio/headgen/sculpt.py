@@ -19,7 +19,7 @@ from lipsync_studio.headgen.anatomy import (
     lower_vermilion,
     upper_vermilion,
 )
-from lipsync_studio.headgen.geometry import smoothstep
+from lipsync_studio.headgen.geometry import pick, smoothstep
 from lipsync_studio.headgen.mesh import Skin
 from lipsync_studio.headgen.skin_solid import field_normal
 
@@ -99,11 +99,10 @@ def _snap_eye_margins(skin: Skin) -> None:
             dx = v[col, 0] - side * EYE_CENTRE_X
             dy = v[col, 1] - EYE_CENTRE_Y
             y_up, y_lo, _ = fissure(dx, dy, side)
-            taken: set[int] = set()
+            free = np.ones(col.size, dtype=bool)
             for margin in (y_up, y_lo):
-                order = np.argsort(np.abs(dy - margin))
-                k = next(int(i) for i in order if int(i) not in taken)
-                taken.add(k)
+                k = pick(free, np.abs(dy - margin)[free])
+                free[k] = False
                 v[col[k], 1] = EYE_CENTRE_Y + margin[k]
 
 

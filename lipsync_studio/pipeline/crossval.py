@@ -5,7 +5,8 @@ are trained on the other folds only. Methods: conventional (M), proposed with Ma
 ``aux_mixtures`` (L fixed), and trajectory (M). Every finished EM fit is saved under
 ``out_dir/fits`` and a rerun loads it instead of fitting again, so a cut-off sweep resumes.
 The fits run as joblib tasks on joblib's processes or a Dask cluster (``CrossvalConfig.scheduler``);
-they are saved by the calling process, and a seeded EM gives the same fits wherever it runs.
+they are saved by the calling process, and a seeded EM gives the same fits wherever it runs, up
+to the rounding of each process's BLAS.
 """
 
 from __future__ import annotations
