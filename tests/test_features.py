@@ -35,6 +35,27 @@ def test_streaming_equals_batch_uneven_blocks(rng: np.random.Generator, blocks: 
     assert stream.frames_emitted == len(batch)
 
 
+def test_a_stereo_block_is_mixed_down_not_interleaved(rng: np.random.Generator) -> None:
+    """Two channels, (n, 2) as a sound device gives them, stream as their mean; interleaving
+    them would make a signal of twice the length with other frames."""
+    left, right = rng.standard_normal(8000) * 0.1, rng.standard_normal(8000) * 0.1
+    stereo = np.stack([left, right], axis=1)
+    expected = MFCCExtractor()(0.5 * (left + right))
+    stream = StreamingMFCC()
+    streamed = np.vstack([stream.push(stereo[:3000]), stream.push(stereo[3000:])])
+    np.testing.assert_allclose(streamed, expected, rtol=0, atol=1e-9)
+    one_channel = StreamingMFCC().push(left[:, None])
+    np.testing.assert_allclose(one_channel, MFCCExtractor()(left), rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("shape", [(2, 160, 2), (800, 0), ()])
+def test_a_block_that_is_not_samples_is_refused(shape: tuple[int, ...]) -> None:
+    from lipsync_studio.errors import ParameterError
+
+    with pytest.raises(ParameterError, match=r"\(n,\) or frames of channels \(n, channels\)"):
+        StreamingMFCC().push(np.zeros(shape))
+
+
 def test_frame_k_uses_only_its_window(rng: np.random.Generator) -> None:
     """Changing samples after frame k's window leaves frames 0..k unchanged (causality)."""
     y = rng.standard_normal(4000)

@@ -124,7 +124,9 @@ class StreamingMFCC:
     """Causal streaming MFCCs: feed blocks of any size, get each frame once its window is complete.
 
     ``push(block)`` returns the (k, n_mfcc) frames completed by that block, identical to the
-    rows the batch ``MFCCExtractor`` gives for the whole signal.
+    rows the batch ``MFCCExtractor`` gives for the whole signal. A block of several channels,
+    (n, channels) as sound devices and audio files give them, is mixed down to their mean first,
+    as files are when they are read.
     """
 
     def __init__(self, config: FeatureConfig | None = None) -> None:
@@ -139,8 +141,27 @@ class StreamingMFCC:
         self._n_mfcc = c.n_mfcc
 
     def push(self, block: np.ndarray) -> np.ndarray:
-        """Append samples [shape=(n,)] and return the newly completed frames [shape=(k, n_mfcc)]."""
-        block = np.asarray(block, dtype=np.float64).reshape(-1)
+        """Append a block of samples and return the newly completed frames [shape=(k, n_mfcc)].
+
+        Parameters
+        ----------
+        block : np.ndarray [shape=(n,) or (n, channels)]
+            Mono samples, or frames of several channels, which are averaged into one.
+
+        Raises
+        ------
+        ParameterError
+            for a block of any other shape (it is never flattened: that would interleave the
+            channels into one signal at twice the rate).
+        """
+        block = np.asarray(block, dtype=np.float64)
+        if block.ndim == 2 and block.shape[1] >= 1:
+            block = block.mean(axis=1)
+        elif block.ndim != 1:
+            raise ParameterError(
+                f"StreamingMFCC.push takes samples (n,) or frames of channels (n, channels), got an "
+                f"array of shape {block.shape}; mix or select the channels first"
+            )
         c = self.extractor.config
         if len(block):
             pre = self.extractor.preemphasise(block, self._last_sample)

@@ -413,7 +413,8 @@ class StreamingSession:
             self._solver.reset()
 
     def push(self, block: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Samples at 16 kHz [shape=(n,)] -> (pca [shape=(k, K)], weights [shape=(k, J)])."""
+        """Samples at 16 kHz [shape=(n,) or (n, channels), mixed down] -> (pca [shape=(k, K)],
+        weights [shape=(k, J)])."""
         mfcc = self.features.push(block)
         k = len(mfcc)
         model = self.pipeline.model
