@@ -10,7 +10,6 @@ import pytest
 
 from lipsync_studio.config import FeatureConfig
 from lipsync_studio.core.shape_model import ShapeModel
-from lipsync_studio.core.timing import interpolate_track
 from lipsync_studio.core.training import make_segments
 from lipsync_studio.data.corpus import read_corpus
 from lipsync_studio.errors import CorpusError
@@ -39,14 +38,6 @@ def test_real_nan_frames_are_dropped_and_reported(grid_utts: Path) -> None:
     first = corpus.utterances[0]
     kept = sum(len(s.x) for s in segs if s.utterance == first.name)
     assert kept < len(first.mfcc)
-
-
-def test_interpolation_only_between_valid_frames() -> None:
-    values = np.array([[0.0], [np.nan], [2.0], [3.0]])
-    valid = np.isfinite(values[:, 0])
-    out, mask = interpolate_track(values, 1.0, valid, np.array([0.5, 2.25, 2.5, 3.0, 3.5]))
-    np.testing.assert_array_equal(mask, [False, True, True, True, False])
-    np.testing.assert_allclose(out[mask, 0], [2.25, 2.5, 3.0])
 
 
 def _mini_corpus(grid_utts: Path, tmp_path: Path, n: int = 2) -> Path:

@@ -78,11 +78,11 @@ def test_resample_reproduces_a_linear_ramp(fps: float) -> None:
 def test_resample_gives_as_many_frames_as_converting_at_that_rate() -> None:
     """A 2.978 s clip has 298 frames at 100 fps; at 24 fps a conversion gives round(2.978 * 24)
     = 71 frames (round(298 * 0.24) would be 72), and so must the resampled track."""
-    from lipsync_studio.pipeline.pipeline import output_frame_times
+    from lipsync_studio.core.timing import frame_times
 
     track = WeightTrack(fps=100.0, names=("a",), weights=np.zeros((298, 1)), audio={"seconds": 2.978})
     for fps in EXPORT_FPS:
-        assert resample_track(track, fps).n_frames == len(output_frame_times(2.978, fps))
+        assert resample_track(track, fps).n_frames == len(frame_times(2.978, fps))
     assert resample_track(track, 24.0).n_frames == 71
 
 
@@ -322,6 +322,100 @@ def test_csv_reader_accepts_live_link_face_extras(tmp_path: Path) -> None:
         read_csv(path)
     back = read_csv(path, fps=60.0)
     assert back.n_frames == 3 and np.allclose(back.weights, 0.5)
+
+
+def _take_csv(
+    path: Path, codes: list[str], weights: np.ndarray, *, columns: tuple[str, ...] = CSV_COLUMNS
+) -> Path:
+    """A Live Link Face CSV with these timecodes and weights (N, 52), and two pose columns."""
+    lines = ["Timecode,BlendShapeCount," + ",".join(columns) + ",HeadYaw,HeadPitch"]
+    for code, row in zip(codes, weights, strict=True):
+        lines.append(",".join([code, "61", *(f"{v:.6f}" for v in row[: len(columns)]), "1.5", "-2.0"]))
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def _clock(seconds: float) -> tuple[int, int, float]:
+    """Hours, minutes and seconds of a time of day (wrapped at midnight)."""
+    seconds %= 86400.0
+    return int(seconds // 3600), int(seconds // 60 % 60), seconds % 60
+
+
+def _frame_code(seconds: float, rate: int) -> str:
+    """HH:MM:SS:FF.mmm, as Live Link Face writes it: FF at the timecode rate, .mmm of a frame."""
+    h, m, s = _clock(seconds)
+    frames = round((s % 1.0) * rate * 1000) / 1000
+    return f"{h:02d}:{m:02d}:{int(s):02d}:{int(frames):02d}.{round((frames % 1) * 1000):03d}"
+
+
+def _seconds_code(seconds: float) -> str:
+    h, m, s = _clock(seconds)
+    return f"{h:02d}:{m:02d}:{s:06.3f}"
+
+
+@pytest.mark.parametrize("form", ["frames", "seconds"])
+def test_take_reader_reads_both_timecode_forms_across_midnight(tmp_path: Path, form: str) -> None:
+    """Rows 60 a second (a 30 fps timecode, so every other row at .500 of a frame) from two
+    seconds before midnight, one row dropped: the times come back to the timecodes' thousandths
+    (of a frame, or of a second), the weights to the file's six decimals."""
+    from lipsync_studio.io.export.csv_arkit import read_take
+
+    start = 86400.0 - 2.0
+    times = np.delete(np.arange(240) / 60.0, 100)
+    weights = 0.5 + 0.4 * np.sin(np.outer(times, np.linspace(0.5, 3.0, 52)))
+    codes = [_frame_code(start + t, 30) if form == "frames" else _seconds_code(start + t) for t in times]
+    assert codes[0].startswith("23:59:58") and codes[-1].startswith("00:00:01")
+    take = read_take(_take_csv(tmp_path / "take.csv", codes, weights))
+    assert take.rate == (30.0 if form == "frames" else None)
+    np.testing.assert_allclose(take.times, times, rtol=0, atol=5e-4 if form == "seconds" else 1 / 60000)
+    np.testing.assert_allclose(take.weights, weights, atol=5e-7)
+    track = read_csv(tmp_path / "take.csv")
+    # at the rows' rate, onto frames k / 60: the dropped row is interpolated from its neighbours
+    assert track.fps == 60.0 and track.n_frames == 240
+    np.testing.assert_allclose(track.weights[100], 0.5 * (weights[99] + weights[100]), atol=2e-3)
+
+
+def test_take_reader_reads_the_app_s_own_timecodes_without_sub_frames(tmp_path: Path) -> None:
+    from lipsync_studio.io.export.csv_arkit import read_take
+
+    codes = [f"00:00:{k // 25:02d}:{k % 25:02d}" for k in range(60)]
+    take = read_take(_take_csv(tmp_path / "t.csv", codes, np.full((60, 52), 0.25)))
+    assert take.rate == 25.0
+    np.testing.assert_allclose(take.times, np.arange(60) / 25.0, atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("codes", "message"),
+    [
+        (["00:00:00;00", "00:00:00;01"], "drop-frame"),
+        (["00:00:00:00.000", "00:00:00.500"], "mix HH:MM:SS:FF and HH:MM:SS.mmm"),
+        (["00:00:00.500", "00:00:00.500"], "line 3: its timecode does not come after"),
+        (["12 seconds", "00:00:00.500"], "neither HH:MM:SS:FF"),
+        (["00:00:00:00", "00:00:01:00"], "frame 40, which a 30 fps"),
+    ],
+)
+def test_take_reader_refuses_bad_timecodes(tmp_path: Path, codes: list[str], message: str) -> None:
+    from lipsync_studio.io.export.csv_arkit import read_take
+
+    if "frame 40" in message:
+        codes = [*codes, "00:00:01:40"]
+    path = _take_csv(tmp_path / "t.csv", codes, np.zeros((len(codes), 52)))
+    with pytest.raises(ExportError, match=message):
+        read_take(path, fps=30.0 if "frame 40" in message else None)
+
+
+def test_take_reader_needs_every_arkit_column_and_full_rows(tmp_path: Path) -> None:
+    from lipsync_studio.io.export.csv_arkit import read_take
+
+    codes = ["00:00:00.000", "00:00:00.010"]
+    few = _take_csv(tmp_path / "few.csv", codes, np.zeros((2, 52)), columns=CSV_COLUMNS[:50])
+    with pytest.raises(ExportError, match="2 of the 52 ARKit blendshape columns are missing"):
+        read_take(few)
+    short = _take_csv(tmp_path / "short.csv", codes, np.zeros((2, 52)))
+    lines = short.read_text().splitlines()
+    short.write_text("\n".join([*lines[:2], lines[2].rsplit(",", 3)[0]]) + "\n")
+    with pytest.raises(ExportError, match="line 3: 53 fields, the header has 56"):
+        read_take(short)
 
 
 # ------------------------------------------------------------------------------ atomic writes

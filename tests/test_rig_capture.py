@@ -14,10 +14,11 @@ import soundfile as sf
 from shared_data import require_shared
 
 from lipsync_studio.cli import main as cli_main
-from lipsync_studio.commands.import_take import read_take_csv, resample_curves
 from lipsync_studio.core.shape_model import FeatureModel, inner_lip_gap
+from lipsync_studio.core.timing import frame_times, resample
 from lipsync_studio.core.training import mouth_channels
 from lipsync_studio.errors import ParameterError
+from lipsync_studio.io.export.csv_arkit import read_take
 from lipsync_studio.io.export.name_map import ARKIT_52
 
 DROPPED = 7
@@ -130,12 +131,12 @@ def _take(grid_utts: Path, name: str, root: Path, *, media: Path | None = None) 
 
 def test_take_csv_times_and_weights(grid_utts: Path, grid_names: list[str], tmp_path: Path) -> None:
     take, w60 = _take(grid_utts, grid_names[0], tmp_path)
-    curves = read_take_csv(take / f"{grid_names[0]}.csv")
+    curves = read_take(take / f"{grid_names[0]}.csv")
     # Rows at 1/60 s apart, the dropped ones leaving 2/60 s gaps, across midnight.
     steps = np.diff(curves.times)
     np.testing.assert_allclose(np.unique(np.round(steps * 60)), [1, 2])
     assert curves.weights.shape[1] == 52
-    resampled = resample_curves(curves, fps=60.0, seconds=curves.times[-1])
+    resampled = resample(curves.weights, curves.times, frame_times(curves.times[-1], 60.0))
     _assert_take_weights(resampled, w60)
 
 
@@ -198,7 +199,7 @@ def test_bad_takes(
     (missing / "few.csv").write_text("Timecode,BlendShapeCount,JawOpen\n00:00:00:00.000,1,0.2\n")
     out = tmp_path / "corpus"
     assert cli_main(["import-take", str(not_a_take), "-o", str(out)]) == 2
-    assert "first column must be 'Timecode'" in capsys.readouterr().err.strip().splitlines()[-1]
+    assert "must start with Timecode,BlendShapeCount" in capsys.readouterr().err.strip().splitlines()[-1]
     assert cli_main(["import-take", str(missing), "-o", str(out)]) == 2
     assert "of the 52 ARKit blendshape columns are missing" in capsys.readouterr().err
     # In a batch the bad takes are skipped with their reason, and leave nothing behind.

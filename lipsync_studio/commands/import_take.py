@@ -6,10 +6,10 @@ weights (about 60 rows a second) and a video of the face with its audio. TAKE is
 or the CSV itself; the video is the one given with ``--video``, else the video (or audio file)
 beside the CSV with the same stem, else the only one in its folder.
 
-The CSV: a header ``Timecode,BlendShapeCount,EyeBlinkLeft,...,TongueOut`` and then head and eye
-rotations (``HeadYaw`` ... ``RightEyeRoll``), which are dropped; each row's Timecode is
-``HH:MM:SS:FF.sss``, FF a frame of the timecode rate and .sss a fraction of that frame. The
-weights are resampled from those times onto a uniform grid at ``--fps``, so a dropped row
+The CSV (read by ``io.export.csv_arkit.read_take``, which says what it accepts): a header
+``Timecode,BlendShapeCount,EyeBlinkLeft,...,TongueOut`` and then head and eye rotations
+(``HeadYaw`` ... ``RightEyeRoll``), which are dropped. The weights are resampled from the rows'
+times onto a uniform grid at ``--fps`` covering the audio (``core.timing``), so a dropped row
 leaves no step in time; the first row is taken to be the first instant of the video
 (``--offset`` moves the weights later by S seconds when a take says otherwise).
 
@@ -22,11 +22,7 @@ ARKit rig by name with no solve.
 from __future__ import annotations
 
 import argparse
-import csv
-import io
-import re
 import sys
-from dataclasses import dataclass
 from pathlib import Path
 from typing import BinaryIO
 
@@ -35,9 +31,6 @@ import numpy as np
 from lipsync_studio.commands.common import positive_float
 from lipsync_studio.errors import CorpusError
 
-TIMECODE = re.compile(r"^\s*(\d+):(\d{1,2}):(\d{1,2})[:;](\d+)(?:\.(\d+))?\s*$")
-TIMECODE_RATES = (24.0, 25.0, 30.0, 48.0, 50.0, 60.0)
-"""Timecode rates a take's frame field is matched to (the largest frame number seen, plus one)."""
 MEDIA_SUFFIXES = (".mov", ".mp4", ".m4v", ".mkv", ".webm", ".avi", ".mpg", ".mpeg", ".wav", ".flac")
 AUDIO_SUFFIXES = (".wav", ".flac")
 
@@ -56,97 +49,6 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "--offset", type=float, default=0.0, metavar="S", help="the weights start S seconds into the video"
     )
     p.set_defaults(run=run)
-
-
-@dataclass(frozen=True)
-class TakeCurves:
-    """A take's weights as recorded.
-
-    Attributes
-    ----------
-    times : np.ndarray [shape=(N,)], seconds from the first row, increasing
-    weights : np.ndarray [shape=(N, 52)], in ``ARKIT_52`` order
-    """
-
-    times: np.ndarray
-    weights: np.ndarray
-
-
-def _timecode_rate(frames: list[int]) -> float:
-    """The smallest standard timecode rate above every frame number seen."""
-    top = max(frames) + 1
-    return next((r for r in TIMECODE_RATES if r >= top), float(top))
-
-
-def read_take_csv(path: Path) -> TakeCurves:
-    """Read a Live Link Face CSV.
-
-    Raises
-    ------
-    CorpusError
-        when the file is not such a CSV (no Timecode column, blendshape columns missing, a value
-        or timecode that does not parse, time running backwards), saying which row.
-    """
-    from lipsync_studio.io.export.name_map import ARKIT_52, arkit_name
-
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise CorpusError(f"{path}: cannot read it as a text CSV ({exc})") from exc
-    rows = list(csv.reader(io.StringIO(text)))
-    if not rows or not rows[0] or rows[0][0].strip().lower() != "timecode":
-        raise CorpusError(
-            f"{path}: not a Live Link Face CSV (its first column must be 'Timecode'); "
-            "give the CSV the app wrote for the take"
-        )
-    header = [h.strip() for h in rows[0]]
-    columns = {arkit_name(h): i for i, h in enumerate(header[1:], start=1) if arkit_name(h)}
-    missing = [n for n in ARKIT_52 if n not in columns]
-    if missing:
-        raise CorpusError(
-            f"{path}: {len(missing)} of the 52 ARKit blendshape columns are missing "
-            f"({', '.join(missing[:4])}{'...' if len(missing) > 4 else ''})"
-        )
-    order = [columns[n] for n in ARKIT_52]
-    stamps: list[tuple[int, int, int, int, float]] = []
-    values = []
-    for line, row in enumerate(rows[1:], start=2):
-        if not row or all(not c.strip() for c in row):
-            continue
-        match = TIMECODE.match(row[0])
-        if match is None:
-            raise CorpusError(f"{path}, row {line}: timecode {row[0]!r} is not HH:MM:SS:FF.sss")
-        h, m, s, f = (int(match.group(k)) for k in range(1, 5))
-        stamps.append((h, m, s, f, float("0." + (match.group(5) or "0"))))
-        try:
-            values.append([float(row[i]) for i in order])
-        except (IndexError, ValueError) as exc:
-            raise CorpusError(f"{path}, row {line}: a blendshape value is missing or not a number") from exc
-    if len(values) < 2:
-        raise CorpusError(f"{path}: holds {len(values)} rows of weights; a take needs at least two")
-    rate = _timecode_rate([st[3] for st in stamps])
-    seconds = np.array([h * 3600 + m * 60 + s + (f + sub) / rate for h, m, s, f, sub in stamps])
-    # A take that runs past midnight wraps its timecode.
-    seconds = np.where(seconds < seconds[0] - 43200, seconds + 86400, seconds)
-    steps = np.diff(seconds)
-    if np.any(steps <= 0):
-        bad = int(np.argmax(steps <= 0)) + 3
-        raise CorpusError(f"{path}, row {bad}: its timecode does not come after the row before it")
-    weights = np.asarray(values, dtype=np.float64)
-    if not np.all(np.isfinite(weights)):
-        raise CorpusError(f"{path}: holds NaN or infinite weights")
-    return TakeCurves(times=seconds - seconds[0], weights=weights)
-
-
-def resample_curves(curves: TakeCurves, *, fps: float, seconds: float, offset: float = 0.0) -> np.ndarray:
-    """Weights [shape=(T, 52)] on a uniform grid t_k = k / fps covering ``seconds`` of media.
-
-    The take's first row is at media time ``offset``; linear interpolation between rows, the
-    first or last row held where the media runs beyond the CSV.
-    """
-    grid = np.arange(int(np.floor(seconds * fps + 1e-9)) + 1) / fps
-    times = curves.times + offset
-    return np.stack([np.interp(grid, times, curves.weights[:, j]) for j in range(curves.weights.shape[1])], 1)
 
 
 def _find_csv(take: Path) -> Path:
@@ -204,17 +106,21 @@ def import_take(
     """
     import soundfile as sf
 
+    from lipsync_studio.core.timing import frame_times, resample
     from lipsync_studio.io.atomic import all_or_nothing, atomic_write
+    from lipsync_studio.io.export.csv_arkit import read_take
     from lipsync_studio.io.export.name_map import ARKIT_52
 
     csv_path = _find_csv(take)
-    curves = read_take_csv(csv_path)
+    curves = read_take(csv_path)
+    if len(curves.times) < 2:
+        raise CorpusError(f"{csv_path}: holds one row of weights; a take needs at least two")
     media = video or _find_media(csv_path)
     samples, rate = _read_media_audio(media)
     seconds = len(samples) / rate
     if seconds < 0.5:
         raise CorpusError(f"{media}: its audio lasts {seconds:.2f} s; a take needs speech to train on")
-    weights = resample_curves(curves, fps=fps, seconds=seconds, offset=offset)
+    weights = resample(curves.weights, curves.times + offset, frame_times(seconds, fps))
     name = take.name if take.is_dir() else csv_path.stem
     wav, npz = output / f"{name}.wav", output / f"{name}.npz"
 

@@ -17,9 +17,10 @@ import numpy as np
 
 from lipsync_studio.config import COMPARE_METHODS, ConvertConfig
 from lipsync_studio.core.evaluation import rmse, smoothness_ratio
+from lipsync_studio.core.timing import frame_times
 from lipsync_studio.core.track import WeightTrack
 from lipsync_studio.io.audio import Audio, load_audio
-from lipsync_studio.pipeline.pipeline import Conversion, Pipeline, output_frame_times
+from lipsync_studio.pipeline.pipeline import Conversion, Pipeline
 
 TRUTH = "truth"
 """The key and label of the ground-truth track in a compare set."""
@@ -135,7 +136,7 @@ def convert_clip(
         result.weights[method] = conversion.weights
     if truth and audio.path:
         # The frames convert_mfcc gives every method, so the truth lines up with them.
-        truth_pca = pipeline.truth_pca(audio.path, output_frame_times(audio.seconds, config.fps))
+        truth_pca = pipeline.truth_pca(audio.path, frame_times(audio.seconds, config.fps))
         if truth_pca is not None:
             result.pca[TRUTH] = truth_pca
             result.weights[TRUTH] = pipeline.weights(truth_pca, config.solver)

@@ -28,13 +28,13 @@ from pathlib import Path
 import numpy as np
 
 from lipsync_studio.config import SAMPLE_RATE, ConvertConfig
-from lipsync_studio.core.timing import mfcc_frame_times
+from lipsync_studio.core.timing import frame_times, mfcc_frame_times
 from lipsync_studio.errors import AudioDeviceError, ParameterError
 from lipsync_studio.io.audio import load_audio
 from lipsync_studio.io.audio_device import BLOCK_FRAMES, Player, Recorder
 from lipsync_studio.io.latency import LiveLatency
 from lipsync_studio.io.live_out import LiveSender, StreamTarget, open_sender
-from lipsync_studio.pipeline.pipeline import Pipeline, output_frame_times
+from lipsync_studio.pipeline.pipeline import Pipeline
 
 logger = logging.getLogger(__name__)
 
@@ -344,7 +344,7 @@ class FileStream(_Stream):
         pending = self._pending
         if self.config.method == "trajectory":
             conversion = self.pipeline.convert_audio(self.audio, replace(self.config, fps=fc.frame_rate))
-            times = output_frame_times(self.audio.seconds, fc.frame_rate)
+            times = frame_times(self.audio.seconds, fc.frame_rate)
             pending.extend(zip(times.tolist(), conversion.weights, strict=True))
             return (lambda until: None), (lambda: True)
         session = self.pipeline.stream(self.config)

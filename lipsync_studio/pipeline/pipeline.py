@@ -26,7 +26,7 @@ from lipsync_studio.core.key_shapes import KeyShapes, key_shapes
 from lipsync_studio.core.model import AudioVisualModel, StreamingConverter
 from lipsync_studio.core.rest_gate import RestGate
 from lipsync_studio.core.shape_model import ShapeModel
-from lipsync_studio.core.timing import interpolate_track, mfcc_frame_times
+from lipsync_studio.core.timing import frame_times, interpolate_track, mfcc_frame_times, resample
 from lipsync_studio.core.track import WeightTrack
 from lipsync_studio.errors import ParameterError
 from lipsync_studio.io.audio import Audio, AudioInfo, audio_info, iter_audio_blocks, load_audio
@@ -47,18 +47,6 @@ def one_blas_thread() -> contextlib.AbstractContextManager[Any]:
     from threadpoolctl import threadpool_limits
 
     return threadpool_limits(limits=1, user_api="blas")
-
-
-def output_frame_times(seconds: float, fps: float) -> np.ndarray:
-    """One output frame per 1/fps s of audio: frame i at i / fps, [shape=(round(seconds*fps),)]."""
-    return np.arange(max(int(round(seconds * fps)), 1)) / fps
-
-
-def resample_to_times(values: np.ndarray, source_times: np.ndarray, times: np.ndarray) -> np.ndarray:
-    """Linear interpolation of (T, F) ``values`` at ``times``, holding the end values outside."""
-    if values.shape[0] == 0:
-        return np.zeros((len(times), values.shape[1]))
-    return np.stack([np.interp(times, source_times, values[:, j]) for j in range(values.shape[1])], axis=1)
 
 
 @dataclass
@@ -243,8 +231,8 @@ class Pipeline:
         pca100 = self.model.convert(mfcc, config.method, config.history, articulation=config.articulation)
         if config.rest_gate.enabled and len(mfcc):
             pca100 = self.gate_towards_neutral(pca100, self.rest_gate(config.rest_gate)(mfcc[:, 0]))
-        times = output_frame_times(seconds, config.fps)
-        pca = resample_to_times(pca100, mfcc_frame_times(len(mfcc), self.model.feature_config), times)
+        times = frame_times(seconds, config.fps)
+        pca = resample(pca100, mfcc_frame_times(len(mfcc), self.model.feature_config), times)
         if len(mfcc) == 0:
             pca[:] = self.model.neutral_coefficients
         weights = (
@@ -362,7 +350,7 @@ class Pipeline:
         import soundfile as sf
 
         seconds = sf.info(str(audio_path)).duration
-        times = output_frame_times(seconds, fps)
+        times = frame_times(seconds, fps)
         pca = self.truth_pca(audio_path, times)
         if pca is None:
             return None

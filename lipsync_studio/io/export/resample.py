@@ -8,6 +8,7 @@ from dataclasses import replace
 import numpy as np
 
 from lipsync_studio.config import EXPORT_FPS
+from lipsync_studio.core.timing import frame_times, resample
 from lipsync_studio.core.track import WeightTrack
 from lipsync_studio.errors import ParameterError
 
@@ -21,43 +22,21 @@ def check_fps(fps: float) -> float:
     return value
 
 
-def resample_frames(
-    values: np.ndarray, fps_in: float, fps_out: float, n_out: int | None = None
-) -> np.ndarray:
-    """Frames (T, C) at ``fps_in`` resampled to ``fps_out``.
-
-    Frame k of the output is at time k / fps_out; the input is interpolated linearly between
-    its frames at i / fps_in, and held at its last frame past the end. There is one output frame
-    per 1 / fps_out of the input's duration T / fps_in (at least one).
-
-    ``n_out`` fixes the number of output frames (a track knows its audio's length, which gives
-    the same count as converting at ``fps_out`` directly: round(seconds * fps_out)).
-
-    Returns
-    -------
-    np.ndarray [shape=(n_out or round(T * fps_out / fps_in), C), float64]
-    """
-    v = np.asarray(values, dtype=np.float64)
-    n_in = v.shape[0]
-    if n_in == 0:
-        return v.copy()
-    if n_out is None:
-        n_out = int(round(n_in * fps_out / fps_in))
-    n_out = max(1, int(n_out))
-    pos = np.arange(n_out, dtype=np.float64) * (fps_in / fps_out)
-    pos = np.minimum(pos, n_in - 1)
-    i0 = np.floor(pos).astype(np.int64)
-    i1 = np.minimum(i0 + 1, n_in - 1)
-    frac = (pos - i0)[:, None]
-    return v[i0] * (1.0 - frac) + v[i1] * frac
-
-
 def resample_track(track: WeightTrack, fps: float) -> WeightTrack:
-    """The track at ``fps`` (weights and PCA coefficients), or the track itself if already there."""
+    """The track at ``fps`` (weights and PCA coefficients), or the track itself if already there.
+
+    Frame k is at k / fps, interpolated linearly and holding the last frame
+    (``core.timing.resample``). The frames cover the audio's length when the track knows it
+    (else T / fps_in seconds), counted by ``core.timing.frame_times``: as many frames as a
+    conversion at ``fps`` gives.
+    """
     if math.isclose(track.fps, fps):
         return track
+    if track.n_frames == 0:
+        return replace(track, fps=float(fps))
     seconds = track.audio.get("seconds") if isinstance(track.audio, dict) else None
-    n_out = int(round(float(seconds) * fps)) if seconds else None
-    weights = np.clip(resample_frames(track.weights, track.fps, fps, n_out), 0.0, 1.0)
-    pca = None if track.pca is None else resample_frames(track.pca, track.fps, fps, n_out)
+    source = np.arange(track.n_frames) / track.fps
+    times = frame_times(float(seconds) if seconds else track.n_frames / track.fps, fps)
+    weights = np.clip(resample(track.weights, source, times), 0.0, 1.0)
+    pca = None if track.pca is None else resample(track.pca, source, times)
     return replace(track, fps=float(fps), weights=weights, pca=pca)
