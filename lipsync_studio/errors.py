@@ -36,7 +36,8 @@ class AudioDeviceError(LipsyncError):
 
 
 class ExportError(LipsyncError):
-    """An export could not be written (bad track, unwritable folder, full disk)."""
+    """An export could not be written (bad track, unwritable folder, full disk), or a weight
+    file (a JSON track, a Live Link Face CSV) could not be read."""
 
 
 class RenderError(LipsyncError):
@@ -49,3 +50,23 @@ class VideoFileError(LipsyncError):
 
 class TrackingError(LipsyncError):
     """Face tracking cannot run (the tracking extra is missing) or found no face at all."""
+
+
+class Cancelled(LipsyncError):
+    """The user stopped a long job; whatever it had made is gone."""
+
+
+class RetrainCancelled(Cancelled):
+    """Training of a principal GMM was cancelled by the user."""
+
+
+class SpeakerCancelled(Cancelled):
+    """Making a new speaker was cancelled by the user."""
+
+
+def error_class(name: str) -> type[LipsyncError]:
+    """The class of this tree called ``name`` (as a child process reports it), else LipsyncError."""
+    found = globals().get(name)
+    if isinstance(found, type) and issubclass(found, LipsyncError):
+        return found
+    return LipsyncError

@@ -62,7 +62,8 @@ class JointGMM:
         x : np.ndarray [shape=(T, Dx)], source (standardised audio features, maybe with y^p)
         y : np.ndarray [shape=(T, Dy)], target (standardised visual features)
         on_iteration : callable(iteration, max_iter) or None
-            Called after each EM iteration; it may raise (for example ``Cancelled``) to stop.
+            Called after each EM iteration; it may raise (``errors.RetrainCancelled`` when the user
+            stops a retrain) to stop.
         """
         from sklearn.exceptions import ConvergenceWarning
         from sklearn.mixture import GaussianMixture

@@ -8,7 +8,7 @@ stretches, which a thread beside the event loop would turn into stalls. The L re
 The job is a module-level function ``work(spec, progress) -> dict`` (picklable, as spawn needs);
 what it returns is the outcome the parent gets back. A ``LipsyncError`` in the child comes back
 as ``{"error": message, "kind": class name}``, which :func:`raise_child_error` raises again in
-the parent as the same class.
+the parent as the same class of :mod:`lipsync_studio.errors`.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import os
 from collections.abc import Callable, Mapping
 from typing import Any
 
-from lipsync_studio.errors import LipsyncError
+from lipsync_studio.errors import LipsyncError, error_class
 
 logger = logging.getLogger(__name__)
 
@@ -105,10 +105,10 @@ def run_in_child(
     return outcome
 
 
-def raise_child_error(outcome: Mapping[str, Any], errors: Mapping[str, type[LipsyncError]]) -> None:
-    """Raise an error the child reported as its own class (``errors`` by name), else do nothing."""
+def raise_child_error(outcome: Mapping[str, Any]) -> None:
+    """Raise an error the child reported as its own class (``errors.error_class``), else do nothing."""
     if "error" in outcome:
-        raise errors.get(str(outcome.get("kind")), LipsyncError)(str(outcome["error"]))
+        raise error_class(str(outcome.get("kind")))(str(outcome["error"]))
 
 
 def _child_main(work: Work, spec: dict[str, Any], sender: Any, what: str) -> None:

@@ -35,11 +35,9 @@ from typing import Any
 from lipsync_studio.config import TrainConfig
 from lipsync_studio.errors import (
     CorpusError,
-    LipsyncError,
-    ModelFileError,
     ParameterError,
+    SpeakerCancelled,
     TrackingError,
-    VideoFileError,
 )
 from lipsync_studio.pipeline.child_job import raise_child_error, run_in_child
 
@@ -53,10 +51,6 @@ _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9 _.-]{0,63}$")
 
 SpeakerProgress = Callable[[str, int, int], None]
 """progress(stage, done, total), stage one of ``STAGES``."""
-
-
-class SpeakerCancelled(LipsyncError):
-    """Making a new speaker was cancelled by the user."""
 
 
 @dataclass(frozen=True)
@@ -327,12 +321,6 @@ def _train_and_keep(
 
 
 # -- in a child process ------------------------------------------------------------------------
-_ERRORS: dict[str, type[LipsyncError]] = {
-    cls.__name__: cls
-    for cls in (CorpusError, ModelFileError, ParameterError, TrackingError, VideoFileError, SpeakerCancelled)
-}
-
-
 def build_speaker_in_child(
     videos: Sequence[Path],
     name: str,
@@ -374,7 +362,7 @@ def build_speaker_in_child(
     finally:
         if "result" not in outcome:
             discard_partial(name, data_dir=folder)
-    raise_child_error(outcome, _ERRORS)
+    raise_child_error(outcome)
     result: SpeakerResult = outcome["result"]
     return result
 

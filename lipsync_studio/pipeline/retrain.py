@@ -26,7 +26,7 @@ from typing import Any
 from lipsync_studio.core.gmm import JointGMM
 from lipsync_studio.core.model import AudioVisualModel
 from lipsync_studio.core.training import train_principal
-from lipsync_studio.errors import CorpusError, LipsyncError, ModelFileError, ParameterError
+from lipsync_studio.errors import ModelFileError, ParameterError, RetrainCancelled
 from lipsync_studio.pipeline.child_job import raise_child_error, run_in_child
 
 logger = logging.getLogger(__name__)
@@ -37,10 +37,6 @@ CACHE_VERSION = 1
 
 RetrainProgress = Callable[[str, int, int], None]
 """progress(stage, done, total): stage is "reading corpus" or "EM"."""
-
-
-class RetrainCancelled(LipsyncError):
-    """Training of a principal GMM was cancelled by the user."""
 
 
 def cache_path(model: AudioVisualModel, history: int, cache_dir: Path | None = None) -> Path:
@@ -191,11 +187,6 @@ def load_cached_histories(model: AudioVisualModel, cache_dir: Path | None = None
 
 
 # -- training in a child process ---------------------------------------------------------------
-_ERRORS: dict[str, type[LipsyncError]] = {
-    cls.__name__: cls for cls in (CorpusError, ModelFileError, ParameterError, RetrainCancelled)
-}
-
-
 def ensure_history_in_child(
     model_path: str | Path,
     model: AudioVisualModel,
@@ -249,7 +240,7 @@ def ensure_history_in_child(
         should_stop=should_stop,
         cancelled=lambda: RetrainCancelled(f"training L={history} was cancelled"),
     )
-    raise_child_error(outcome, _ERRORS)
+    raise_child_error(outcome)
     if not cache_path(model, history, cache_dir).is_file():
         raise ModelFileError(
             f"{model_path}: the file no longer matches the model in memory (it changed on disk?); "
