@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from urllib.parse import urlsplit
 
 from lipsync_studio.errors import ParameterError
 
@@ -316,3 +317,63 @@ class RenderConfig:
     def __post_init__(self) -> None:
         _require(16 <= self.width <= 8192 and 16 <= self.height <= 8192, "size must be 16..8192 pixels")
         _require(self.samples in (0, 1, 2, 4, 8, 16), "samples must be 0, 1, 2, 4, 8 or 16")
+
+
+REDETECT = 5
+"""Face tracking runs dlib's face detector every this many frames while it follows a face (every
+frame while it has none), and follows the points between (``pipeline.tracking``)."""
+TRACK_JOBS = 2
+"""Videos tracked at once (``lipsync track``, and ``lipsync train`` on a folder of videos); 0 is
+one per core."""
+TAKE_FPS = 60.0
+"""Frame rate of the weights ``lipsync import-take`` writes from a take (Live Link Face records
+about 60 rows a second)."""
+
+
+SCHEDULERS: tuple[str, ...] = ("none", "local")
+"""Where parallel work runs (``pipeline.cluster``): ``none``, joblib's local processes (the
+default), or ``local``, a Dask LocalCluster; anything else must be a ``tcp://HOST:PORT`` address."""
+
+
+def check_scheduler(text: str) -> str:
+    """``text`` if it is ``none``, ``local`` or a ``tcp://HOST:PORT`` address.
+
+    Raises
+    ------
+    ParameterError
+        for anything else, before any work.
+    """
+    if text in SCHEDULERS:
+        return text
+    parts = urlsplit(text)
+    try:
+        port = parts.port
+    except ValueError:
+        port = None
+    if parts.scheme != "tcp" or not parts.hostname or port is None:
+        raise ParameterError(
+            f"--scheduler must be none, local or tcp://HOST:PORT (a Dask scheduler), got {text!r}"
+        )
+    return text
+
+
+@dataclass(frozen=True)
+class CrossvalConfig:
+    """Sweep settings. EM sees every ``train.em_subsample``-th frame for at most ``train.max_iter``."""
+
+    mixtures: tuple[int, ...] = (1, 2, 4, 8, 16, 32, 64, 128)
+    aux_mixtures: tuple[int, ...] = (40, 80)
+    folds: int = 5
+    train: TrainConfig = field(default_factory=lambda: TrainConfig(em_subsample=8, max_iter=25))
+    n_jobs: int = 2
+    scheduler: str = SCHEDULERS[0]
+    """Where the fits run: ``pipeline.cluster.compute_backend`` (none, local or tcp://HOST:PORT)."""
+    features: FeatureConfig = field(default_factory=FeatureConfig)
+    """The MFCC front end every fold's model is trained and tested with."""
+
+    def __post_init__(self) -> None:
+        if self.folds < 2:
+            raise ParameterError(f"--folds must be at least 2, got {self.folds}")
+        if not self.mixtures or min(self.mixtures) < 1:
+            raise ParameterError("--mixtures needs positive integers, e.g. 1,2,4,8")
+        check_scheduler(self.scheduler)

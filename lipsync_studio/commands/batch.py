@@ -12,7 +12,15 @@ import sys
 from pathlib import Path
 
 from lipsync_studio.commands.common import name_list, progress_bar
-from lipsync_studio.config import EXPORT_FPS, METHODS, SHAPE_SETS, SOLVERS, ConvertConfig, SolverConfig
+from lipsync_studio.config import (
+    EXPORT_FPS,
+    METHODS,
+    SCHEDULERS,
+    SHAPE_SETS,
+    SOLVERS,
+    ConvertConfig,
+    SolverConfig,
+)
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -32,7 +40,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("-o", "--output", required=True, metavar="OUT_DIR", help="folder for the outputs")
     p.add_argument(
         "--scheduler",
-        default="none",
+        default=SCHEDULERS[0],
         help="none: joblib's local processes (default); local: a Dask LocalCluster of processes; "
         "tcp://HOST:PORT: a running Dask scheduler",
     )

@@ -8,27 +8,35 @@ import sys
 from dataclasses import replace
 
 from lipsync_studio.commands.common import add_front_end_options, front_end_config, int_list, progress_bar
-from lipsync_studio.config import TrainConfig
+from lipsync_studio.config import SCHEDULERS, CrossvalConfig, check_scheduler
+
+DEFAULT = CrossvalConfig()
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    train = DEFAULT.train
     p = subparsers.add_parser("crossval", help="k-fold cross-validation sweeping the number of mixtures")
     p.add_argument("corpus", help="corpus folder of <utt>.wav + <utt>.npz")
     p.add_argument("-o", "--output", required=True, help="folder for fits, crossval.json/.csv/.png")
-    p.add_argument("--mixtures", type=int_list, default=(1, 2, 4, 8, 16, 32, 64, 128))
-    p.add_argument("--aux-mixtures", type=int_list, default=(40, 80))
-    p.add_argument("--folds", type=int, default=5)
-    p.add_argument("--history", type=int, default=11, help="L for the proposed method")
-    p.add_argument("--pca-dims", type=int, default=10)
-    p.add_argument("--em-subsample", type=int, default=8, help="EM sees every n-th training frame")
-    p.add_argument("--max-iter", type=int, default=25, help="EM iteration cap")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--mixtures", type=int_list, default=DEFAULT.mixtures)
+    p.add_argument("--aux-mixtures", type=int_list, default=DEFAULT.aux_mixtures)
+    p.add_argument("--folds", type=int, default=DEFAULT.folds)
+    p.add_argument("--history", type=int, default=train.history, help="L for the proposed method")
+    p.add_argument("--pca-dims", type=int, default=train.pca_dims)
     p.add_argument(
-        "--jobs", type=int, default=2, help="parallel EM fits (local processes or LocalCluster workers)"
+        "--em-subsample", type=int, default=train.em_subsample, help="EM sees every n-th training frame"
+    )
+    p.add_argument("--max-iter", type=int, default=train.max_iter, help="EM iteration cap")
+    p.add_argument("--seed", type=int, default=train.random_state)
+    p.add_argument(
+        "--jobs",
+        type=int,
+        default=DEFAULT.n_jobs,
+        help="parallel EM fits (local processes or LocalCluster workers)",
     )
     p.add_argument(
         "--scheduler",
-        default="none",
+        default=DEFAULT.scheduler,
         help="where the fits run: none (joblib's local processes), local (a Dask LocalCluster) or "
         "tcp://HOST:PORT (a running Dask scheduler)",
     )
@@ -38,16 +46,16 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from lipsync_studio.pipeline.cluster import SCHEDULERS, check_reachable, check_scheduler
+    from lipsync_studio.pipeline.cluster import check_reachable
 
     # Before the corpus is read: an unreachable scheduler costs one line, not minutes of reading.
     if check_scheduler(args.scheduler) not in SCHEDULERS:
         check_reachable(args.scheduler)
     from lipsync_studio.data.corpus import list_utterances, read_corpus
-    from lipsync_studio.pipeline.crossval import CrossvalConfig, run_crossval
+    from lipsync_studio.pipeline.crossval import run_crossval
 
     train = replace(
-        TrainConfig(),
+        DEFAULT.train,
         history=args.history,
         pca_dims=args.pca_dims,
         em_subsample=args.em_subsample,

@@ -29,6 +29,7 @@ from typing import BinaryIO
 import numpy as np
 
 from lipsync_studio.commands.common import positive_float
+from lipsync_studio.config import TAKE_FPS
 from lipsync_studio.errors import CorpusError
 
 MEDIA_SUFFIXES = (".mov", ".mp4", ".m4v", ".mkv", ".webm", ".avi", ".mpg", ".mpeg", ".wav", ".flac")
@@ -43,7 +44,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("-o", "--output", required=True, help="corpus folder to write (created if missing)")
     p.add_argument("--video", default=None, help="the take's video (or audio file), for a single CSV")
     p.add_argument(
-        "--fps", type=positive_float, default=60.0, help="frame rate of the written weights (default 60)"
+        "--fps",
+        type=positive_float,
+        default=TAKE_FPS,
+        help=f"frame rate of the written weights (default {TAKE_FPS:g})",
     )
     p.add_argument(
         "--offset", type=float, default=0.0, metavar="S", help="the weights start S seconds into the video"
@@ -96,7 +100,7 @@ def _read_media_audio(path: Path) -> tuple[np.ndarray, int]:
 
 
 def import_take(
-    take: Path, output: Path, *, video: Path | None = None, fps: float = 60.0, offset: float = 0.0
+    take: Path, output: Path, *, video: Path | None = None, fps: float = TAKE_FPS, offset: float = 0.0
 ) -> tuple[Path, Path]:
     """One take into ``output``: ``<name>.wav`` and ``<name>.npz``, written together.
 

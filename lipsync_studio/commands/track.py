@@ -6,6 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from lipsync_studio.config import REDETECT, TRACK_JOBS
 from lipsync_studio.errors import ParameterError
 
 
@@ -16,9 +17,17 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("videos", nargs="+", type=Path, help="video files, or folders of them")
     p.add_argument("-o", "--output", required=True, type=Path, help="corpus folder to write (created)")
-    p.add_argument("--jobs", type=int, default=2, help="videos tracked at once (0: one per core)")
     p.add_argument(
-        "--redetect", type=int, default=5, help="run the face detector every N frames, track in between"
+        "--jobs",
+        type=int,
+        default=TRACK_JOBS,
+        help=f"videos tracked at once (0: one per core; default {TRACK_JOBS})",
+    )
+    p.add_argument(
+        "--redetect",
+        type=int,
+        default=REDETECT,
+        help=f"run the face detector every N frames, track in between (default {REDETECT})",
     )
     p.add_argument(
         "--report", action="store_true", help="also write <utt>.png, a contact sheet of the points"
@@ -31,8 +40,8 @@ def track_videos(
     videos: list[Path],
     output: Path,
     *,
-    jobs: int = 2,
-    redetect: int = 5,
+    jobs: int = TRACK_JOBS,
+    redetect: int = REDETECT,
     report: bool = False,
     force: bool = False,
     command: str = "track",
@@ -75,7 +84,7 @@ def track_videos(
 
 
 def corpus_from_videos(
-    path: Path, *, cache: Path | None = None, jobs: int = 2, command: str = "train"
+    path: Path, *, cache: Path | None = None, jobs: int = TRACK_JOBS, command: str = "train"
 ) -> Path:
     """``pipeline.tracking.corpus_from_videos`` with the command's progress bar and lines."""
     from lipsync_studio.pipeline.tracking.corpus import corpus_from_videos as from_videos

@@ -21,12 +21,10 @@ from dataclasses import dataclass
 from typing import Any
 from urllib.parse import urlsplit
 
+from lipsync_studio.config import SCHEDULERS, check_scheduler
 from lipsync_studio.errors import ParameterError
 
 logger = logging.getLogger(__name__)
-
-SCHEDULERS = ("none", "local")
-"""The named schedulers; anything else must be a ``tcp://HOST:PORT`` address."""
 
 CONNECT_TIMEOUT_S = 5.0
 """How long the reachability check waits for the scheduler's port before giving up."""
@@ -53,28 +51,6 @@ class Backend:
     client: Any = None
 
 
-def check_scheduler(text: str) -> str:
-    """``text`` if it is ``none``, ``local`` or a ``tcp://HOST:PORT`` address.
-
-    Raises
-    ------
-    ParameterError
-        for anything else, before any work.
-    """
-    if text in SCHEDULERS:
-        return text
-    parts = urlsplit(text)
-    try:
-        port = parts.port
-    except ValueError:
-        port = None
-    if parts.scheme != "tcp" or not parts.hostname or port is None:
-        raise ParameterError(
-            f"--scheduler must be none, local or tcp://HOST:PORT (a Dask scheduler), got {text!r}"
-        )
-    return text
-
-
 def check_reachable(address: str, *, timeout: float = CONNECT_TIMEOUT_S) -> None:
     """Open and close a TCP connection to the scheduler at ``address``.
 
@@ -99,7 +75,7 @@ def check_reachable(address: str, *, timeout: float = CONNECT_TIMEOUT_S) -> None
 
 @contextmanager
 def compute_backend(
-    scheduler: str = "none", *, jobs: int = 0, scatter: Sequence[Any] = ()
+    scheduler: str = SCHEDULERS[0], *, jobs: int = 0, scatter: Sequence[Any] = ()
 ) -> Iterator[Backend]:
     """A context in which ``joblib.Parallel(n_jobs=backend.n_jobs)`` runs on ``scheduler``.
 

@@ -17,13 +17,13 @@ import json
 import logging
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from lipsync_studio.config import EMSettings, FeatureConfig, TrainConfig
+from lipsync_studio.config import CrossvalConfig, EMSettings, FeatureConfig
 from lipsync_studio.core.conversion import ProposedConverter, TrajectoryConverter
 from lipsync_studio.core.evaluation import TRAINING_MEAN, evaluate_model
 from lipsync_studio.core.gmm import JointGMM
@@ -33,33 +33,11 @@ from lipsync_studio.data.corpus import Corpus
 from lipsync_studio.errors import ModelFileError, ParameterError
 from lipsync_studio.io.atomic import atomic_write_text
 from lipsync_studio.io.gmm_file import load_gmm, save_gmm
-from lipsync_studio.pipeline.cluster import check_scheduler, compute_backend
+from lipsync_studio.pipeline.cluster import compute_backend
 
 logger = logging.getLogger(__name__)
 
 Progress = Callable[[int, int, str], None]
-
-
-@dataclass(frozen=True)
-class CrossvalConfig:
-    """Sweep settings. EM sees every ``train.em_subsample``-th frame for at most ``train.max_iter``."""
-
-    mixtures: tuple[int, ...] = (1, 2, 4, 8, 16, 32, 64, 128)
-    aux_mixtures: tuple[int, ...] = (40, 80)
-    folds: int = 5
-    train: TrainConfig = field(default_factory=lambda: TrainConfig(em_subsample=8, max_iter=25))
-    n_jobs: int = 2
-    scheduler: str = "none"
-    """Where the fits run: ``pipeline.cluster.compute_backend`` (none, local or tcp://HOST:PORT)."""
-    features: FeatureConfig = field(default_factory=FeatureConfig)
-    """The MFCC front end every fold's model is trained and tested with."""
-
-    def __post_init__(self) -> None:
-        if self.folds < 2:
-            raise ParameterError(f"--folds must be at least 2, got {self.folds}")
-        if not self.mixtures or min(self.mixtures) < 1:
-            raise ParameterError("--mixtures needs positive integers, e.g. 1,2,4,8")
-        check_scheduler(self.scheduler)
 
 
 def fold_names(names: Sequence[str], folds: int, random_state: int) -> list[list[str]]:

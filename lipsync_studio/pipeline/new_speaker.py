@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from lipsync_studio.config import TrainConfig
+from lipsync_studio.config import REDETECT, TrainConfig
 from lipsync_studio.errors import (
     CorpusError,
     ParameterError,
@@ -169,7 +169,7 @@ def build_speaker(
     *,
     train_config: TrainConfig | None = None,
     hold_out: float = HOLD_OUT,
-    redetect: int = 5,
+    redetect: int = REDETECT,
     data_dir: Path | None = None,
     progress: SpeakerProgress | None = None,
     should_stop: Callable[[], bool] | None = None,
@@ -327,7 +327,7 @@ def build_speaker_in_child(
     *,
     train_config: TrainConfig | None = None,
     hold_out: float = HOLD_OUT,
-    redetect: int = 5,
+    redetect: int = REDETECT,
     data_dir: Path | None = None,
     progress: SpeakerProgress | None = None,
     should_stop: Callable[[], bool] | None = None,

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lipsync_studio.config import RenderConfig
 from lipsync_studio.errors import ParameterError
 
 PRESETS: dict[str, tuple[float, float]] = {
@@ -67,7 +68,7 @@ class OrbitCamera:
     yaw: float = 0.0
     pitch: float = 0.0
     zoom: float = 1.0
-    fov_degrees: float = 25.0
+    fov_degrees: float = RenderConfig.fov_degrees
 
     def __post_init__(self) -> None:
         self.target = np.asarray(self.target, dtype=np.float64).reshape(3)
@@ -75,7 +76,7 @@ class OrbitCamera:
         self._home = (self.target.copy(), self.yaw, self.pitch, self.zoom)
 
     @classmethod
-    def framing(cls, lower: np.ndarray, upper: np.ndarray, *, fov_degrees: float = 25.0,
+    def framing(cls, lower: np.ndarray, upper: np.ndarray, *, fov_degrees: float = RenderConfig.fov_degrees,
                 view: str = "front") -> OrbitCamera:
         """A camera framed on the box ``[lower, upper]`` (each (3,)), at preset ``view``."""
         lo = np.asarray(lower, dtype=np.float64)

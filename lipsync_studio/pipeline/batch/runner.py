@@ -22,6 +22,7 @@ from contextlib import ExitStack
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+from lipsync_studio.config import SCHEDULERS, check_scheduler
 from lipsync_studio.errors import LipsyncError, ParameterError
 from lipsync_studio.io.atomic import all_or_nothing, atomic_write_bytes, atomic_write_text
 from lipsync_studio.io.export import EXPORT_SUFFIX, NameMap, read_name_map
@@ -34,13 +35,7 @@ from lipsync_studio.pipeline.batch.keys import (
 )
 from lipsync_studio.pipeline.batch.manifest import BatchLine
 from lipsync_studio.pipeline.batch.worker import LineOutcome, LineTask, ModelPayload, convert_line
-from lipsync_studio.pipeline.cluster import (
-    SCHEDULERS,
-    Backend,
-    check_reachable,
-    check_scheduler,
-    compute_backend,
-)
+from lipsync_studio.pipeline.cluster import Backend, check_reachable, compute_backend
 
 logger = logging.getLogger(__name__)
 
@@ -74,7 +69,7 @@ class BatchResult:
     """The rows of every line, in manifest order, and how the batch ran."""
 
     rows: list[LineReport]
-    scheduler: str = "none"
+    scheduler: str = SCHEDULERS[0]
     workers: int = 1
     wall_seconds: float = 0.0
     backend_seconds: float = 0.0
@@ -96,7 +91,7 @@ def run_batch(
     lines: Sequence[BatchLine],
     out_dir: str | Path,
     *,
-    scheduler: str = "none",
+    scheduler: str = SCHEDULERS[0],
     jobs: int = 0,
     ship: str = "path",
     report: str | Path | None = None,

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from lipsync_studio.config import REDETECT
 from lipsync_studio.errors import ParameterError, TrackingError
 
 logger = logging.getLogger(__name__)
@@ -133,7 +134,7 @@ class FaceTracker:
         while none is)
     """
 
-    def __init__(self, *, redetect: int = 5) -> None:
+    def __init__(self, *, redetect: int = REDETECT) -> None:
         if redetect < 1:
             raise ParameterError(f"--redetect must be 1 or more frames, got {redetect}")
         self.redetect = redetect

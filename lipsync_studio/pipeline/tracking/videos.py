@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lipsync_studio.config import REDETECT
 from lipsync_studio.errors import LipsyncError, TrackingError, VideoFileError
 from lipsync_studio.io.atomic import all_or_nothing, atomic_write, atomic_write_bytes
 from lipsync_studio.io.video import VideoReader, probe_video, read_audio_track
@@ -156,7 +157,7 @@ def up_to_date(video: Path, out_dir: Path, *, redetect: int, report: bool) -> Tr
 
 
 def track_video(
-    video: Path, out_dir: Path, *, redetect: int = 5, report: bool = False, force: bool = False
+    video: Path, out_dir: Path, *, redetect: int = REDETECT, report: bool = False, force: bool = False
 ) -> TrackSummary:
     """Track one video into ``out_dir/<stem>.wav`` and ``.npz`` (and ``.png`` with ``report``).
 
@@ -230,7 +231,7 @@ def track_many(
     out_dir: Path,
     *,
     jobs: int = 1,
-    redetect: int = 5,
+    redetect: int = REDETECT,
     report: bool = False,
     force: bool = False,
     progress: Progress | None = None,
