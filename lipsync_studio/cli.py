@@ -1,5 +1,5 @@
-"""The `lipsync` command line: track, train, evaluate, crossval, adapt, convert, batch, live, render,
-export, bench.
+"""The `lipsync` command line: track, import-take, train, evaluate, crossval, adapt, convert, batch,
+live, render, export, bench.
 
 Every subcommand lives in ``lipsync_studio.commands``; this module only dispatches. Any
 ``LipsyncError`` becomes one line on stderr and exit code 2, never a traceback.

@@ -129,7 +129,8 @@ def paper_gradient(
         ``g = r b (1 - b)`` (eq. 14), i.e. ``2 g e`` with ``e = A b - c``
     curvature : np.ndarray [shape=(J,)], ``2 g (g A_jj + r |(1 - 2 b_j) e_j|)``: the exact second
         derivative along theta_j is ``2 g_j^2 A_jj + 2 r g_j (1 - 2 b_j) e_j``, whose second term
-        can be negative, so its magnitude is used (the L-BFGS start, see :func:`lbfgs_minimise`)
+        can be negative, so its magnitude is used (the L-BFGS start, see
+        :meth:`~lipsync_studio.core.lbfgs.PaperLBFGS.minimise`)
     kkt : float, ``max |b - clip(b - e / diag(A), 0, 1)|`` in weight units, with b rescaled so
         the theta clamp counts as the box bound: zero only at the box-QP minimiser
     """
@@ -155,17 +156,10 @@ def lbfgs_minimise(
     tol: float = KKT_TOLERANCE,
     memory: int = LBFGS_MEMORY,
 ) -> tuple[np.ndarray, int]:
-    """Minimise eq. 12 over theta (eq. 13) by L-BFGS with the gradient of eq. 14.
+    """Minimise eq. 12 over theta (eq. 13) for one frame by L-BFGS with the gradient of eq. 14.
 
-    Two-loop recursion whose initial inverse Hessian is diagonal: the inverse magnitude of each
-    theta_j's own second derivative. The textbook scalar start ``s^T y / y^T y`` needs thousands
-    of iterations here (``||K_j||^2`` spans three decades and b (1 - b) many more near
-    saturation; scipy's L-BFGS-B behaves the same); the diagonal one needs tens from a cold start
-    and a few from a warm one. The line search backtracks from the full step (Armijo). theta is
-    kept in the box ``|r theta| <= THETA_LIMIT``; coordinates on that bound whose gradient
-    pushes outwards are held for the iteration.
-
-    The iteration is invariant to rescaling theta: r changes the iterates only by rounding.
+    The one-call form of :meth:`lipsync_studio.core.lbfgs.PaperLBFGS.minimise`, which describes
+    the method; a stream of frames keeps one ``PaperLBFGS`` instead, so its set-up is done once.
 
     Parameters
     ----------

@@ -206,8 +206,8 @@ class JointGMM:
         self.offset_ = mu_y - np.einsum("mij,mj->mi", a, mu_x)
         self.conditional_cov_ = s_yy - np.einsum("mij,mkj->mik", a, s_yx)
         # Every mixture's factor and regression side by side, so a block of frames meets them
-        # all in one matrix product (x @ [P_1^T ... P_M^T]) rather than M small ones: measured
-        # 16.7 against 35.8 ms for 6000 frames of 20 features and 40 mixtures, the same numbers.
+        # all in one matrix product (x @ [P_1^T ... P_M^T]) rather than M small ones, with the
+        # same numbers (docs/measurements.md has the timings).
         m = len(self.weights_)
         self._prec_stack = np.ascontiguousarray(self._prec_chol.transpose(2, 0, 1).reshape(dx, m * dx))
         self._prec_mu_flat = self._prec_mu.reshape(-1)
@@ -252,7 +252,8 @@ class JointGMM:
         z -= self._prec_mu_flat
         z3 = z.reshape(t, m, dx)
         log_joint = self._log_norm - 0.5 * np.einsum("tmi,tmi->tm", z3, z3)
-        # logsumexp over mixtures, written out: scipy's adds ~0.1 ms per call on the live path.
+        # logsumexp over mixtures, written out: scipy's call overhead counts on the live path,
+        # which calls this once a frame.
         peak = log_joint.max(axis=1, keepdims=True)
         log_total = peak + np.log(np.exp(log_joint - peak).sum(axis=1, keepdims=True))
         return np.asarray(log_joint - log_total)

@@ -135,8 +135,8 @@ class NormalAccumulator:
     The normal of vertex v is the sum over its triangles of the edge cross product
     ``(p1 - p0) x (p2 - p0)``, whose length is twice the triangle's area, so big triangles
     weigh more. The vertex-triangle incidence is a sparse (N, F) matrix built once, so each call
-    costs one cross product per triangle and one sparse product (on ICT-FaceKit's 26.7k
-    vertices, about 1.1 ms against 2.0 ms for ``np.bincount`` and 9 ms for ``np.add.at``).
+    costs one cross product per triangle and one sparse product, cheaper than ``np.bincount``
+    or ``np.add.at`` (docs/measurements.md).
 
     Parameters
     ----------

@@ -5,11 +5,12 @@ beta I`` and its diagonal, r, the theta clamp) and the workspace of the iteratio
 
     E(theta) = ||K b - d||^2 + beta ||b||^2,   b = sigmoid(r theta)              (eq. 12, 13)
 
-with the gradient of eq. 14, by L-BFGS with a diagonal initial inverse Hessian, an Armijo
-backtracking search from the full step, and theta held in ``|r theta| <= THETA_LIMIT``. The
-algorithm, its stopping rule and its iterates are those documented in
-:func:`lipsync_studio.core.blendshape_solver.lbfgs_minimise`; this module only does the same
-arithmetic in fewer numpy calls, because with ~40 unknowns a call costs far more than its flops:
+with the gradient of eq. 14, by L-BFGS (the two-loop recursion) with a diagonal initial inverse
+Hessian, an Armijo backtracking search from the full step, and theta held in
+``|r theta| <= THETA_LIMIT``; :meth:`PaperLBFGS.minimise` says why and when it stops.
+:func:`lipsync_studio.core.blendshape_solver.lbfgs_minimise` is the one-call form for a frame.
+With ~40 unknowns a numpy call costs far more than its flops, so the arithmetic is laid out for
+few calls:
 
 * energy, gradient, diagonal curvature and KKT residual share their intermediates (``A b`` is
   formed once per trial point and ``e = A b - c`` reuses it);
@@ -166,7 +167,16 @@ class PaperLBFGS:
         max_iter: int,
         tol: float = KKT_TOLERANCE,
     ) -> tuple[np.ndarray, int]:
-        """Minimise eq. 12 over theta from ``theta0``; see :func:`~.blendshape_solver.lbfgs_minimise`.
+        """Minimise eq. 12 over theta (eq. 13) from ``theta0`` by L-BFGS with the gradient of eq. 14.
+
+        The initial inverse Hessian is diagonal: the inverse magnitude of each theta_j's own
+        second derivative. The textbook scalar start ``s^T y / y^T y`` needs thousands of
+        iterations here (``||K_j||^2`` spans three decades and b (1 - b) many more near
+        saturation; scipy's L-BFGS-B behaves the same); the diagonal one needs tens from a cold
+        start and a few from a warm one. The line search backtracks from the full step (Armijo).
+        theta is kept in the box ``|r theta| <= THETA_LIMIT``; coordinates on that bound whose
+        gradient pushes outwards are held for the iteration. The iteration is invariant to
+        rescaling theta: r changes the iterates only by rounding.
 
         Parameters
         ----------

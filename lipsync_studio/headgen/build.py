@@ -62,7 +62,8 @@ def _keep_the_slit_closed(deltas: np.ndarray, upper: np.ndarray, lower: np.ndarr
 
 
 def build_default_head() -> Head:
-    """Build the default head from scratch (about 20 s); deterministic."""
+    """Build the default head from scratch; any machine builds the same head (every choice
+    breaks its ties by ``geometry.pick``)."""
     skin = build_skin()
     sculpt_eyes(skin)
     sculpt_lips(skin)

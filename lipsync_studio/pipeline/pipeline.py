@@ -40,9 +40,9 @@ LONG_AUDIO_SECONDS = 300.0
 
 def one_blas_thread() -> contextlib.AbstractContextManager[Any]:
     """BLAS limited to one thread, for conversion. Its products are small ((T, D) by (D, D) per
-    mixture component, D at most a few tens), so BLAS's worker threads mostly wait on each other;
-    and when the other core is busy (the app drawing, another job) they made a 60 s conversion
-    about 8 times slower (``lipsync bench``: realtime_factor against
+    mixture component, D at most a few tens), so BLAS's worker threads mostly wait on each other,
+    and when the other core is busy (the app drawing, another job) they make a conversion several
+    times slower (``lipsync bench`` reports both, realtime_factor and
     realtime_factor_blas_threads)."""
     from threadpoolctl import threadpool_limits
 

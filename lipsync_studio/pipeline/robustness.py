@@ -193,8 +193,9 @@ def evaluate_perturbed(
     if n_jobs == 1:
         from threadpoolctl import threadpool_limits
 
-        # The GMM and MLPG matrices are small: on a busy 2-core machine, BLAS threads made the
-        # trajectory method 40 times slower than one thread (joblib's workers get one each too).
+        # The GMM and MLPG matrices are small: on a busy machine BLAS threads only wait on each
+        # other, and slowed the trajectory method many times over (docs/measurements.md);
+        # joblib's workers get one thread each too.
         with threadpool_limits(limits=1, user_api="blas"):
             for k, condition in enumerate(chosen):
                 results[condition.name] = _evaluate_condition(

@@ -17,9 +17,9 @@ skin is welded; the small, detailed parts (eyes, lips, brows, teeth, the mouth) 
 Welded onto one of their own vertices instead, the cells showed as facets on the nose and a
 zigzag along the chin.
 
-On the default head, 1.8 edges a cell keeps 19.3k of 33.9k triangles, and three heads side by
-side at Compare mode's canvas size (646x240, read back) take 20.5 ms a frame against 28.1
-(medians of five alternate runs in one process). At 2.5 edges the skin showed facets.
+Cells of 1.8 edges keep a little over half the default head's triangles and draw Compare mode's
+three heads markedly faster; coarser cells show as facets on the skin (docs/measurements.md has
+the counts and timings).
 """
 
 from __future__ import annotations

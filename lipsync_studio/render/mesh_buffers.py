@@ -92,7 +92,7 @@ class BlendshapeMesh:
         self.normals = NormalAccumulator(tris, head.n_vertices)
         # Triangles no shape moves keep their neutral normals: their share of each vertex's sum
         # is added once here, and per frame only the others are recomputed (on the default head
-        # 29k of 46k triangles; about 0.5 ms a frame less).
+        # most of its triangles move under no shape).
         moving_faces = (np.asarray(head.deltas) != 0.0).any(axis=(0, 2))[tris].any(axis=1)
         self._moving_normals = NormalAccumulator(tris[moving_faces], head.n_vertices)
         neutral32 = np.ascontiguousarray(head.neutral, dtype=np.float32)

@@ -130,7 +130,8 @@ def render_still(head: Head, weights: np.ndarray | dict[str, float] | None = Non
     view : ``front``, ``three_quarter`` or ``profile``
     config : RenderConfig (size, samples); default 800x600, 4x MSAA
     label : text drawn at the top, or None
-    ctx : an existing context to reuse (saves ~50 ms per call); a headless one if None
+    ctx : an existing context to reuse (making one is the slow part of a still); a headless
+        one if None
 
     Returns
     -------

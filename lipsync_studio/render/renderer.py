@@ -265,9 +265,9 @@ class HeadRenderer:
     def _draw_background(self, framebuffer: moderngl.Framebuffer, viewport: Region) -> None:
         """The gradient: drawn once into a texture and copied, when the frame allows a copy.
 
-        On llvmpipe the full-screen gradient shader costs ~2 ms a frame at 800x600, a copy
-        ~0.2 ms. A copy needs a single-sample target filled from its origin; otherwise (an MSAA
-        target, a viewport inside the framebuffer) the gradient is drawn.
+        On llvmpipe a copy is about a tenth of the full-screen gradient shader's cost
+        (docs/measurements.md). A copy needs a single-sample target filled from its origin;
+        otherwise (an MSAA target, a viewport inside the framebuffer) the gradient is drawn.
         """
         cfg, ctx = self.config, self.ctx
         size = (int(framebuffer.size[0]), int(framebuffer.size[1]))

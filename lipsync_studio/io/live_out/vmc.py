@@ -9,9 +9,9 @@ message is a datagram of its own, sent in that order, for receivers that reject 
 The names are the ARKit "perfect sync" names the head's channels map to, spelt in the casing
 the receiver expects, or the VRM 0.x presets A, I, U, E, O and Blink (``names.VRM_PRESETS``).
 
-OSC is built by ``python-osc``'s message and bundle builders. Building a frame of 40 messages
-with them takes about 2 ms (each build parses its own output back), twice the conversion's
-cost per frame, so :meth:`VmcEncoder.datagrams` has the builders lay out a frame once and then
+OSC is built by ``python-osc``'s message and bundle builders. Building a whole frame with them
+costs more than converting it (each build parses its own output back; docs/measurements.md),
+so :meth:`VmcEncoder.datagrams` has the builders lay out a frame once and then
 writes only each frame's values into it, with python-osc's own float writer. The constructor
 checks that layout against a full build with other values, and ``packets`` (the builders, every
 frame) stays as the reference the tests compare it with byte for byte.

@@ -26,11 +26,10 @@ from lipsync_studio.pipeline.batch.runner import (
 
 BATCH_SOLVER = "qp"
 """The solver ``lipsync batch`` uses unless told (``--solver``): the exact box QP of eq. 12.
-Measured with the solvers alternating line by line in one process (``lipsync bench --batch``),
-it never cost more CPU per line than the paper's sigmoid solver: on 3 s lines at 30 fps from
-about the same (1.5 %) to 35 % less, at 100 fps 15 to 46 % less, over runs on a shared 2-core
-machine. Its weights are the minimiser the paper's solver approaches. ``lipsync convert`` keeps
-the paper solver, so a file converted there matches the GUI."""
+Line by line it costs no more CPU than the paper's sigmoid solver, and usually less
+(``lipsync bench --batch`` measures both; docs/measurements.md has the figures that chose it),
+and its weights are the minimiser the paper's solver approaches. ``lipsync convert`` keeps the
+paper solver, so a file converted there matches the GUI."""
 
 __all__ = [
     "BATCH_SOLVER",
