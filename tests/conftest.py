@@ -1,5 +1,5 @@
-"""Shared fixtures: the seeded rng, the shared data folder, a small real-data model, and the
-desktop (Xvfb and PulseAudio) that the GUI modules use."""
+"""Shared fixtures: the seeded rng, the shared data folder, a small real-data model, the bundled
+pipeline, the ICT-FaceKit head, and the desktop (Xvfb and PulseAudio) that the GUI modules use."""
 
 from __future__ import annotations
 
@@ -14,6 +14,9 @@ from shared_data import require_shared
 
 if TYPE_CHECKING:
     import moderngl
+
+    from lipsync_studio.core.head import Head
+    from lipsync_studio.pipeline import Pipeline
 
 
 @pytest.fixture
@@ -35,20 +38,38 @@ def grid_names(grid_utts: Path) -> list[str]:
 
 
 @pytest.fixture(scope="session")
-def small_corpus(grid_utts: Path, grid_names: list[str]):  # type: ignore[no-untyped-def]
+def small_corpus(grid_utts: Path, grid_names: list[str]):
     from lipsync_studio.data.corpus import read_corpus
 
     return read_corpus(grid_utts, names=grid_names[:120])
 
 
 @pytest.fixture(scope="session")
-def small_model(small_corpus):  # type: ignore[no-untyped-def]
+def small_model(small_corpus):
     """A model trained on 120 real utterances with few mixtures: enough to test behaviour."""
     from lipsync_studio.config import TrainConfig
     from lipsync_studio.core.training import train_model
 
     cfg = TrainConfig(mixtures=4, aux_mixtures=8, history=5, histories=(3, 5), max_iter=30, em_subsample=2)
     return train_model(small_corpus.utterances, small_corpus.kind, train_config=cfg)
+
+
+@pytest.fixture(scope="module")
+def default_pipeline() -> Pipeline:
+    """The bundled model and head, loaded once a module as the app and ``lipsync convert`` load them."""
+    from lipsync_studio.pipeline import Pipeline
+
+    return Pipeline.load()
+
+
+@pytest.fixture(scope="module")
+def ict_head() -> Head:
+    """ICT-FaceKit (26,719 vertices, 53 ARKit-named blendshapes) through the project's loader,
+    once a module; fails saying where it looked when the shared data lacks it."""
+    from lipsync_studio.data.heads import load_head
+
+    require_shared("ict_facekit", "ict_facekit_expressions.npz")
+    return load_head("ict")
 
 
 @pytest.fixture(scope="session")
@@ -82,7 +103,7 @@ def desktop(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, str]
 
 
 @pytest.fixture(scope="session")
-def model_file(small_model, grid_utts: Path, grid_names: list[str], tmp_path_factory) -> Path:  # type: ignore[no-untyped-def]
+def model_file(small_model, grid_utts: Path, grid_names: list[str], tmp_path_factory) -> Path:
     """The small real-data model (L in {3, 5}) saved with its corpus and training names."""
     from lipsync_studio.io.model_file import save_model
 

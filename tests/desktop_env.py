@@ -33,7 +33,7 @@ def _need(program: str, package: str) -> str:
     return path
 
 
-def _wait(predicate, seconds: float, what: str, log: Path) -> None:  # type: ignore[no-untyped-def]
+def _wait(predicate, seconds: float, what: str, log: Path) -> None:
     deadline = time.monotonic() + seconds
     while time.monotonic() < deadline:
         if predicate():

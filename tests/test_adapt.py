@@ -39,7 +39,7 @@ def test_map_means_follow_relevance_map(rng: np.random.Generator) -> None:
     assert partial.means_[0, 1] == 0.0
 
 
-def test_a_calibration_needs_enough_speech(small_model, small_corpus) -> None:  # type: ignore[no-untyped-def]
+def test_a_calibration_needs_enough_speech(small_model, small_corpus) -> None:
     from lipsync_studio.core.adapt import adapt_model
 
     with pytest.raises(ParameterError, match="too little"):
@@ -48,7 +48,7 @@ def test_a_calibration_needs_enough_speech(small_model, small_corpus) -> None:  
 
 def test_voice_files_round_trip_and_refuse_other_models(
     small_model, small_corpus, tmp_path: Path
-) -> None:  # type: ignore[no-untyped-def]
+) -> None:
     from dataclasses import replace
 
     from lipsync_studio.core.adapt import adapt_model
@@ -77,7 +77,7 @@ def _cli(*args: str) -> subprocess.CompletedProcess[str]:
 
 def test_adapt_then_convert_with_the_voice(
     small_model, grid_utts: Path, grid_names: list[str], tmp_path: Path
-) -> None:  # type: ignore[no-untyped-def]
+) -> None:
     from lipsync_studio.io.model_file import save_model
 
     model = save_model(small_model, tmp_path / "m.npz")
@@ -101,7 +101,7 @@ def test_adapt_then_convert_with_the_voice(
 
 def test_auto_calibration_uses_the_file_itself_when_long_enough(
     small_model, grid_utts: Path, grid_names: list[str], tmp_path: Path
-) -> None:  # type: ignore[no-untyped-def]
+) -> None:
     import soundfile as sf
 
     from lipsync_studio.io.audio import load_audio

@@ -8,7 +8,7 @@ import pytest
 from lipsync_studio.errors import ParameterError
 
 
-def test_full_articulation_gives_the_training_truths_variance(small_model, small_corpus) -> None:  # type: ignore[no-untyped-def]
+def test_full_articulation_gives_the_training_truths_variance(small_model, small_corpus) -> None:
     from lipsync_studio.core.training import make_segments
 
     segments = make_segments(small_corpus.utterances, small_model.visual_model, small_model.feature_config)
@@ -24,7 +24,7 @@ def test_full_articulation_gives_the_training_truths_variance(small_model, small
             assert np.mean(plain / truth) < 0.8
 
 
-def test_articulation_moves_from_the_conversion_towards_the_truths_spread(small_model, small_corpus) -> None:  # type: ignore[no-untyped-def]
+def test_articulation_moves_from_the_conversion_towards_the_truths_spread(small_model, small_corpus) -> None:
     mfcc = small_corpus.utterances[0].mfcc
     plain = small_model.convert(mfcc, "proposed")
     np.testing.assert_array_equal(small_model.convert(mfcc, "proposed", articulation=0.0), plain)
@@ -37,7 +37,7 @@ def test_articulation_moves_from_the_conversion_towards_the_truths_spread(small_
         small_model.convert(mfcc, "proposed", articulation=1.5)
 
 
-def test_articulated_streaming_equals_batch(small_model, small_corpus) -> None:  # type: ignore[no-untyped-def]
+def test_articulated_streaming_equals_batch(small_model, small_corpus) -> None:
     mfcc = np.vstack([u.mfcc for u in small_corpus.utterances[:2]])
     for method in ("conventional", "proposed"):
         stream = small_model.streaming(method, articulation=0.7)
@@ -45,7 +45,7 @@ def test_articulated_streaming_equals_batch(small_model, small_corpus) -> None: 
         np.testing.assert_allclose(frames, small_model.convert(mfcc, method, articulation=0.7), atol=1e-9)
 
 
-def test_a_model_without_scales_says_so(small_model) -> None:  # type: ignore[no-untyped-def]
+def test_a_model_without_scales_says_so(small_model) -> None:
     from dataclasses import replace
 
     old = replace(small_model, variance_scales={})

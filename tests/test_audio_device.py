@@ -60,7 +60,7 @@ def test_empty_clip_is_refused() -> None:
         Player(np.zeros(0, np.float32), device="pulse")
 
 
-def wait_until(predicate, seconds: float = 8.0) -> bool:  # type: ignore[no-untyped-def]
+def wait_until(predicate, seconds: float = 8.0) -> bool:
     deadline = time.monotonic() + seconds
     while time.monotonic() < deadline:
         if predicate():

@@ -32,6 +32,7 @@ from lipsync_studio.core.model import AudioVisualModel
 from lipsync_studio.data.heads import load_head
 from lipsync_studio.errors import HeadError, ModelFileError, ParameterError
 from lipsync_studio.io.model_file import load_model
+from lipsync_studio.pipeline import Pipeline
 from lipsync_studio.resources import default_head_path, default_model_path
 
 CLIP_UTT = "bbaf2n"
@@ -549,12 +550,9 @@ def test_configs_refuse_bad_values(make: Callable[[], object], fragment: str) ->
         make()
 
 
-def test_pipeline_refuses_a_history_it_has_no_gmm_for(short_wav: Path) -> None:
-    from lipsync_studio.pipeline import Pipeline
-
-    pipeline = Pipeline.load()
+def test_pipeline_refuses_a_history_it_has_no_gmm_for(short_wav: Path, default_pipeline: Pipeline) -> None:
     with pytest.raises(ParameterError, match="L=4"):
-        pipeline.convert_file(short_wav, ConvertConfig(history=4))
+        default_pipeline.convert_file(short_wav, ConvertConfig(history=4))
 
 
 # ---------------------------------------------------------------------------------------------

@@ -15,6 +15,7 @@ import sys
 from collections.abc import Iterator
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import psutil
@@ -32,7 +33,7 @@ SETTINGS = LineSettings(config=ConvertConfig(fps=30.0))
 
 
 @pytest.fixture(scope="module")
-def cluster() -> Iterator[tuple[str, object]]:
+def cluster() -> Iterator[tuple[str, tuple[Any, set[int]]]]:
     """(address, client) of a LocalCluster of 2 single-thread worker processes on 127.0.0.1."""
     from distributed import Client, LocalCluster
 
@@ -96,7 +97,7 @@ def local_out(manifest: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.mark.slow
 def test_cluster_equals_local_then_resumes_and_redoes_only_changes(
-    cluster: tuple[str, object], manifest: Path, local_out: Path, tmp_path: Path
+    cluster: tuple[str, tuple[Any, set[int]]], manifest: Path, local_out: Path, tmp_path: Path
 ) -> None:
     address, _ = cluster
     out = tmp_path / "out"
@@ -136,14 +137,14 @@ def test_cluster_equals_local_then_resumes_and_redoes_only_changes(
 
 @pytest.mark.slow
 def test_killed_worker_loses_nothing_and_bad_file_is_reported(
-    cluster: tuple[str, object], manifest: Path, local_out: Path, tmp_path: Path
+    cluster: tuple[str, tuple[Any, set[int]]], manifest: Path, local_out: Path, tmp_path: Path
 ) -> None:
     address, (client, pids) = cluster
     (tmp_path / "broken.wav").write_text("not audio")
     rows = ["path"] + [str(manifest.parent / "lines" / f"l{k:03d}.wav") for k in range(10, 50)]
     rows.insert(6, str(tmp_path / "broken.wav"))
     (tmp_path / "m.csv").write_text("\n".join(rows) + "\n")
-    workers = client.run(os.getpid)  # type: ignore[attr-defined]
+    workers = client.run(os.getpid)
     pids.update(workers.values())
     victim = sorted(workers.values())[0]
     killed: list[int] = []
@@ -169,7 +170,7 @@ def test_killed_worker_loses_nothing_and_bad_file_is_reported(
     assert not list(out.rglob("*.part")), "no temporary file is left behind"
     report = (out / "report.csv").read_text().splitlines()
     assert len(report) == 42 and report[6].split(",")[3] == "failed"
-    pids.update(client.run(os.getpid).values())  # type: ignore[attr-defined]
+    pids.update(client.run(os.getpid).values())
 
 
 def _free_port() -> int:

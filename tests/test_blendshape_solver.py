@@ -65,7 +65,7 @@ def test_gradient_matches_finite_differences(rng: np.random.Generator, r: float)
     d = rng.normal(size=136) * 3.0
     gram, c, dd = K.T @ K, K.T @ d, float(d @ d)
     diag_a = np.diagonal(gram) + 10.0
-    theta = rng.normal(size=K.shape[1]) * 3.0 / r
+    theta = rng.normal(size=(K.shape[1],)) * 3.0 / r
     energy, b, hb = paper_energy(theta, gram, c, dd, beta=10.0, r=r)
     grad, curvature, _ = paper_gradient(b, hb, c, diag_a, beta=10.0, r=r)
     np.testing.assert_allclose(b, sigmoid_weights(theta, r), rtol=1e-15)
@@ -412,7 +412,7 @@ def test_lbfgs_workspace_runs_the_documented_energy_and_gradient(rng: np.random.
     d = rng.normal(size=136) * 3.0
     gram, c, dd = K.T @ K, K.T @ d, float(d @ d)
     for r in (0.05, 0.2, 1.0):
-        theta = rng.normal(size=K.shape[1]) * 3.0 / r
+        theta = rng.normal(size=(K.shape[1],)) * 3.0 / r
         energy, b, hb = paper_energy(theta, gram, c, dd, beta=10.0, r=r)
         grad, curvature, kkt = paper_gradient(b, hb, c, np.diagonal(gram) + 10.0, beta=10.0, r=r)
         workspace = PaperLBFGS(gram, beta=10.0, r=r)

@@ -14,7 +14,7 @@ from lipsync_studio.errors import ParameterError
 
 
 @pytest.fixture(scope="module")
-def context_model(small_corpus):  # type: ignore[no-untyped-def]
+def context_model(small_corpus):
     """A model on 120 real utterances with 4 past frames reduced to 16 features."""
     from lipsync_studio.core.training import train_model
 
@@ -32,7 +32,7 @@ def test_the_stack_is_the_frame_then_its_past_then_its_future() -> None:
         np.testing.assert_array_equal(s[t], np.concatenate(want))
 
 
-def test_the_projection_is_pca_of_the_stacks(small_corpus) -> None:  # type: ignore[no-untyped-def]
+def test_the_projection_is_pca_of_the_stacks(small_corpus) -> None:
     z = [u.mfcc for u in small_corpus.utterances[:20]]
     full = AcousticContext.fit(z, past=2, ahead=0, dims=39)
     # With every axis kept the projection is a rotation: distances between frames are kept.
@@ -48,7 +48,7 @@ def test_the_projection_is_pca_of_the_stacks(small_corpus) -> None:  # type: ign
         AcousticContext.fit(z, past=2, ahead=0, dims=40)
 
 
-def test_without_look_ahead_a_frame_never_depends_on_later_frames(context_model, small_corpus) -> None:  # type: ignore[no-untyped-def]
+def test_without_look_ahead_a_frame_never_depends_on_later_frames(context_model, small_corpus) -> None:
     mfcc = small_corpus.utterances[0].mfcc
     changed = mfcc.copy()
     changed[60:] += 5.0
@@ -58,7 +58,7 @@ def test_without_look_ahead_a_frame_never_depends_on_later_frames(context_model,
         assert np.abs(a[60:] - b[60:]).max() > 1e-3
 
 
-def test_a_context_model_streams_as_it_converts(context_model, small_corpus) -> None:  # type: ignore[no-untyped-def]
+def test_a_context_model_streams_as_it_converts(context_model, small_corpus) -> None:
     assert context_model.context is not None and context_model.x_norm.mean.shape == (16,)
     mfcc = np.vstack([u.mfcc for u in small_corpus.utterances[:2]])
     for method in ("conventional", "proposed"):
@@ -71,7 +71,7 @@ def test_a_context_model_streams_as_it_converts(context_model, small_corpus) -> 
         np.testing.assert_allclose(again, frames[:50], rtol=0, atol=1e-9)
 
 
-def test_a_look_ahead_model_sees_the_next_frames_and_refuses_to_stream(small_corpus) -> None:  # type: ignore[no-untyped-def]
+def test_a_look_ahead_model_sees_the_next_frames_and_refuses_to_stream(small_corpus) -> None:
     from lipsync_studio.core.training import train_model
 
     cfg = TrainConfig(mixtures=2, aux_mixtures=4, history=3, histories=(3,), max_iter=20, em_subsample=4)
@@ -90,7 +90,7 @@ def test_a_look_ahead_model_sees_the_next_frames_and_refuses_to_stream(small_cor
         model.streaming("proposed")
 
 
-def test_model_files_keep_the_context_and_old_files_read_without_it(context_model, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+def test_model_files_keep_the_context_and_old_files_read_without_it(context_model, tmp_path: Path) -> None:
     from lipsync_studio.io.model_file import load_model, save_model
 
     back = load_model(save_model(context_model, tmp_path / "m.npz"))
@@ -105,7 +105,7 @@ def test_model_files_keep_the_context_and_old_files_read_without_it(context_mode
     for key in ("context_past", "context_ahead", "context_dims"):
         del header["feature_config"][key]
     arrays["header"] = np.array(json.dumps(header))
-    np.savez(tmp_path / "broken.npz", **arrays)  # type: ignore[arg-type]
+    np.savez(tmp_path / "broken.npz", **arrays)
     from lipsync_studio.errors import ModelFileError
 
     with pytest.raises(ModelFileError, match="front end gives 13 features"):

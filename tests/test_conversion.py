@@ -52,7 +52,7 @@ def test_mlpg_equals_dense_weighted_least_squares(rng: np.random.Generator) -> N
     np.testing.assert_allclose(mlpg(means, precisions).reshape(-1), c_dense, atol=1e-9)
 
 
-def test_streaming_converters_equal_batch(small_model, small_corpus) -> None:  # type: ignore[no-untyped-def]
+def test_streaming_converters_equal_batch(small_model, small_corpus) -> None:
     mfcc = small_corpus.utterances[0].mfcc
     for method in ("conventional", "proposed"):
         for history in (3, 5):
@@ -64,14 +64,20 @@ def test_streaming_converters_equal_batch(small_model, small_corpus) -> None:  #
             np.testing.assert_allclose(stream.step(mfcc[0]), batch[0], atol=1e-9)
 
 
-def test_trajectory_cannot_stream(small_model) -> None:  # type: ignore[no-untyped-def]
+def test_trajectory_cannot_stream(small_model) -> None:
     from lipsync_studio.errors import ParameterError
 
     with pytest.raises(ParameterError, match="whole utterance"):
         small_model.streaming("trajectory")
 
 
-def test_methods_rank_on_held_out_real_data(small_model, grid_utts, grid_names) -> None:  # type: ignore[no-untyped-def]
+def _known(figure: float | None) -> float:
+    """An evaluation figure that must have been computed."""
+    assert figure is not None
+    return figure
+
+
+def test_methods_rank_on_held_out_real_data(small_model, grid_utts, grid_names) -> None:
     """On unseen GRID utterances: all beat the training mean; proposed and trajectory are smoother
     than conventional and at least as accurate."""
     from lipsync_studio.core.evaluation import evaluate_predictions
@@ -86,14 +92,16 @@ def test_methods_rank_on_held_out_real_data(small_model, grid_utts, grid_names) 
         m: evaluate_predictions([small_model.convert(s.x, m) for s in segs], truth)
         for m in small_model.methods
     }
+    rmse = {m: _known(r["rmse"]) for m, r in res.items()}
+    smooth = {m: _known(r["smoothness_ratio"]) for m, r in res.items()}
     for m in res:
-        assert res[m]["rmse"] < baseline
-    assert res["proposed"]["rmse"] < res["conventional"]["rmse"]
-    assert res["proposed"]["smoothness_ratio"] < 0.75 * res["conventional"]["smoothness_ratio"]
-    assert res["trajectory"]["smoothness_ratio"] < res["proposed"]["smoothness_ratio"]
+        assert rmse[m] < baseline
+    assert rmse["proposed"] < rmse["conventional"]
+    assert smooth["proposed"] < 0.75 * smooth["conventional"]
+    assert smooth["trajectory"] < smooth["proposed"]
 
 
-def test_long_inputs_in_chunks_and_windows_match_one_piece(small_model, small_corpus, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+def test_long_inputs_in_chunks_and_windows_match_one_piece(small_model, small_corpus, monkeypatch) -> None:
     """Chunked causal conversion is exact; windowed MLPG stays within 1% of the whole solve."""
     import lipsync_studio.core.conversion as conversion
     import lipsync_studio.core.model as model_module

@@ -33,6 +33,7 @@ def test_real_nan_frames_are_dropped_and_reported(grid_utts: Path) -> None:
     model = ShapeModel(10).fit(np.concatenate([u.visual[u.valid] for u in corpus.utterances]))
     segs = make_segments(corpus.utterances, model, FeatureConfig())
     for s in segs:
+        assert s.shapes is not None
         assert np.all(np.isfinite(s.y)) and np.all(np.isfinite(s.x)) and np.all(np.isfinite(s.shapes))
     # The leading NaN frames cut the start: fewer frames kept than MFCC frames.
     first = corpus.utterances[0]

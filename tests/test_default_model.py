@@ -14,11 +14,6 @@ from lipsync_studio.core.shape_model import inner_lip_gap
 from lipsync_studio.pipeline import Pipeline
 
 
-@pytest.fixture(scope="module")
-def default_pipeline() -> Pipeline:
-    return Pipeline.load()
-
-
 def test_bundled_model_is_complete(default_pipeline: Pipeline) -> None:
     model = default_pipeline.model
     assert model.methods == ("conventional", "proposed", "trajectory")

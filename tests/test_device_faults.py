@@ -74,7 +74,7 @@ def wait_for(predicate: Any, seconds: float) -> bool:
     return bool(predicate())
 
 
-def test_recording_is_kept_when_the_sound_server_dies(pulse, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+def test_recording_is_kept_when_the_sound_server_dies(pulse, tmp_path: Path) -> None:
     _, process = pulse
     tone = (0.5 * np.sin(2 * np.pi * 440.0 * np.arange(10 * RATE) / RATE)).astype(np.float32)
     player = Player(tone, RATE, device="pulse")
@@ -98,7 +98,7 @@ def test_recording_is_kept_when_the_sound_server_dies(pulse, tmp_path: Path) -> 
     assert np.fft.rfftfreq(len(tail), 1 / RATE)[np.argmax(spectrum)] == pytest.approx(440.0, abs=5)
 
 
-def test_app_keeps_the_recording_and_says_so_when_the_device_goes_away(  # type: ignore[no-untyped-def]
+def test_app_keeps_the_recording_and_says_so_when_the_device_goes_away(
     pulse, display: str, tmp_path: Path
 ) -> None:
     from lipsync_studio.resources import demo_audio_path
@@ -121,7 +121,7 @@ def test_app_keeps_the_recording_and_says_so_when_the_device_goes_away(  # type:
     assert report["opened"] == str(path) and report["reconverted"]
 
 
-def test_app_without_any_sound_device_opens_converts_and_says_why_recording_is_off(  # type: ignore[no-untyped-def]
+def test_app_without_any_sound_device_opens_converts_and_says_why_recording_is_off(
     display: str, tmp_path: Path
 ) -> None:
     from lipsync_studio.resources import demo_audio_path
@@ -145,7 +145,7 @@ def test_app_without_any_sound_device_opens_converts_and_says_why_recording_is_o
     assert any("recording is off" in e or "no input" in e for e in report["errors"]), report["errors"]
 
 
-def test_a_crash_while_recording_loses_nothing_written(pulse, display: str, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+def test_a_crash_while_recording_loses_nothing_written(pulse, display: str, tmp_path: Path) -> None:
     """The app is killed (SIGKILL, no clean-up) mid-recording: the WAV is complete up to then."""
     from lipsync_studio.resources import demo_audio_path
 

@@ -14,7 +14,8 @@ from lipsync_studio.pipeline.child_job import raise_child_error
 
 
 def _subclasses(cls: type) -> set[type]:
-    out = set()
+    out: set[type] = set()
+    sub: type
     for sub in cls.__subclasses__():
         out |= {sub} | _subclasses(sub)
     return out

@@ -11,9 +11,10 @@ from pathlib import Path
 import jsonschema
 import numpy as np
 import pytest
-from readers.heads import SMALL_NAMES, ict_head, small_head
+from readers.heads import SMALL_NAMES, small_head
 
 from lipsync_studio.config import EXPORT_FPS
+from lipsync_studio.core.head import Head
 from lipsync_studio.core.track import WeightTrack
 from lipsync_studio.errors import ExportError, ParameterError
 from lipsync_studio.io import atomic as atomic_mod
@@ -187,9 +188,8 @@ def test_arkit_names(name: str, expected: str | None) -> None:
     assert arkit_name(name) == expected
 
 
-def test_ict_names_cover_arkit_52_but_tongue() -> None:
-    head = ict_head()
-    mapped = {arkit_name(n) for n in head.blendshape_names}
+def test_ict_names_cover_arkit_52_but_tongue(ict_head: Head) -> None:
+    mapped = {arkit_name(n) for n in ict_head.blendshape_names}
     assert None not in mapped
     assert mapped == set(ARKIT_52) - {"tongueOut"}
 

@@ -21,52 +21,47 @@ CONFIG = ConvertConfig(method="conventional", fps=100.0, solver=SolverConfig(sol
 
 
 @pytest.fixture(scope="module")
-def pipeline() -> Pipeline:
-    return Pipeline.load()
-
-
-@pytest.fixture(scope="module")
-def clip(pipeline: Pipeline, grid_utts: Path) -> tuple[Audio, WeightTrack]:
+def clip(default_pipeline: Pipeline, grid_utts: Path) -> tuple[Audio, WeightTrack]:
     audio = load_audio(sorted(grid_utts.glob("*.wav"))[4])
-    return audio, pipeline.track(pipeline.convert_audio(audio, CONFIG), audio, CONFIG)
+    return audio, default_pipeline.track(default_pipeline.convert_audio(audio, CONFIG), audio, CONFIG)
 
 
 def test_another_rate_converts_again_and_equals_convert_file_at_that_rate(
-    pipeline: Pipeline, clip: tuple[Audio, WeightTrack], tmp_path: Path
+    default_pipeline: Pipeline, clip: tuple[Audio, WeightTrack], tmp_path: Path
 ) -> None:
     audio, track = clip
     # The config says "proposed"; the track's own method is the one exported.
     written = export_clip(
-        pipeline, track, audio, {"json": tmp_path / "c.json", "csv": None}, fps=24,
+        default_pipeline, track, audio, {"json": tmp_path / "c.json", "csv": None}, fps=24,
         config=replace(CONFIG, method="proposed"),
     )  # fmt: skip
     assert written == [tmp_path / "c.json"] and not (tmp_path / "c.csv").exists()
     out = read_track(written[0])
-    expected = pipeline.convert_file(audio.path, replace(CONFIG, fps=24.0))
+    expected = default_pipeline.convert_file(audio.path, replace(CONFIG, fps=24.0))
     assert out.fps == 24.0 and out.params["method"] == "conventional"
     assert out.n_frames == expected.n_frames == round(audio.seconds * 24)
     np.testing.assert_allclose(out.weights, expected.weights, atol=1e-6)
 
 
 def test_the_track_rate_writes_the_track_itself(
-    pipeline: Pipeline, clip: tuple[Audio, WeightTrack], tmp_path: Path
+    default_pipeline: Pipeline, clip: tuple[Audio, WeightTrack], tmp_path: Path
 ) -> None:
     _, track = clip
     paths = export_paths(tmp_path / "same", ("json", "csv"))
-    assert export_clip(pipeline, track, None, paths, fps=100) == [paths["json"], paths["csv"]]
+    assert export_clip(default_pipeline, track, None, paths, fps=100) == [paths["json"], paths["csv"]]
     np.testing.assert_allclose(read_track(paths["json"]).weights, track.weights, atol=1e-6)
     assert read_csv(paths["csv"]).n_frames == track.n_frames
 
 
 def test_bad_requests_raise_before_anything_is_written(
-    pipeline: Pipeline, clip: tuple[Audio, WeightTrack], tmp_path: Path
+    default_pipeline: Pipeline, clip: tuple[Audio, WeightTrack], tmp_path: Path
 ) -> None:
     _, track = clip
     dest = tmp_path / "t.json"
     with pytest.raises(ExportError, match="unknown export format.*obj"):
-        export_clip(pipeline, track, None, {"json": dest, "obj": tmp_path / "t.obj"})
+        export_clip(default_pipeline, track, None, {"json": dest, "obj": tmp_path / "t.obj"})
     with pytest.raises(ExportError, match="24 fps converts the clip again"):
-        export_clip(pipeline, track, None, {"json": dest}, fps=24)
+        export_clip(default_pipeline, track, None, {"json": dest}, fps=24)
     assert not dest.exists()
 
 

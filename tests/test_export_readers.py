@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from readers.heads import SMALL_NAMES, ict_head, small_head
+from readers.heads import SMALL_NAMES, small_head
 from readers.runner import blender_dump, gltf_validate, pyassimp_module
 
 from lipsync_studio.core.head import Head
@@ -141,13 +141,12 @@ def test_name_map_renames_channels_in_blender(tmp_path: Path) -> None:
         )
 
 
-def test_ict_round_trip_json_to_fbx_and_glb_through_lipsync_export(tmp_path: Path) -> None:
+def test_ict_round_trip_json_to_fbx_and_glb_through_lipsync_export(tmp_path: Path, ict_head: Head) -> None:
     """ICT-FaceKit, a 100 fps track resampled to 24 fps by `lipsync export`, read by the readers."""
     from lipsync_studio.cli import main
-    from lipsync_studio.data.heads import load_head
 
-    head = load_head("ict")
-    assert head.n_blendshapes == 53 and head.n_vertices == ict_head().n_vertices
+    head = ict_head
+    assert head.n_blendshapes == 53 and head.n_vertices == 26719
     source = smooth_track(head.blendshape_names, 250, 100.0, seed=7)
     src = write_track(source, tmp_path / "ict.json")
     rc = main(
@@ -193,10 +192,8 @@ def test_ict_round_trip_json_to_fbx_and_glb_through_lipsync_export(tmp_path: Pat
 
 
 @pytest.mark.slow
-def test_pyassimp_reads_ict_fbx_channels(tmp_path: Path) -> None:
-    from lipsync_studio.data.heads import load_head
-
-    head = load_head("ict")
+def test_pyassimp_reads_ict_fbx_channels(tmp_path: Path, ict_head: Head) -> None:
+    head = ict_head
     track = smooth_track(head.blendshape_names, 40, 30.0, seed=11)
     write_exports(track, head, fbx=tmp_path / "ict.fbx")
     pyassimp = pyassimp_module()

@@ -91,7 +91,7 @@ def test_the_memory_forgets_an_old_level(speech_mfcc: np.ndarray) -> None:
     assert gap[late:].max() < 0.1 * gap[cut + 10]
 
 
-def test_a_cmvn_model_streams_as_it_converts(small_model, small_corpus) -> None:  # type: ignore[no-untyped-def]
+def test_a_cmvn_model_streams_as_it_converts(small_model, small_corpus) -> None:
     assert small_model.feature_config.normalisation == "running_cmvn"
     mfcc = np.vstack([u.mfcc for u in small_corpus.utterances[:2]])
     for method in ("conventional", "proposed"):
@@ -105,7 +105,7 @@ def test_a_cmvn_model_streams_as_it_converts(small_model, small_corpus) -> None:
 
 def test_model_files_keep_the_front_end_and_old_files_read_as_the_papers(
     small_model, tmp_path: Path
-) -> None:  # type: ignore[no-untyped-def]
+) -> None:
     from lipsync_studio.io.model_file import load_model, save_model
 
     back = load_model(save_model(small_model, tmp_path / "m.npz"))
@@ -117,13 +117,13 @@ def test_model_files_keep_the_front_end_and_old_files_read_as_the_papers(
     del header["feature_config"]["normalisation"]
     arrays["header"] = np.array(json.dumps(header))
     del arrays["front_end/cmvn_prior_variance"]
-    np.savez(tmp_path / "old.npz", **arrays)  # type: ignore[arg-type]
+    np.savez(tmp_path / "old.npz", **arrays)
     old = load_model(tmp_path / "old.npz")
     assert old.feature_config.normalisation == "none" and old.normaliser() is None
     # A file that asks for normalisation but lost its prior is refused with a reason.
     header["feature_config"]["normalisation"] = "running_cmvn"
     arrays["header"] = np.array(json.dumps(header))
-    np.savez(tmp_path / "broken.npz", **arrays)  # type: ignore[arg-type]
+    np.savez(tmp_path / "broken.npz", **arrays)
     from lipsync_studio.errors import ModelFileError
 
     with pytest.raises(ModelFileError, match="prior variance"):

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from shared_data import require_shared
 
 from lipsync_studio.core.head import Head
 from lipsync_studio.data.heads import load_head
@@ -22,12 +21,6 @@ def default() -> Head:
     return load_head()
 
 
-@pytest.fixture(scope="module")
-def ict() -> Head:
-    require_shared("ict_facekit", "ict_facekit_expressions.npz")
-    return load_head("ict")
-
-
 def _iod(head: Head) -> float:
     lm = head.landmarks_3d()
     return float(np.linalg.norm(lm[36:42].mean(axis=0) - lm[42:48].mean(axis=0)))
@@ -39,10 +32,10 @@ def _peak(head: Head, name: str) -> float:
     return float(np.linalg.norm(d, axis=1).max()) / _iod(head)
 
 
-def test_every_shared_shape_is_at_least_most_of_ict_facekits(default: Head, ict: Head) -> None:
-    shared = [n for n in default.blendshape_names if n in ict.blendshape_names]
+def test_every_shared_shape_is_at_least_most_of_ict_facekits(default: Head, ict_head: Head) -> None:
+    shared = [n for n in default.blendshape_names if n in ict_head.blendshape_names]
     assert len(shared) >= 35
-    ratios = {n: _peak(default, n) / _peak(ict, n) for n in shared}
+    ratios = {n: _peak(default, n) / _peak(ict_head, n) for n in shared}
     small = {n: round(r, 2) for n, r in ratios.items() if r < LEGIBLE_SHARE}
     assert not small, f"shapes smaller than {LEGIBLE_SHARE} of ICT-FaceKit's: {small}"
     # nor absurdly larger: a shape twice the standard rig's would halve the solved weights

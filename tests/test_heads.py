@@ -35,12 +35,6 @@ def ict_raw() -> dict[str, np.ndarray]:
 
 
 @pytest.fixture(scope="module")
-def ict() -> Head:
-    require_shared("ict_facekit", "ict_facekit_expressions.npz")
-    return load_head("ict")
-
-
-@pytest.fixture(scope="module")
 def default() -> Head:
     return load_head()
 
@@ -137,21 +131,21 @@ def test_triangulate_quads_keeps_triangles_and_splits_quads() -> None:
 # ---------------------------------------------------------------------------------------------
 
 
-def test_ict_npz(ict: Head, ict_raw: dict[str, np.ndarray]) -> None:
+def test_ict_npz(ict_head: Head, ict_raw: dict[str, np.ndarray]) -> None:
     faces = ict_raw["faces"]
     n_quads = int((faces[:, 3] >= 0).sum())
     kept = np.isin(ict_raw["face_material"], [8, 9, 10], invert=True)  # transparent overlays dropped
     expected_tris = int(kept.sum() + (kept & (faces[:, 3] >= 0)).sum())
-    assert n_quads > 0 and ict.triangles.shape == (expected_tris, 3)
-    assert ict.n_vertices == ict_raw["neutral"].shape[0]
-    np.testing.assert_array_equal(ict.landmark_vertices, ict_raw["landmarks_multipie68"])
-    kinds = {m.kind for m in ict.materials}
+    assert n_quads > 0 and ict_head.triangles.shape == (expected_tris, 3)
+    assert ict_head.n_vertices == ict_raw["neutral"].shape[0]
+    np.testing.assert_array_equal(ict_head.landmark_vertices, ict_raw["landmarks_multipie68"])
+    kinds = {m.kind for m in ict_head.materials}
     assert {"skin", "teeth", "gums", "sclera", "iris", "lashes"} <= kinds
-    assert ict.uv is None and "uv_dropped" in ict.extras
+    assert ict_head.uv is None and "uv_dropped" in ict_head.extras
     # _L is the character's left, +x: eyeBlink_L moves vertices at x > 0
-    d = ict.deltas[ict.blendshape_names.index("eyeBlink_L")]
+    d = ict_head.deltas[ict_head.blendshape_names.index("eyeBlink_L")]
     moved = np.linalg.norm(d, axis=1) > 0.2
-    assert np.all(ict.neutral[moved, 0] > 0)
+    assert np.all(ict_head.neutral[moved, 0] > 0)
 
 
 def _obj_text(v: np.ndarray, tris: np.ndarray, groups: list[tuple[str, np.ndarray]] | None) -> str:
@@ -190,7 +184,7 @@ def _kit_obj_text(v: np.ndarray, raw: dict[str, np.ndarray]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def test_ict_kit_folder_matches_npz(tmp_path: Path, ict: Head, ict_raw: dict[str, np.ndarray]) -> None:
+def test_ict_kit_folder_matches_npz(tmp_path: Path, ict_head: Head, ict_raw: dict[str, np.ndarray]) -> None:
     folder = tmp_path / "FaceXModel"
     folder.mkdir()
     text = "".join(f"newmtl {m}\nKd 0.5 0.5 0.5\n" for m in ict_raw["materials"])
@@ -206,11 +200,13 @@ def test_ict_kit_folder_matches_npz(tmp_path: Path, ict: Head, ict_raw: dict[str
 
     head = load_head(folder)
     assert head.blendshape_names == SUBSET
-    np.testing.assert_allclose(head.neutral, ict.neutral, atol=1e-5)
+    np.testing.assert_allclose(head.neutral, ict_head.neutral, atol=1e-5)
     for j, name in enumerate(SUBSET):
-        np.testing.assert_allclose(head.deltas[j], ict.deltas[ict.blendshape_names.index(name)], atol=2e-5)
-    np.testing.assert_array_equal(head.landmark_vertices, ict.landmark_vertices)
-    _same_triangles(head, ict)
+        np.testing.assert_allclose(
+            head.deltas[j], ict_head.deltas[ict_head.blendshape_names.index(name)], atol=2e-5
+        )
+    np.testing.assert_array_equal(head.landmark_vertices, ict_head.landmark_vertices)
+    _same_triangles(head, ict_head)
     dropped = head.extras["dropped_materials"]
     assert isinstance(dropped, list) and sorted(dropped) == [
         "M_EyeBlend",
@@ -219,11 +215,13 @@ def test_ict_kit_folder_matches_npz(tmp_path: Path, ict: Head, ict_raw: dict[str
     ]
 
 
-def test_ict_kit_folder_errors(tmp_path: Path, ict: Head, ict_raw: dict[str, np.ndarray]) -> None:
+def test_ict_kit_folder_errors(tmp_path: Path, ict_head: Head, ict_raw: dict[str, np.ndarray]) -> None:
     folder = tmp_path / "kit"
     folder.mkdir()
     small = np.arange(30)
-    (folder / "generic_neutral_mesh.obj").write_text(_obj_text(ict.neutral, ict.triangles[small], None))
+    (folder / "generic_neutral_mesh.obj").write_text(
+        _obj_text(ict_head.neutral, ict_head.triangles[small], None)
+    )
     with pytest.raises(HeadError, match="vertex_indices.json is missing"):
         load_head(folder)
     config = json.loads(str(ict_raw["vertex_indices_json"]))
@@ -233,31 +231,33 @@ def test_ict_kit_folder_errors(tmp_path: Path, ict: Head, ict_raw: dict[str, np.
         load_head(folder)
 
 
-def test_obj_folder_matches_npz(tmp_path: Path, ict: Head) -> None:
+def test_obj_folder_matches_npz(tmp_path: Path, ict_head: Head) -> None:
     folder = tmp_path / "objs"
     folder.mkdir()
-    (folder / "neutral.obj").write_text(_obj_text(ict.neutral, ict.triangles, None))
+    (folder / "neutral.obj").write_text(_obj_text(ict_head.neutral, ict_head.triangles, None))
     for name in SUBSET:
-        shape = ict.neutral + ict.deltas[ict.blendshape_names.index(name)]
-        (folder / f"{name}.obj").write_text(_obj_text(shape, ict.triangles, None))
-    (folder / "landmarks.json").write_text(json.dumps({"landmarks": ict.landmark_vertices.tolist()}))
+        shape = ict_head.neutral + ict_head.deltas[ict_head.blendshape_names.index(name)]
+        (folder / f"{name}.obj").write_text(_obj_text(shape, ict_head.triangles, None))
+    (folder / "landmarks.json").write_text(json.dumps({"landmarks": ict_head.landmark_vertices.tolist()}))
     head = load_head(folder)
     assert head.blendshape_names == tuple(sorted(SUBSET))
-    np.testing.assert_allclose(head.neutral, ict.neutral, atol=1e-5)
+    np.testing.assert_allclose(head.neutral, ict_head.neutral, atol=1e-5)
     for j, name in enumerate(head.blendshape_names):
-        np.testing.assert_allclose(head.deltas[j], ict.deltas[ict.blendshape_names.index(name)], atol=2e-5)
-    np.testing.assert_array_equal(head.landmark_vertices, ict.landmark_vertices)
-    np.testing.assert_array_equal(np.sort(head.triangles, axis=1), np.sort(ict.triangles, axis=1))
+        np.testing.assert_allclose(
+            head.deltas[j], ict_head.deltas[ict_head.blendshape_names.index(name)], atol=2e-5
+        )
+    np.testing.assert_array_equal(head.landmark_vertices, ict_head.landmark_vertices)
+    np.testing.assert_array_equal(np.sort(head.triangles, axis=1), np.sort(ict_head.triangles, axis=1))
 
 
-def test_obj_folder_errors(tmp_path: Path, ict: Head) -> None:
+def test_obj_folder_errors(tmp_path: Path, ict_head: Head) -> None:
     folder = tmp_path / "objs"
     folder.mkdir()
-    tris = ict.triangles[:200]
+    tris = ict_head.triangles[:200]
     used = np.unique(tris)
-    remap = np.zeros(ict.n_vertices, dtype=np.int64)
+    remap = np.zeros(ict_head.n_vertices, dtype=np.int64)
     remap[used] = np.arange(used.size)
-    v, t = ict.neutral[used], remap[tris]
+    v, t = ict_head.neutral[used], remap[tris]
     (folder / "neutral.obj").write_text(_obj_text(v, t, None))
     (folder / "jawOpen.obj").write_text(_obj_text(v, t, None))
     with pytest.raises(HeadError, match="landmarks.json is missing"):
@@ -329,41 +329,45 @@ def _write_glb(path: Path, head: Head, names: tuple[str, ...], deltas: np.ndarra
     gltf.save_binary(str(path))
 
 
-def test_glb_matches_npz(tmp_path: Path, ict: Head) -> None:
+def test_glb_matches_npz(tmp_path: Path, ict_head: Head) -> None:
     path = tmp_path / "ict.glb"
-    _write_glb(path, ict, SUBSET)
+    _write_glb(path, ict_head, SUBSET)
     with pytest.raises(HeadError, match=r"ict\.landmarks\.json is missing"):
         load_head(path)
-    (tmp_path / "ict.landmarks.json").write_text(json.dumps({"landmarks": ict.landmark_vertices.tolist()}))
+    (tmp_path / "ict.landmarks.json").write_text(
+        json.dumps({"landmarks": ict_head.landmark_vertices.tolist()})
+    )
     head = load_head(path)
     assert head.blendshape_names == SUBSET
-    np.testing.assert_array_equal(head.neutral, ict.neutral)
-    np.testing.assert_array_equal(head.triangles, ict.triangles)
+    np.testing.assert_array_equal(head.neutral, ict_head.neutral)
+    np.testing.assert_array_equal(head.triangles, ict_head.triangles)
     for j, name in enumerate(SUBSET):
-        np.testing.assert_array_equal(head.deltas[j], ict.deltas[ict.blendshape_names.index(name)])
-    np.testing.assert_array_equal(head.landmark_vertices, ict.landmark_vertices)
+        np.testing.assert_array_equal(head.deltas[j], ict_head.deltas[ict_head.blendshape_names.index(name)])
+    np.testing.assert_array_equal(head.landmark_vertices, ict_head.landmark_vertices)
 
 
-def test_glb_non_finite_target(tmp_path: Path, ict: Head) -> None:
-    deltas = ict.deltas.copy()
-    deltas[ict.blendshape_names.index("jawOpen"), 10] = np.nan
+def test_glb_non_finite_target(tmp_path: Path, ict_head: Head) -> None:
+    deltas = ict_head.deltas.copy()
+    deltas[ict_head.blendshape_names.index("jawOpen"), 10] = np.nan
     path = tmp_path / "bad.glb"
-    _write_glb(path, ict, ("jawOpen",), deltas)
-    (tmp_path / "bad.landmarks.json").write_text(json.dumps({"landmarks": ict.landmark_vertices.tolist()}))
+    _write_glb(path, ict_head, ("jawOpen",), deltas)
+    (tmp_path / "bad.landmarks.json").write_text(
+        json.dumps({"landmarks": ict_head.landmark_vertices.tolist()})
+    )
     with pytest.raises(HeadError, match=r"bad\.glb.*non-finite deltas in blendshapes jawOpen"):
         load_head(path)
 
 
-def test_own_npz_round_trip(tmp_path: Path, ict: Head) -> None:
-    path = save_npz_head(ict, tmp_path / "ict_own.npz")
+def test_own_npz_round_trip(tmp_path: Path, ict_head: Head) -> None:
+    path = save_npz_head(ict_head, tmp_path / "ict_own.npz")
     head = load_head(path)
-    np.testing.assert_array_equal(head.neutral, ict.neutral)
-    np.testing.assert_array_equal(head.triangles, ict.triangles)
-    assert head.blendshape_names == ict.blendshape_names
-    small = np.abs(ict.deltas).max(axis=2) <= 1e-5
-    np.testing.assert_array_equal(head.deltas[~small], ict.deltas[~small])
+    np.testing.assert_array_equal(head.neutral, ict_head.neutral)
+    np.testing.assert_array_equal(head.triangles, ict_head.triangles)
+    assert head.blendshape_names == ict_head.blendshape_names
+    small = np.abs(ict_head.deltas).max(axis=2) <= 1e-5
+    np.testing.assert_array_equal(head.deltas[~small], ict_head.deltas[~small])
     assert np.abs(head.deltas[small]).max() == 0.0
-    assert [m.kind for m in head.materials] == [m.kind for m in ict.materials]
+    assert [m.kind for m in head.materials] == [m.kind for m in ict_head.materials]
 
 
 # ICT-FaceKit materials derived from geometry (iris, pupil, lips)
@@ -374,13 +378,13 @@ def _kinds(head: Head) -> np.ndarray:
     return np.array([m.kind for m in head.materials])[head.face_material]
 
 
-def test_ict_iris_and_pupil_sit_at_the_front_of_each_eyeball(ict: Head) -> None:
-    derived = ict.extras["derived_materials"]
+def test_ict_iris_and_pupil_sit_at_the_front_of_each_eyeball(ict_head: Head) -> None:
+    derived = ict_head.extras["derived_materials"]
     assert isinstance(derived, dict)
     eyes = derived["eyes"]
     assert isinstance(eyes, list) and len(eyes) == 2
-    kinds = _kinds(ict)
-    centroids = ict.neutral[ict.triangles].mean(axis=1)
+    kinds = _kinds(ict_head)
+    centroids = ict_head.neutral[ict_head.triangles].mean(axis=1)
     eye_faces = np.isin(kinds, ["sclera", "iris", "pupil"])
     sides = []
     for eye in eyes:
@@ -408,43 +412,47 @@ def test_ict_iris_and_pupil_sit_at_the_front_of_each_eyeball(ict: Head) -> None:
     assert not np.any((kinds == "iris") & ~eye_faces)
 
 
-def test_ict_lips_lie_inside_the_outer_lip_contour(ict: Head) -> None:
-    kinds = _kinds(ict)
+def test_ict_lips_lie_inside_the_outer_lip_contour(ict_head: Head) -> None:
+    kinds = _kinds(ict_head)
     lips = kinds == "lips"
-    lm = ict.neutral[ict.landmark_vertices]
-    centroids = ict.neutral[ict.triangles[lips]].mean(axis=1)
+    lm = ict_head.neutral[ict_head.landmark_vertices]
+    centroids = ict_head.neutral[ict_head.triangles[lips]].mean(axis=1)
     assert 200 < lips.sum() < 3000
     # within the mouth corners (48, 54) and between the top of the upper lip and the bottom of the
     # lower lip, in front of every tooth
     assert np.all((centroids[:, 0] > lm[48, 0]) & (centroids[:, 0] < lm[54, 0]))
     assert np.all((centroids[:, 1] > lm[48:60, 1].min()) & (centroids[:, 1] < lm[48:60, 1].max()))
-    teeth_front = ict.neutral[np.unique(ict.triangles[kinds == "teeth"]), 2].max()
+    teeth_front = ict_head.neutral[np.unique(ict_head.triangles[kinds == "teeth"]), 2].max()
     assert np.all(centroids[:, 2] > teeth_front)
     # the middle of both lips (inner-lip landmarks 62, 66) is lips; the nose tip (30) and chin (8) are not
     for landmark, kind in ((62, "lips"), (66, "lips"), (30, "skin"), (8, "skin")):
-        touching = np.any(ict.triangles == ict.landmark_vertices[landmark], axis=1)
+        touching = np.any(ict_head.triangles == ict_head.landmark_vertices[landmark], axis=1)
         assert set(kinds[touching]) == {kind}, landmark
-    derived = ict.extras["derived_materials"]
+    derived = ict_head.extras["derived_materials"]
     assert isinstance(derived, dict) and isinstance(derived["lips"], dict)
     assert derived["lips"]["triangles"] == int(lips.sum())
-    lip_material = next(m for m in ict.materials if m.kind == "lips")
+    lip_material = next(m for m in ict_head.materials if m.kind == "lips")
     assert lip_material.color == KIND_COLORS["lips"]
 
 
-def test_derivation_leaves_existing_parts_alone(ict: Head) -> None:
+def test_derivation_leaves_existing_parts_alone(ict_head: Head) -> None:
     face_material, materials, derived = derive_untextured_materials(
-        ict.neutral, ict.triangles, ict.face_material, ict.materials, ict.landmark_vertices
+        ict_head.neutral,
+        ict_head.triangles,
+        ict_head.face_material,
+        ict_head.materials,
+        ict_head.landmark_vertices,
     )
     assert derived["eyes"] == [] and derived["lips"] is None
-    np.testing.assert_array_equal(face_material, ict.face_material)
-    assert materials == ict.materials
+    np.testing.assert_array_equal(face_material, ict_head.face_material)
+    assert materials == ict_head.materials
     with pytest.raises(HeadError, match="pupil_half_angle"):
         derive_untextured_materials(
-            ict.neutral,
-            ict.triangles,
-            ict.face_material,
-            ict.materials,
-            ict.landmark_vertices,
+            ict_head.neutral,
+            ict_head.triangles,
+            ict_head.face_material,
+            ict_head.materials,
+            ict_head.landmark_vertices,
             iris_half_angle=5.0,
             pupil_half_angle=9.0,
         )
@@ -545,14 +553,14 @@ def _lm_delta(head: Head, name: str) -> np.ndarray:
     return _delta(head, name)[head.landmark_vertices]
 
 
-def test_jaw_open(default: Head, ict: Head) -> None:
+def test_jaw_open(default: Head, ict_head: Head) -> None:
     d = _lm_delta(default, "jawOpen")
     assert d[8, 1] < -1.5, "the chin (landmark 8) must drop"
     gap = d[62, 1] - d[66, 1]
     assert gap > 1.5, f"inner lips 62/66 must separate, got {gap:.2f} cm"
     assert np.linalg.norm(d[62]) < 0.2, "the upper inner lip stays with the skull"
     assert np.abs(_delta(default, "jawOpen")[default.neutral[:, 1] > 0.5]).max() < 0.05
-    ict_chin = np.linalg.norm(_lm_delta(ict, "jawOpen")[8])
+    ict_chin = np.linalg.norm(_lm_delta(ict_head, "jawOpen")[8])
     ours = np.linalg.norm(d[8])
     assert 0.5 * ict_chin < ours < 1.5 * ict_chin, f"chin moves {ours:.2f} cm, ICT-FaceKit {ict_chin:.2f} cm"
     # the lower teeth ride with the jaw, the upper teeth do not
@@ -676,10 +684,10 @@ def _layout_error(head: Head, target: np.ndarray) -> float:
     return float(np.linalg.norm(aligned - target, axis=1).mean() / iod)
 
 
-def test_default_landmarks_match_grid_layout(default: Head, ict: Head) -> None:
+def test_default_landmarks_match_grid_layout(default: Head, ict_head: Head) -> None:
     target = _grid_neutral()
     ours = _layout_error(default, target)
-    theirs = _layout_error(ict, target)
+    theirs = _layout_error(ict_head, target)
     # 0.10 inter-ocular distances is about 4 px on GRID's 40 px inter-ocular span: a landmark in
     # the wrong place (an eye corner on the brow, a jaw point on the ear) costs far more, while
     # ICT-FaceKit, a scanned real head, itself sits at about 0.07 from this speaker.

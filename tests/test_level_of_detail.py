@@ -28,7 +28,7 @@ def heads() -> tuple[Head, Head]:
 def test_each_coarse_vertex_is_the_mean_of_its_cell(heads: tuple[Head, Head]) -> None:
     head, coarse = heads
     assert coarse.triangles.shape[0] <= 0.65 * head.triangles.shape[0]
-    cluster = coarse.extras["coarse_cluster"]
+    cluster = np.asarray(coarse.extras["coarse_cluster"])
     assert cluster.shape == (head.n_vertices,) and cluster.max() == coarse.n_vertices - 1
     for k in (0, coarse.n_vertices // 2, coarse.n_vertices - 1):
         members = np.flatnonzero(cluster == k)

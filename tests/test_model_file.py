@@ -14,7 +14,7 @@ from lipsync_studio.errors import ModelFileError
 from lipsync_studio.io.model_file import load_model, save_model
 
 
-def test_round_trip_converts_identically(small_model, small_corpus, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+def test_round_trip_converts_identically(small_model, small_corpus, tmp_path: Path) -> None:
     path = save_model(small_model, tmp_path / "m.npz")
     loaded = load_model(path)
     mfcc = small_corpus.utterances[1].mfcc
@@ -26,7 +26,7 @@ def test_round_trip_converts_identically(small_model, small_corpus, tmp_path: Pa
     assert loaded.histories == small_model.histories
 
 
-def test_truncated_and_corrupt(small_model, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+def test_truncated_and_corrupt(small_model, tmp_path: Path) -> None:
     path = save_model(small_model, tmp_path / "m.npz")
     data = path.read_bytes()
     (tmp_path / "t.npz").write_bytes(data[: len(data) // 2])
@@ -39,7 +39,7 @@ def test_truncated_and_corrupt(small_model, tmp_path: Path) -> None:  # type: ig
         load_model(tmp_path / "missing.npz")
 
 
-def test_wrong_version(small_model, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+def test_wrong_version(small_model, tmp_path: Path) -> None:
     arrays = small_model.to_arrays()
     header = json.loads(str(arrays["header"]))
     header["version"] = 99
@@ -50,14 +50,14 @@ def test_wrong_version(small_model, tmp_path: Path) -> None:  # type: ignore[no-
 
 
 class _Payload:
-    def __reduce__(self):  # type: ignore[no-untyped-def]
+    def __reduce__(self):
         return (Path.touch, (Path(_MARKER[0]),))
 
 
 _MARKER: list[str] = []
 
 
-def test_pickle_payload_is_refused_and_never_runs(small_model, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+def test_pickle_payload_is_refused_and_never_runs(small_model, tmp_path: Path) -> None:
     marker = tmp_path / "pwned"
     _MARKER[:] = [str(marker)]
     arrays = small_model.to_arrays()
@@ -75,7 +75,7 @@ def test_pickle_payload_is_refused_and_never_runs(small_model, tmp_path: Path) -
     assert marker.exists()
 
 
-def test_model_for_another_corpus_kind(small_model, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+def test_model_for_another_corpus_kind(small_model, tmp_path: Path) -> None:
     arrays = small_model.to_arrays()
     header = json.loads(str(arrays["header"]))
     header["kind"] = "features"

@@ -15,14 +15,12 @@ from lipsync_studio.pipeline import Pipeline
 
 
 @pytest.fixture(scope="module")
-def ict_pipeline(small_model):  # type: ignore[no-untyped-def]
-    from lipsync_studio.data.heads import load_head
-
-    return Pipeline(small_model, load_head("ict"))
+def ict_pipeline(small_model, ict_head):
+    return Pipeline(small_model, ict_head)
 
 
 @pytest.mark.parametrize("solver", ["qp", "paper"])
-def test_streaming_session_equals_batch_with_uneven_blocks(ict_pipeline, grid_utts, rng, solver) -> None:  # type: ignore[no-untyped-def]
+def test_streaming_session_equals_batch_with_uneven_blocks(ict_pipeline, grid_utts, rng, solver) -> None:
     from lipsync_studio.io.audio import load_audio
 
     audio = load_audio(sorted(grid_utts.glob("*.wav"))[3])
@@ -50,7 +48,7 @@ def test_streaming_session_equals_batch_with_uneven_blocks(ict_pipeline, grid_ut
 
 
 @pytest.mark.parametrize("fps", [24.0, 25.0, 30.0, 50.0, 60.0, 100.0])
-def test_one_frame_per_period_at_every_rate(ict_pipeline, grid_utts, fps: float) -> None:  # type: ignore[no-untyped-def]
+def test_one_frame_per_period_at_every_rate(ict_pipeline, grid_utts, fps: float) -> None:
     wav = sorted(grid_utts.glob("*.wav"))[0]
     track = ict_pipeline.convert_file(wav, ConvertConfig(fps=fps, solver=SolverConfig(solver="qp")))
     assert track.n_frames == round(track.audio["seconds"] * fps)
@@ -58,7 +56,7 @@ def test_one_frame_per_period_at_every_rate(ict_pipeline, grid_utts, fps: float)
     assert np.all(np.isfinite(track.weights))
 
 
-def test_truth_track_follows_the_tracked_lips(ict_pipeline, grid_utts) -> None:  # type: ignore[no-untyped-def]
+def test_truth_track_follows_the_tracked_lips(ict_pipeline, grid_utts) -> None:
     from lipsync_studio.core.shape_model import inner_lip_gap
 
     wav = sorted(grid_utts.glob("*.wav"))[10]
@@ -70,7 +68,7 @@ def test_truth_track_follows_the_tracked_lips(ict_pipeline, grid_utts) -> None: 
     assert np.corrcoef(jaw, inner_lip_gap(lm[:k]))[0, 1] > 0.6
 
 
-def test_silence_rests_near_neutral(ict_pipeline) -> None:  # type: ignore[no-untyped-def]
+def test_silence_rests_near_neutral(ict_pipeline) -> None:
     from lipsync_studio.io.audio import Audio
 
     silence = Audio(np.zeros(16000 * 3, dtype=np.float32), 16000, 16000, 1, "silence")
@@ -125,7 +123,7 @@ def test_cli_convert_default_model_and_head(tmp_path: Path) -> None:
     assert {"jawOpen", "mouthSmile_L", "eyeBlink_R"} <= set(doc["names"])
 
 
-def test_rest_gate_batch_equals_its_frame_recursion(rng) -> None:  # type: ignore[no-untyped-def]
+def test_rest_gate_batch_equals_its_frame_recursion(rng) -> None:
     from lipsync_studio.config import RestGateConfig
     from lipsync_studio.core.rest_gate import RestGate
 

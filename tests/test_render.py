@@ -10,7 +10,6 @@ import moderngl
 import numpy as np
 import pytest
 import soundfile
-from render_heads import build_ict_head
 
 from lipsync_studio.config import RenderConfig
 from lipsync_studio.core.head import Head, Material
@@ -31,11 +30,6 @@ from lipsync_studio.render.video import write_stills, write_video
 SMALL = RenderConfig(width=320, height=240, samples=4)
 
 
-@pytest.fixture(scope="module")
-def ict() -> Head:
-    return build_ict_head()
-
-
 def _changed(a: np.ndarray, b: np.ndarray, threshold: int = 24) -> np.ndarray:
     return np.abs(a.astype(np.int16) - b.astype(np.int16)).max(axis=2) > threshold
 
@@ -49,38 +43,38 @@ def _sine_wav(path: Path, seconds: float) -> Path:
 # --- mesh and normals -------------------------------------------------------------------------
 
 
-def test_normals_stay_unit_length_under_random_weights(ict: Head, rng: np.random.Generator) -> None:
-    mesh = BlendshapeMesh(ict)
+def test_normals_stay_unit_length_under_random_weights(ict_head: Head, rng: np.random.Generator) -> None:
+    mesh = BlendshapeMesh(ict_head)
     for _ in range(3):
-        w = rng.uniform(0.0, 1.0, ict.n_blendshapes) * (rng.random(ict.n_blendshapes) < 0.3)
+        w = rng.uniform(0.0, 1.0, ict_head.n_blendshapes) * (rng.random(ict_head.n_blendshapes) < 0.3)
         positions, normals = mesh.deform(w)
         np.testing.assert_allclose(np.linalg.norm(normals, axis=1), 1.0, atol=1e-5)
-        np.testing.assert_allclose(positions, ict.deform(w), atol=1e-4)
+        np.testing.assert_allclose(positions, ict_head.deform(w), atol=1e-4)
 
 
-def test_normals_follow_the_deformation(ict: Head) -> None:
-    mesh = BlendshapeMesh(ict)
-    w = weights_for(ict, {"jawOpen": 1.0})
-    _, neutral_normals = mesh.deform(np.zeros(ict.n_blendshapes))
+def test_normals_follow_the_deformation(ict_head: Head) -> None:
+    mesh = BlendshapeMesh(ict_head)
+    w = weights_for(ict_head, {"jawOpen": 1.0})
+    _, neutral_normals = mesh.deform(np.zeros(ict_head.n_blendshapes))
     _, open_normals = mesh.deform(w)
-    delta = np.linalg.norm(ict.deltas[ict.blendshape_names.index("jawOpen")], axis=1)
+    delta = np.linalg.norm(ict_head.deltas[ict_head.blendshape_names.index("jawOpen")], axis=1)
     moved = delta > 0.5
     # A vertex keeps its normal only if no triangle around it moved.
-    touched = np.zeros(ict.n_vertices, bool)
-    touched[ict.triangles[(delta[ict.triangles] > 0).any(axis=1)].ravel()] = True
+    touched = np.zeros(ict_head.n_vertices, bool)
+    touched[ict_head.triangles[(delta[ict_head.triangles] > 0).any(axis=1)].ravel()] = True
     still = ~touched
     turned = np.einsum("ij,ij->i", neutral_normals, open_normals)
     assert np.median(turned[moved]) < 0.999
     np.testing.assert_allclose(turned[still], 1.0, atol=1e-5)
 
 
-def test_dense_and_sparse_blending_agree(ict: Head, rng: np.random.Generator) -> None:
-    mesh = BlendshapeMesh(ict)
-    few = np.zeros(ict.n_blendshapes)
-    few[rng.choice(ict.n_blendshapes, 4, replace=False)] = rng.uniform(0.2, 1.0, 4)
-    many = rng.uniform(0.0, 1.0, ict.n_blendshapes)
+def test_dense_and_sparse_blending_agree(ict_head: Head, rng: np.random.Generator) -> None:
+    mesh = BlendshapeMesh(ict_head)
+    few = np.zeros(ict_head.n_blendshapes)
+    few[rng.choice(ict_head.n_blendshapes, 4, replace=False)] = rng.uniform(0.2, 1.0, 4)
+    many = rng.uniform(0.0, 1.0, ict_head.n_blendshapes)
     for w in (few, many):
-        np.testing.assert_allclose(mesh.blend(w), ict.deform(w), atol=1e-4)
+        np.testing.assert_allclose(mesh.blend(w), ict_head.deform(w), atol=1e-4)
 
 
 # --- camera ------------------------------------------------------------------------------------
@@ -120,19 +114,19 @@ def test_camera_presets_turn_the_head() -> None:
 # --- drawing -----------------------------------------------------------------------------------
 
 
-def test_neutral_and_jaw_open_differ_only_around_the_mouth(ctx: moderngl.Context, ict: Head) -> None:
+def test_neutral_and_jaw_open_differ_only_around_the_mouth(ctx: moderngl.Context, ict_head: Head) -> None:
     size = (SMALL.width, SMALL.height)
-    opened_weights = weights_for(ict, {"jawOpen": 1.0})
+    opened_weights = weights_for(ict_head, {"jawOpen": 1.0})
     # The lower face: jaw contour (ear to ear), nose base and lips, before and after opening.
     lower = np.r_[0:17, 31:36, 48:68]
-    with OffscreenRenderer(ict, SMALL, ctx=ctx) as r:
-        neutral = r.render([weights_for(ict, {})])
+    with OffscreenRenderer(ict_head, SMALL, ctx=ctx) as r:
+        neutral = r.render([weights_for(ict_head, {})])
         opened = r.render([opened_weights])
         box_px = r.camera.project(
-            np.r_[ict.landmarks_3d()[lower], ict.landmarks_3d(opened_weights)[lower]], size
+            np.r_[ict_head.landmarks_3d()[lower], ict_head.landmarks_3d(opened_weights)[lower]], size
         )
-        eyes_px = r.camera.project(ict.landmarks_3d()[36:48], size)
-        brows_px = r.camera.project(ict.landmarks_3d()[17:27], size)
+        eyes_px = r.camera.project(ict_head.landmarks_3d()[36:48], size)
+        brows_px = r.camera.project(ict_head.landmarks_3d()[17:27], size)
     changed = _changed(neutral, opened)
     assert changed.sum() > 0.01 * changed.size, "jawOpen should visibly change the picture"
     x0, y0 = box_px.min(axis=0) - 4
@@ -145,17 +139,19 @@ def test_neutral_and_jaw_open_differ_only_around_the_mouth(ctx: moderngl.Context
     assert (ys < brows_px[:, 1].min()).sum() < 10, "nothing of note above the brows moves"
 
 
-def test_same_weights_give_the_same_image(ctx: moderngl.Context, ict: Head, rng: np.random.Generator) -> None:
-    w = rng.uniform(0.0, 0.6, ict.n_blendshapes)
-    with OffscreenRenderer(ict, SMALL, ctx=ctx) as r:
+def test_same_weights_give_the_same_image(
+    ctx: moderngl.Context, ict_head: Head, rng: np.random.Generator
+) -> None:
+    w = rng.uniform(0.0, 0.6, ict_head.n_blendshapes)
+    with OffscreenRenderer(ict_head, SMALL, ctx=ctx) as r:
         first = r.render([w])
-        r.render([rng.uniform(0.0, 1.0, ict.n_blendshapes)])
+        r.render([rng.uniform(0.0, 1.0, ict_head.n_blendshapes)])
         again = r.render([w.copy()])
     np.testing.assert_array_equal(first, again)
 
 
-def test_background_gradient_and_head_in_frame(ctx: moderngl.Context, ict: Head) -> None:
-    with OffscreenRenderer(ict, SMALL, ctx=ctx) as r:
+def test_background_gradient_and_head_in_frame(ctx: moderngl.Context, ict_head: Head) -> None:
+    with OffscreenRenderer(ict_head, SMALL, ctx=ctx) as r:
         image = r.render().astype(int)
     top, bottom = image[2, 2].sum(), image[-3, 2].sum()
     assert top > bottom + 20, "the background brightens towards the top"
@@ -164,22 +160,22 @@ def test_background_gradient_and_head_in_frame(ctx: moderngl.Context, ict: Head)
     assert head_fraction > 0.35, f"the face should fill the view, covers {head_fraction:.0%}"
 
 
-def test_gpu_blend_matches_cpu_blend(ctx: moderngl.Context, ict: Head) -> None:
-    w = weights_for(ict, {"jawOpen": 0.7, "mouthSmile_L": 0.5, "mouthSmile_R": 0.5})
-    with OffscreenRenderer(ict, SMALL, ctx=ctx, blend="cpu") as r:
+def test_gpu_blend_matches_cpu_blend(ctx: moderngl.Context, ict_head: Head) -> None:
+    w = weights_for(ict_head, {"jawOpen": 0.7, "mouthSmile_L": 0.5, "mouthSmile_R": 0.5})
+    with OffscreenRenderer(ict_head, SMALL, ctx=ctx, blend="cpu") as r:
         cpu = r.render([w])
-    with OffscreenRenderer(ict, SMALL, ctx=ctx, blend="gpu") as r:
+    with OffscreenRenderer(ict_head, SMALL, ctx=ctx, blend="gpu") as r:
         gpu = r.render([w])
     # Positions agree exactly; the GPU path blends normal offsets, an approximation.
     assert np.abs(cpu.astype(int) - gpu.astype(int)).mean() < 2.0
     assert _changed(cpu, gpu, 40).mean() < 0.01
 
 
-def test_three_heads_side_by_side(ctx: moderngl.Context, ict: Head) -> None:
+def test_three_heads_side_by_side(ctx: moderngl.Context, ict_head: Head) -> None:
     config = RenderConfig(width=480, height=200, samples=4)
-    neutral = weights_for(ict, {})
-    opened = weights_for(ict, {"jawOpen": 1.0})
-    with OffscreenRenderer(ict, config, heads=3, ctx=ctx) as r:
+    neutral = weights_for(ict_head, {})
+    opened = weights_for(ict_head, {"jawOpen": 1.0})
+    with OffscreenRenderer(ict_head, config, heads=3, ctx=ctx) as r:
         image = r.render([neutral, opened, neutral])
     left, middle, right = image[:, :160], image[:, 160:320], image[:, 320:]
     # Identical weights in same-sized viewports: the same picture, apart from the vignette,
@@ -190,12 +186,14 @@ def test_three_heads_side_by_side(ctx: moderngl.Context, ict: Head) -> None:
         assert (np.abs(third.astype(int) - third[:, :1].astype(int)).max(axis=2) > 10).mean() > 0.3
 
 
-def test_heads_redrawn_one_at_a_time_give_the_picture_drawn_at_once(ctx: moderngl.Context, ict: Head) -> None:
+def test_heads_redrawn_one_at_a_time_give_the_picture_drawn_at_once(
+    ctx: moderngl.Context, ict_head: Head
+) -> None:
     """What the app's head view does in Compare mode: one head per paint into a kept canvas."""
     size = (480, 200)
-    weights = [weights_for(ict, {k: 1.0} if k else {}) for k in ("", "jawOpen", "mouthPucker")]
+    weights = [weights_for(ict_head, {k: 1.0} if k else {}) for k in ("", "jawOpen", "mouthPucker")]
     labels = ["Conventional", "Proposed", "Ground truth"]
-    renderer = HeadRenderer(ctx, ict, config=RenderConfig(samples=0), heads=3)
+    renderer = HeadRenderer(ctx, ict_head, config=RenderConfig(samples=0), heads=3)
     targets = [
         ctx.framebuffer(
             color_attachments=[ctx.renderbuffer(size, 4)], depth_attachment=ctx.depth_renderbuffer(size)
@@ -205,7 +203,7 @@ def test_heads_redrawn_one_at_a_time_give_the_picture_drawn_at_once(ctx: moderng
     try:
         renderer.draw(targets[0], weights, labels=labels)
         at_once = np.frombuffer(targets[0].read(components=3), np.uint8).reshape(size[1], size[0], 3)
-        renderer.draw(targets[1], [weights_for(ict, {"eyeBlink_L": 1.0})] * 3, labels=["x"] * 3)  # stale
+        renderer.draw(targets[1], [weights_for(ict_head, {"eyeBlink_L": 1.0})] * 3, labels=["x"] * 3)  # stale
         for slot in (2, 0, 1):
             renderer.set_weights(slot, weights[slot])
             renderer.draw(targets[1], None, labels=labels, slots=[slot])
@@ -221,10 +219,10 @@ def test_heads_redrawn_one_at_a_time_give_the_picture_drawn_at_once(ctx: moderng
             t.release()
 
 
-def test_labels_are_drawn_at_the_top(ctx: moderngl.Context, ict: Head) -> None:
+def test_labels_are_drawn_at_the_top(ctx: moderngl.Context, ict_head: Head) -> None:
     config = RenderConfig(width=480, height=240, samples=4)
-    w = [weights_for(ict, {})] * 2
-    with OffscreenRenderer(ict, config, heads=2, ctx=ctx) as r:
+    w = [weights_for(ict_head, {})] * 2
+    with OffscreenRenderer(ict_head, config, heads=2, ctx=ctx) as r:
         plain = r.render(w)
         labelled = r.render(w, ["conventional", "proposed"])
     changed = _changed(plain, labelled, 30)
@@ -237,14 +235,14 @@ def test_labels_are_drawn_at_the_top(ctx: moderngl.Context, ict: Head) -> None:
     assert image.shape[0] == 30 and image[..., 3].max() == 255
 
 
-def test_draws_only_inside_the_given_viewport(ctx: moderngl.Context, ict: Head) -> None:
+def test_draws_only_inside_the_given_viewport(ctx: moderngl.Context, ict_head: Head) -> None:
     # The GUI hands a framebuffer and a viewport; pixels outside it must be left alone.
     color = ctx.renderbuffer((200, 100), 4)
     depth = ctx.depth_renderbuffer((200, 100))
     fbo = ctx.framebuffer([color], depth)
     fbo.clear(1.0, 0.0, 1.0, 1.0)
-    renderer = HeadRenderer(ctx, ict)
-    renderer.draw(fbo, [weights_for(ict, {})], viewport=(100, 0, 100, 100))
+    renderer = HeadRenderer(ctx, ict_head)
+    renderer.draw(fbo, [weights_for(ict_head, {})], viewport=(100, 0, 100, 100))
     pixels = np.frombuffer(fbo.read(components=3), np.uint8).reshape(100, 200, 3)
     assert (pixels[:, :100] == (255, 0, 255)).all()
     assert not (pixels[:, 100:] == (255, 0, 255)).all(axis=2).any()
@@ -254,16 +252,16 @@ def test_draws_only_inside_the_given_viewport(ctx: moderngl.Context, ict: Head) 
     depth.release()
 
 
-def test_bad_inputs_raise_parameter_errors(ctx: moderngl.Context, ict: Head) -> None:
-    with OffscreenRenderer(ict, SMALL, ctx=ctx, heads=2) as r:
+def test_bad_inputs_raise_parameter_errors(ctx: moderngl.Context, ict_head: Head) -> None:
+    with OffscreenRenderer(ict_head, SMALL, ctx=ctx, heads=2) as r:
         with pytest.raises(ParameterError, match="2 heads"):
-            r.render([weights_for(ict, {})])
+            r.render([weights_for(ict_head, {})])
         with pytest.raises(ParameterError, match="blendshapes"):
             r.render([np.zeros(3), np.zeros(3)])
     with pytest.raises(ParameterError, match="no blendshape"):
-        weights_for(ict, {"jawOpenWide": 1.0})
+        weights_for(ict_head, {"jawOpenWide": 1.0})
     with pytest.raises(ParameterError, match="blend"):
-        HeadRenderer(ctx, ict, blend="cuda")
+        HeadRenderer(ctx, ict_head, blend="cuda")
 
 
 def test_any_head_renders_with_its_material_colours(ctx: moderngl.Context) -> None:
@@ -294,9 +292,9 @@ def test_any_head_renders_with_its_material_colours(ctx: moderngl.Context) -> No
 # --- contact sheet, stills, video, command ---------------------------------------------------
 
 
-def test_contact_sheet_tiles_each_blendshape(ctx: moderngl.Context, ict: Head, tmp_path: Path) -> None:
+def test_contact_sheet_tiles_each_blendshape(ctx: moderngl.Context, ict_head: Head, tmp_path: Path) -> None:
     names = ["jawOpen", "mouthPucker"]
-    sheet = contact_sheet(ict, names, tmp_path / "sheet.png", tile=(120, 120), columns=2, ctx=ctx)
+    sheet = contact_sheet(ict_head, names, tmp_path / "sheet.png", tile=(120, 120), columns=2, ctx=ctx)
     assert sheet.shape == (240, 240, 3)
     assert (tmp_path / "sheet.png").is_file()
     neutral, jaw = sheet[:120, :120], sheet[:120, 120:]
@@ -304,23 +302,25 @@ def test_contact_sheet_tiles_each_blendshape(ctx: moderngl.Context, ict: Head, t
     assert (sheet[120:, 120:] == 24).all(), "the unused fourth tile stays empty"
 
 
-def _track(ict: Head, frames: int, fps: float = 25.0) -> WeightTrack:
-    w = np.zeros((frames, ict.n_blendshapes), np.float32)
-    w[:, ict.blendshape_names.index("jawOpen")] = 0.5 + 0.5 * np.sin(np.arange(frames) / 3.0)
-    return WeightTrack(fps=fps, names=ict.blendshape_names, weights=w)
+def _track(ict_head: Head, frames: int, fps: float = 25.0) -> WeightTrack:
+    w = np.zeros((frames, ict_head.n_blendshapes), np.float32)
+    w[:, ict_head.blendshape_names.index("jawOpen")] = 0.5 + 0.5 * np.sin(np.arange(frames) / 3.0)
+    return WeightTrack(fps=fps, names=ict_head.blendshape_names, weights=w)
 
 
-def test_write_stills_and_video(ict: Head, tmp_path: Path) -> None:
+def test_write_stills_and_video(ict_head: Head, tmp_path: Path) -> None:
     import imageio_ffmpeg
 
-    track = _track(ict, 20)
+    track = _track(ict_head, 20)
     config = RenderConfig(width=160, height=120, samples=2)
-    paths = write_stills(ict, [track, track], tmp_path / "stills", [0, 9], labels=["a", "b"], config=config)
+    paths = write_stills(
+        ict_head, [track, track], tmp_path / "stills", [0, 9], labels=["a", "b"], config=config
+    )
     assert [p.name for p in paths] == ["frame_00000.png", "frame_00009.png"]
     with pytest.raises(ParameterError, match="outside"):
-        write_stills(ict, [track], tmp_path, [20], config=config)
+        write_stills(ict_head, [track], tmp_path, [20], config=config)
     audio = _sine_wav(tmp_path / "tone.wav", 20 / 25.0)
-    out = write_video(ict, [track], tmp_path / "clip.mp4", audio=audio, config=config)
+    out = write_video(ict_head, [track], tmp_path / "clip.mp4", audio=audio, config=config)
     n_frames, seconds = imageio_ffmpeg.count_frames_and_secs(str(out))
     assert n_frames == 20 and abs(seconds - 0.8) < 0.1
     probe = subprocess.run(
@@ -328,16 +328,16 @@ def test_write_stills_and_video(ict: Head, tmp_path: Path) -> None:
     )
     assert "Video: h264" in probe.stderr and "Audio: aac" in probe.stderr
     with pytest.raises(ParameterError, match="even"):
-        write_video(ict, [track], tmp_path / "odd.mp4", config=RenderConfig(width=161, height=120))
+        write_video(ict_head, [track], tmp_path / "odd.mp4", config=RenderConfig(width=161, height=120))
 
 
-def test_render_command_writes_stills_from_a_track(ict: Head, tmp_path: Path) -> None:
+def test_render_command_writes_stills_from_a_track(ict_head: Head, tmp_path: Path) -> None:
     import argparse
 
     from lipsync_studio.commands import render as render_command
     from lipsync_studio.io.export.json_track import write_track
 
-    track_path = write_track(_track(ict, 12), tmp_path / "track.json")
+    track_path = write_track(_track(ict_head, 12), tmp_path / "track.json")
     audio = _sine_wav(tmp_path / "speech.wav", 0.5)
     parser = argparse.ArgumentParser()
     render_command.add_parser(parser.add_subparsers())
@@ -363,15 +363,15 @@ def test_render_command_writes_stills_from_a_track(ict: Head, tmp_path: Path) ->
     json.loads(track_path.read_text())
 
 
-def test_compare_strip_rows_are_frames_and_columns_are_tracks(ict: Head, tmp_path: Path) -> None:
+def test_compare_strip_rows_are_frames_and_columns_are_tracks(ict_head: Head, tmp_path: Path) -> None:
     from lipsync_studio.render.gallery import compare_strip
 
-    moving = _track(ict, 10)
+    moving = _track(ict_head, 10)
     still = WeightTrack(
-        fps=25.0, names=ict.blendshape_names, weights=np.zeros((10, ict.n_blendshapes), np.float32)
+        fps=25.0, names=ict_head.blendshape_names, weights=np.zeros((10, ict_head.n_blendshapes), np.float32)
     )
     strip = compare_strip(
-        ict, [still, moving], ["still", "moving"], [0, 4], tmp_path / "s.png", tile=(100, 100)
+        ict_head, [still, moving], ["still", "moving"], [0, 4], tmp_path / "s.png", tile=(100, 100)
     )
     assert strip.shape == (200, 200, 3)
     # the still track's column is the same in both rows (above each row's time stamp, which
@@ -465,14 +465,14 @@ def test_edge_filter_in_place_writes_only_its_region_up_to_the_border(ctx: moder
     assert (out[:20, 30] < 190).all() and (out[:20, 30] > 124).all()
 
 
-def test_edge_filtered_frame_is_close_to_msaa(ctx: moderngl.Context, ict: Head) -> None:
-    w = weights_for(ict, {"jawOpen": 0.6, "mouthSmile_L": 0.4, "mouthSmile_R": 0.4})
+def test_edge_filtered_frame_is_close_to_msaa(ctx: moderngl.Context, ict_head: Head) -> None:
+    w = weights_for(ict_head, {"jawOpen": 0.6, "mouthSmile_L": 0.4, "mouthSmile_R": 0.4})
     config = RenderConfig(width=400, height=300, samples=0)
-    with OffscreenRenderer(ict, RenderConfig(width=400, height=300, samples=4), ctx=ctx) as r:
+    with OffscreenRenderer(ict_head, RenderConfig(width=400, height=300, samples=4), ctx=ctx) as r:
         msaa = r.render([w]).astype(int)
-    with OffscreenRenderer(ict, config, ctx=ctx, edge_filter=False) as r:
+    with OffscreenRenderer(ict_head, config, ctx=ctx, edge_filter=False) as r:
         raw = r.render([w]).astype(int)
-    with OffscreenRenderer(ict, config, ctx=ctx) as r:
+    with OffscreenRenderer(ict_head, config, ctx=ctx) as r:
         filtered = r.render([w]).astype(int)
     edges = np.abs(raw - msaa).max(axis=2) > 24
     assert edges.mean() > 0.002, "a single-sample frame should alias somewhere"
@@ -482,14 +482,14 @@ def test_edge_filtered_frame_is_close_to_msaa(ctx: moderngl.Context, ict: Head) 
     assert np.abs(filtered - msaa).mean() < 2.0
 
 
-def test_copied_background_equals_the_drawn_gradient(ctx: moderngl.Context, ict: Head) -> None:
+def test_copied_background_equals_the_drawn_gradient(ctx: moderngl.Context, ict_head: Head) -> None:
     # A viewport covering the framebuffer takes the copy; one row short of it, the shader.
-    renderer = HeadRenderer(ctx, ict)
+    renderer = HeadRenderer(ctx, ict_head)
     pictures = []
     for size, viewport in (((160, 120), None), ((160, 121), (0, 1, 160, 120))):
         color = ctx.texture(size, 4)
         fbo = ctx.framebuffer([color], ctx.depth_renderbuffer(size))
-        renderer.draw(fbo, [weights_for(ict, {"jawOpen": 0.5})], viewport=viewport)
+        renderer.draw(fbo, [weights_for(ict_head, {"jawOpen": 0.5})], viewport=viewport)
         image = np.frombuffer(fbo.read(components=3), np.uint8).reshape(size[1], size[0], 3)
         pictures.append(image[-120:].astype(int))
         depth = fbo.depth_attachment
@@ -504,11 +504,11 @@ def test_copied_background_equals_the_drawn_gradient(ctx: moderngl.Context, ict:
     assert np.abs(copied - drawn).mean() < 0.05
 
 
-def test_head_region_holds_every_pixel_the_head_covers(ctx: moderngl.Context, ict: Head) -> None:
+def test_head_region_holds_every_pixel_the_head_covers(ctx: moderngl.Context, ict_head: Head) -> None:
     config = RenderConfig(width=320, height=240, samples=0)
-    opened = weights_for(ict, {"jawOpen": 1.0})
+    opened = weights_for(ict_head, {"jawOpen": 1.0})
     for view in ("front", "profile"):
-        with OffscreenRenderer(ict, config, ctx=ctx, edge_filter=False) as r:
+        with OffscreenRenderer(ict_head, config, ctx=ctx, edge_filter=False) as r:
             r.camera.set_preset(view)
             image = r.render([opened])
             x, y, width, height = r.renderer.drawn_region
@@ -525,9 +525,9 @@ def test_head_region_holds_every_pixel_the_head_covers(ctx: moderngl.Context, ic
         assert width < 0.9 * config.width
 
 
-def test_raw_normals_point_the_same_way_as_unit_ones(ict: Head, rng: np.random.Generator) -> None:
-    mesh = BlendshapeMesh(ict)
-    w = rng.uniform(0.0, 1.0, ict.n_blendshapes) * (rng.random(ict.n_blendshapes) < 0.2)
+def test_raw_normals_point_the_same_way_as_unit_ones(ict_head: Head, rng: np.random.Generator) -> None:
+    mesh = BlendshapeMesh(ict_head)
+    w = rng.uniform(0.0, 1.0, ict_head.n_blendshapes) * (rng.random(ict_head.n_blendshapes) < 0.2)
     _, unit = mesh.deform(w)
     _, raw = mesh.deform(w, unit=False)
     length = np.linalg.norm(raw, axis=1)
@@ -535,24 +535,25 @@ def test_raw_normals_point_the_same_way_as_unit_ones(ict: Head, rng: np.random.G
     np.testing.assert_allclose(raw[used] / length[used, None], unit[used], atol=1e-5)
 
 
-def test_lash_cards_are_not_drawn(ict: Head) -> None:
+def test_lash_cards_are_not_drawn(ict_head: Head) -> None:
     """Made for an alpha texture, drawn solid they were thick bands around the eyes."""
-    mesh = BlendshapeMesh(ict)
-    lashes = [i for i, m in enumerate(ict.materials) if m.kind == "lashes"]
+    mesh = BlendshapeMesh(ict_head)
+    lashes = [i for i, m in enumerate(ict_head.materials) if m.kind == "lashes"]
     assert lashes, "the test head has lash cards"
     assert all(r.material not in lashes for r in mesh.ranges)
     drawn = int(sum(r.count for r in mesh.ranges)) // 3
-    face_material = np.asarray(ict.face_material)
+    face_material = np.asarray(ict_head.face_material)
     assert drawn == int(np.sum(~np.isin(face_material, lashes) & (face_material >= 0)))
 
 
-def test_render_bench_reports_its_frames(ict: Head) -> None:
+def test_render_bench_reports_its_frames(ict_head: Head) -> None:
     from lipsync_studio.render.bench import render_bench
 
-    figures = render_bench(ict, size=(96, 64), frames=6, warmup=1)
-    assert figures["n_triangles"] == ict.triangles.shape[0] and figures["frames"] == 6
-    assert figures["render_fps"] == pytest.approx(1000.0 / figures["ms_per_frame"])
-    assert figures["render_fps_median"] == pytest.approx(1000.0 / figures["median_ms_per_frame"])
+    figures = render_bench(ict_head, size=(96, 64), frames=6, warmup=1)
+    assert figures["n_triangles"] == ict_head.triangles.shape[0] and figures["frames"] == 6
+    mean_ms, median_ms = float(figures["ms_per_frame"]), float(figures["median_ms_per_frame"])
+    assert figures["render_fps"] == pytest.approx(1000.0 / mean_ms)
+    assert figures["render_fps_median"] == pytest.approx(1000.0 / median_ms)
     # Six frames' median lies within their spread, which their mean bounds from above by 6x.
-    assert 0.0 < figures["median_ms_per_frame"] < 6.0 * figures["ms_per_frame"]
+    assert 0.0 < median_ms < 6.0 * mean_ms
     assert figures["edge_filter"] == 1 and figures["read_back"] == 1

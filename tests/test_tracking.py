@@ -15,11 +15,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from shared_data import require_shared
 
 from lipsync_studio.cli import main
 from lipsync_studio.io.video import ffmpeg_exe
 from lipsync_studio.pipeline.tracking import INSTALL_HINT, load_models, to_constant_rate
-from tests.shared_data import require_shared
 
 GRID_VIDEOS = 18
 

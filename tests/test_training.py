@@ -98,7 +98,7 @@ def test_gmm_file_round_trip_and_refusals(rng: np.random.Generator, tmp_path: Pa
     assert [p.name for p in path.parent.iterdir()] == ["g.npz"]  # no temporary left behind
 
 
-def test_a_model_records_its_split_and_settings(small_corpus, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+def test_a_model_records_its_split_and_settings(small_corpus, tmp_path: Path) -> None:
     """Whoever trains a model (CLI, crossval, tests), the model says what it was trained on."""
     from lipsync_studio.core.training import model_em_settings, train_model
     from lipsync_studio.io.model_file import load_model, save_model
@@ -116,7 +116,7 @@ def test_a_model_records_its_split_and_settings(small_corpus, tmp_path: Path) ->
     json.dumps(back.meta)
 
 
-def test_a_new_L_is_returned_not_written_into_the_model(small_model, small_corpus, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+def test_a_new_L_is_returned_not_written_into_the_model(small_model, small_corpus, tmp_path: Path) -> None:
     """Training a new L leaves the model as it was; installing it is the caller's (one) step."""
     from lipsync_studio.pipeline.retrain import ensure_history, load_cached_histories
 

@@ -26,7 +26,7 @@ def _bursts(rng: np.random.Generator, spans: list[tuple[float, float]], seconds:
     """Room noise at about -60 dBFS with harmonic 'voiced' bursts at about -20 dBFS in ``spans``."""
     t = np.arange(int(seconds * FC.sample_rate)) / FC.sample_rate
     signal = 1e-3 * rng.standard_normal(t.size)
-    voice = sum(np.sin(2 * np.pi * 140.0 * k * t) / k for k in range(1, 12))
+    voice = np.sum([np.sin(2 * np.pi * 140.0 * k * t) / k for k in range(1, 12)], axis=0)
     for start, stop in spans:
         inside = (t >= start) & (t < stop)
         signal[inside] += 0.05 * voice[inside]

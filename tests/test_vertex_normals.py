@@ -38,8 +38,8 @@ def _uv_sphere(n_polar: int, n_azimuth: int, radius: float) -> tuple[np.ndarray,
     """A latitude-longitude sphere with a vertex at each pole, faces wound outward."""
     polar = np.linspace(0.0, np.pi, n_polar + 1)[1:-1]
     azimuth = np.linspace(0.0, 2.0 * np.pi, n_azimuth, endpoint=False)
-    p, a = np.meshgrid(polar, azimuth, indexing="ij")
-    p, a = p.ravel(), a.ravel()
+    grid_p, grid_a = np.meshgrid(polar, azimuth, indexing="ij")
+    p, a = grid_p.ravel(), grid_a.ravel()
     ring = np.c_[np.sin(p) * np.cos(a), np.sin(p) * np.sin(a), np.cos(p)]
     v = radius * np.vstack([[0.0, 0.0, 1.0], ring, [0.0, 0.0, -1.0]])
     south = len(v) - 1

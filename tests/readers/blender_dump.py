@@ -17,8 +17,8 @@ import numpy as np
 
 
 def main() -> None:
-    kind, path, fps, frames = sys.argv[-4:]
-    frames = [int(f) for f in frames.split(",")]
+    kind, path, fps, frame_list = sys.argv[-4:]
+    frames = [int(f) for f in frame_list.split(",")]
     bpy.ops.wm.read_factory_settings(use_empty=True)
     scene = bpy.context.scene
     scene.render.fps = int(round(float(fps)))

@@ -1,4 +1,4 @@
-"""Heads for the exporter tests: a small synthetic one and ICT-FaceKit from the shared data."""
+"""The small synthetic head of the exporter tests (ICT-FaceKit is the ``ict_head`` fixture)."""
 
 from __future__ import annotations
 
@@ -6,7 +6,6 @@ import numpy as np
 import trimesh
 
 from lipsync_studio.core.head import Head, Material
-from lipsync_studio.resources import shared_data_dir
 
 SMALL_NAMES = (
     "jawOpen",
@@ -53,50 +52,4 @@ def small_head() -> Head:
         ),
         uv=uv,
         source="synthetic",
-    )
-
-
-def ict_head() -> Head:
-    """ICT-FaceKit from LIPSYNC_DATA/ict_facekit/ict_facekit_expressions.npz, quads split in two."""
-    path = shared_data_dir() / "ict_facekit" / "ict_facekit_expressions.npz"
-    if not path.is_file():
-        raise AssertionError(
-            f"ICT-FaceKit data not found at {path}; set LIPSYNC_DATA to the shared data folder"
-        )
-    z = np.load(path, allow_pickle=False)
-    faces = z["faces"]
-    tri = faces[:, 3] < 0
-    first = faces[:, [0, 1, 2]]
-    second = faces[~tri][:, [0, 2, 3]]
-    triangles = np.concatenate([first, second]).astype(np.int32)
-    fm = z["face_material"].astype(np.int16)
-    face_material = np.concatenate([fm, fm[~tri]])
-    kinds = (
-        "skin",
-        "skin",
-        "tongue",
-        "teeth",
-        "eye",
-        "eye",
-        "eye",
-        "eye",
-        "eye",
-        "eye",
-        "eye",
-        "eye",
-    )
-    materials = tuple(
-        Material(str(name), kinds[i] if i < len(kinds) else "skin", (0.8, 0.6, 0.5))
-        for i, name in enumerate(z["materials"])
-    )
-    return Head(
-        name="ict",
-        neutral=z["neutral"].astype(np.float32),
-        triangles=triangles,
-        blendshape_names=tuple(str(s) for s in z["expression_names"]),
-        deltas=z["expression_deltas"].astype(np.float32),
-        landmark_vertices=z["landmarks_multipie68"].astype(np.int64),
-        face_material=face_material,
-        materials=materials,
-        source=str(path),
     )

@@ -56,7 +56,7 @@ class _Reader:
     def __init__(self, data: bytes) -> None:
         self.data, self.at = data, 0
 
-    def take(self, fmt: str) -> tuple:  # type: ignore[type-arg]
+    def take(self, fmt: str) -> tuple:
         size = struct.calcsize(">" + fmt)
         if self.at + size > len(self.data):
             raise ValueError(f"packet ends at byte {len(self.data)}, needed {self.at + size}")
