@@ -22,6 +22,7 @@ import pytest
 import soundfile as sf
 from desktop_env import pulseaudio_null_sink
 from pythonosc.dispatcher import Dispatcher
+from pythonosc.osc_message import OscMessage
 from pythonosc.osc_server import BlockingOSCUDPServer
 from readers import livelink_face
 from shared_data import require_shared
@@ -38,15 +39,10 @@ from lipsync_studio.io.live_out import (
     open_sender,
 )
 from lipsync_studio.pipeline import Pipeline
-from lipsync_studio.pipeline.live import FileStream, MicrophoneStream
+from lipsync_studio.pipeline.live import FileStream, LiveStatus, MicrophoneStream
 
 UTTERANCE = "bbaf2n"
 RATE = 16000
-
-
-@pytest.fixture(scope="module")
-def pipeline() -> Pipeline:
-    return Pipeline.load()
 
 
 @pytest.fixture(scope="module")
@@ -64,7 +60,7 @@ def short_speech(speech: Path, tmp_path_factory: pytest.TempPathFactory) -> Path
     return path
 
 
-def session_weights(pipeline: Pipeline, path: Path) -> np.ndarray:
+def session_weights(default_pipeline: Pipeline, path: Path) -> np.ndarray:
     """The streaming session's weights [shape=(T, J)] for a file, pushed in the microphone's
     blocks (the paper solver's iteration budget lets rounding-level changes in its input, such
     as another block split of the FFTs, move a weight by more than 1e-6)."""
@@ -72,7 +68,7 @@ def session_weights(pipeline: Pipeline, path: Path) -> np.ndarray:
     from lipsync_studio.io.audio_device import BLOCK_FRAMES
 
     samples = load_audio(path, RATE).samples
-    session = pipeline.stream(ConvertConfig())
+    session = default_pipeline.stream(ConvertConfig())
     return np.vstack(
         [session.push(samples[at : at + BLOCK_FRAMES])[1] for at in range(0, len(samples), BLOCK_FRAMES)]
     )
@@ -175,13 +171,13 @@ def drain(sock: socket.socket) -> list[bytes]:
 
 
 @pytest.mark.parametrize("bundled", [True, False], ids=["bundled", "unbundled"])
-def test_vmc_receiver_gets_every_frame_in_order(pipeline, short_speech, osc, bundled) -> None:  # type: ignore[no-untyped-def]
-    expected_weights = session_weights(pipeline, short_speech)
-    expected = arkit_expected(pipeline.names, expected_weights)
+def test_vmc_receiver_gets_every_frame_in_order(default_pipeline, short_speech, osc, bundled) -> None:
+    expected_weights = session_weights(default_pipeline, short_speech)
+    expected = arkit_expected(default_pipeline.names, expected_weights)
     # A queue as long as the clip: what arrives is checked here, dropping in its own test.
     target = StreamTarget("vmc", port=osc.port, bundled=bundled)
-    sender = open_sender(target, channel_names=pipeline.names, queue_frames=1000)
-    stream = FileStream(pipeline, [sender], short_speech, config=ConvertConfig(), output_device=False)
+    sender = open_sender(target, channel_names=default_pipeline.names, queue_frames=1000)
+    stream = FileStream(default_pipeline, [sender], short_speech, config=ConvertConfig(), output_device=False)
     status = stream.run()
     sender.close()
     osc.wait_for(len(expected_weights))
@@ -221,7 +217,8 @@ def test_vmc_names_casing_and_vrm_presets() -> None:
     )
     assert dict(zip(pascal.names, pascal.values(w), strict=True))["BrowInnerUp"] == pytest.approx(0.4)
     packets = pascal.packets(w)
-    assert len(packets) == len(pascal.names) + 1 and packets[-1].address == "/VMC/Ext/Blend/Apply"
+    assert len(packets) == len(pascal.names) + 1 and isinstance(packets[-1], OscMessage)
+    assert packets[-1].address == "/VMC/Ext/Blend/Apply"
     lower = VmcEncoder(names, casing="lower", vrm_presets=False, bundled=True)
     assert "jawopen" in lower.names and len(lower.packets(w)) == 1
     vrm = VmcEncoder(names, casing="arkit", vrm_presets=True, bundled=True)
@@ -240,26 +237,26 @@ def test_vmc_names_casing_and_vrm_presets() -> None:
 
 @pytest.mark.parametrize("bundled", [True, False], ids=["bundled", "unbundled"])
 @pytest.mark.parametrize("vrm", [False, True], ids=["arkit", "vrm"])
-def test_vmc_datagrams_are_python_osc_builds_byte_for_byte(pipeline, rng, bundled, vrm) -> None:  # type: ignore[no-untyped-def]
-    encoder = VmcEncoder(pipeline.names, casing="pascal", vrm_presets=vrm, bundled=bundled)
+def test_vmc_datagrams_are_python_osc_builds_byte_for_byte(default_pipeline, rng, bundled, vrm) -> None:
+    encoder = VmcEncoder(default_pipeline.names, casing="pascal", vrm_presets=vrm, bundled=bundled)
     for weights in (
-        rng.random(len(pipeline.names)),
-        np.zeros(len(pipeline.names)),
-        np.ones(len(pipeline.names)),
+        rng.random(len(default_pipeline.names)),
+        np.zeros(len(default_pipeline.names)),
+        np.ones(len(default_pipeline.names)),
     ):
         assert encoder.datagrams(weights) == [p.dgram for p in encoder.packets(weights)]
 
 
-def test_livelink_packets_decode_with_subject_order_and_frame_times(pipeline, short_speech) -> None:  # type: ignore[no-untyped-def]
+def test_livelink_packets_decode_with_subject_order_and_frame_times(default_pipeline, short_speech) -> None:
     from lipsync_studio.core.timing import mfcc_frame_times
 
-    weights = session_weights(pipeline, short_speech)
-    expected = arkit_expected(pipeline.names, weights)
-    times = mfcc_frame_times(len(weights), pipeline.model.feature_config)
+    weights = session_weights(default_pipeline, short_speech)
+    expected = arkit_expected(default_pipeline.names, weights)
+    times = mfcc_frame_times(len(weights), default_pipeline.model.feature_config)
     receiver = udp_receiver()
     target = StreamTarget("livelink", port=receiver.getsockname()[1], subject="TestSubject", fps=60.0)
-    sender = open_sender(target, channel_names=pipeline.names, queue_frames=1000)
-    FileStream(pipeline, [sender], short_speech, config=ConvertConfig(), output_device=False).run()
+    sender = open_sender(target, channel_names=default_pipeline.names, queue_frames=1000)
+    FileStream(default_pipeline, [sender], short_speech, config=ConvertConfig(), output_device=False).run()
     sender.close()
     raw = drain(receiver)
     receiver.close()
@@ -291,19 +288,22 @@ def test_livelink_packets_decode_with_subject_order_and_frame_times(pipeline, sh
     assert packet.frame_number == 45 and packet.sub_frame == 0.0 and packet.rate == (30, 1)
 
 
-def test_trajectory_file_streams_its_first_seconds(pipeline, short_speech) -> None:  # type: ignore[no-untyped-def]
+def test_trajectory_file_streams_its_first_seconds(default_pipeline, short_speech) -> None:
     """The non-causal method streams the whole-clip conversion, frame i at i / 100 s, and
     ``seconds`` stops the stream there."""
     from lipsync_studio.io.audio import load_audio
 
     config = ConvertConfig(method="trajectory")
-    batch = pipeline.convert_audio(load_audio(short_speech, RATE), ConvertConfig(method="trajectory"))
-    expected = arkit_expected(pipeline.names, batch.weights)
+    batch = default_pipeline.convert_audio(load_audio(short_speech, RATE), ConvertConfig(method="trajectory"))
+    expected = arkit_expected(default_pipeline.names, batch.weights)
     receiver = udp_receiver()
     sender = open_sender(
-        StreamTarget("livelink", port=receiver.getsockname()[1], fps=100.0), channel_names=pipeline.names
+        StreamTarget("livelink", port=receiver.getsockname()[1], fps=100.0),
+        channel_names=default_pipeline.names,
     )
-    status = FileStream(pipeline, [sender], short_speech, config=config, output_device=False).run(seconds=0.5)
+    status = FileStream(default_pipeline, [sender], short_speech, config=config, output_device=False).run(
+        seconds=0.5
+    )
     sender.close()
     packets = [livelink_face.decode(p) for p in drain(receiver)]
     receiver.close()
@@ -313,13 +313,28 @@ def test_trajectory_file_streams_its_first_seconds(pipeline, short_speech) -> No
         np.testing.assert_allclose([p.blendshapes[name] for p in packets], expected[name][:51], atol=1e-6)
 
 
-def test_pylivelinkface_reads_our_packets(pipeline) -> None:  # type: ignore[no-untyped-def]
+def test_a_stream_reports_its_status_as_it_goes_and_ends_on_the_last(default_pipeline, short_speech) -> None:
+    """On the wall clock a 1.5 s file streams for at least 1.5 s, so a status every 0.2 s is due
+    seven times (the loop reports at most once a pass, so a busy machine may report a few
+    fewer); each counts the frames made so far, none more than ``run`` returns at the end."""
+    seen: list[LiveStatus] = []
+    sender = open_sender(StreamTarget("vmc", port=9), channel_names=default_pipeline.names)
+    stream = FileStream(default_pipeline, [sender], short_speech, config=ConvertConfig(), output_device=False)
+    final = stream.run(on_status=seen.append, status_interval=0.2)
+    sender.close()
+    assert len(seen) >= 3
+    made = [s.frames_made for s in seen]
+    assert made == sorted(made) and 0 < made[-1] <= final.frames_made
+    assert all(s.source == "short.wav" and s.clock == "wall" for s in [*seen, final])
+
+
+def test_pylivelinkface_reads_our_packets(default_pipeline) -> None:
     import pylivelinkface  # the [test] extra installs it
 
     from lipsync_studio.io.live_out import LiveLinkFaceEncoder
 
-    encoder = LiveLinkFaceEncoder(pipeline.names, subject="Avatar", fps=60)
-    weights = np.linspace(0.0, 1.0, len(pipeline.names))
+    encoder = LiveLinkFaceEncoder(default_pipeline.names, subject="Avatar", fps=60)
+    weights = np.linspace(0.0, 1.0, len(default_pipeline.names))
     found, face = pylivelinkface.PyLiveLinkFace.decode(encoder.packet(weights, frame_time=2.25))
     assert found and face.name == "Avatar" and face.uuid.endswith(encoder.device_id)
     assert face._frames == 135 and face.fps == 60
@@ -332,7 +347,7 @@ def test_pylivelinkface_reads_our_packets(pipeline) -> None:  # type: ignore[no-
 
 def test_lipsync_live_file_without_sound_device_streams_on_the_wall_clock(
     short_speech, osc, tmp_path
-) -> None:  # type: ignore[no-untyped-def]
+) -> None:
     env = dict(os.environ, PULSE_SERVER="unix:" + str(tmp_path / "no-such-socket"))
     result = subprocess.run(
         [sys.executable, "-m", "lipsync_studio.cli", "live", "--file", str(short_speech),
@@ -353,7 +368,7 @@ def test_lipsync_live_file_without_sound_device_streams_on_the_wall_clock(
     assert 1.2 < span < 2.5, span
 
 
-def test_bad_host_or_port_is_one_line_and_exit_2(short_speech, capsys) -> None:  # type: ignore[no-untyped-def]
+def test_bad_host_or_port_is_one_line_and_exit_2(short_speech, capsys) -> None:
     for flag, address in (("--vmc", "no-such-host.invalid:39539"), ("--livelink", "127.0.0.1:99999")):
         code = main(["live", "--file", str(short_speech), flag, address])
         err = capsys.readouterr().err
@@ -362,7 +377,7 @@ def test_bad_host_or_port_is_one_line_and_exit_2(short_speech, capsys) -> None: 
     assert "does not resolve" in main_err(["live", "--vmc", "no-such-host.invalid"], capsys)
 
 
-def test_block_ms_reaches_the_microphone_and_is_checked(capsys, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+def test_block_ms_reaches_the_microphone_and_is_checked(capsys, monkeypatch) -> None:
     from lipsync_studio.io.audio_device import BLOCK_FRAMES
     from lipsync_studio.pipeline.live import block_frames, default_block_ms
 
@@ -382,19 +397,19 @@ def test_block_ms_reaches_the_microphone_and_is_checked(capsys, monkeypatch) -> 
     assert err.count("\n") == 1 and "5 to 100 ms, got 2 ms" in err, err
 
 
-def main_err(argv: list[str], capsys) -> str:  # type: ignore[no-untyped-def]
+def main_err(argv: list[str], capsys) -> str:
     assert main(argv) == 2
     return capsys.readouterr().err
 
 
-def test_absent_receiver_is_tolerated(pipeline) -> None:  # type: ignore[no-untyped-def]
+def test_absent_receiver_is_tolerated(default_pipeline) -> None:
     probe = udp_receiver()
     port = probe.getsockname()[1]
     probe.close()
     for protocol in ("vmc", "livelink"):
-        sender = open_sender(StreamTarget(protocol, port=port), channel_names=pipeline.names)
+        sender = open_sender(StreamTarget(protocol, port=port), channel_names=default_pipeline.names)
         for t in range(30):
-            sender.send(np.full(len(pipeline.names), 0.5), frame_time=t / 100)
+            sender.send(np.full(len(default_pipeline.names), 0.5), frame_time=t / 100)
             time.sleep(0.002)
         sender.close()
         assert sender.frames_sent + sender.frames_dropped == 30 and sender.frames_sent > 0
@@ -495,26 +510,32 @@ def pulse(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
 
 @pytest.mark.slow
 def test_file_on_the_audio_clock_and_microphone_from_the_monitor(
-    pipeline, speech, pulse, osc, tmp_path
-) -> None:  # type: ignore[no-untyped-def]
+    default_pipeline, speech, pulse, osc, tmp_path
+) -> None:
     """Playback into the null sink streams over VMC on the sink's clock while the microphone
     records the sink's monitor through the live causal path and streams Live Link Face: both
     reach their receivers, and the microphone's frames, at their frame times, are the streaming
     session's conversion of what it recorded (kept as a 16-bit WAV, so to within its rounding)."""
     mic_receiver = udp_receiver()
     try:
-        file_sender = open_sender(StreamTarget("vmc", port=osc.port), channel_names=pipeline.names)
+        file_sender = open_sender(StreamTarget("vmc", port=osc.port), channel_names=default_pipeline.names)
         mic_target = StreamTarget("livelink", port=mic_receiver.getsockname()[1], fps=100.0)
-        mic_sender = open_sender(mic_target, channel_names=pipeline.names)
+        mic_sender = open_sender(mic_target, channel_names=default_pipeline.names)
         mic = MicrophoneStream(
-            pipeline, [mic_sender], config=ConvertConfig(), device="pulse", wav_path=tmp_path / "mic.wav"
+            default_pipeline,
+            [mic_sender],
+            config=ConvertConfig(),
+            device="pulse",
+            wav_path=tmp_path / "mic.wav",
         )
         stop = threading.Event()
         statuses: list[Any] = []
         mic_thread = threading.Thread(target=lambda: statuses.append(mic.run(stop=stop)))
         mic_thread.start()
         time.sleep(0.3)
-        played = FileStream(pipeline, [file_sender], speech, config=ConvertConfig(), output_device="pulse")
+        played = FileStream(
+            default_pipeline, [file_sender], speech, config=ConvertConfig(), output_device="pulse"
+        )
         file_status = played.run()
         # Let the conversion catch up with the recording (it can fall behind on a loaded machine).
         deadline = time.monotonic() + 20
@@ -525,7 +546,7 @@ def test_file_on_the_audio_clock_and_microphone_from_the_monitor(
         file_sender.close()
         mic_sender.close()
         assert file_status.clock == "audio"
-        expected = session_weights(pipeline, speech)
+        expected = session_weights(default_pipeline, speech)
         osc.wait_for(len(expected), 10)
         assert file_status.frames_made == len(expected)
         assert len(osc.frames()) == file_sender.frames_sent == len(expected) - file_sender.frames_dropped
@@ -536,8 +557,8 @@ def test_file_on_the_audio_clock_and_microphone_from_the_monitor(
         # Frame k is centred at (k * hop + win / 2) / rate = (k + 1) / 100 s.
         index = np.round([p.seconds * 100 for p in packets]).astype(int) - 1
         assert np.all(np.diff(index) > 0), "frames in order, each at its own time"
-        recorded = session_weights(pipeline, tmp_path / "mic.wav")
-        truth = arkit_expected(pipeline.names, recorded)["jawOpen"]
+        recorded = session_weights(default_pipeline, tmp_path / "mic.wav")
+        truth = arkit_expected(default_pipeline.names, recorded)["jawOpen"]
         heard = np.array([p.blendshapes["jawOpen"] for p in packets])
         assert index[-1] < len(truth) and truth.max() > 0.1, "the monitor carried the speech"
         # The WAV's 16-bit rounding moves the paper solver's weights a little (measured mean
@@ -549,7 +570,7 @@ def test_file_on_the_audio_clock_and_microphone_from_the_monitor(
 
 
 @pytest.mark.slow
-def test_lipsync_live_microphone_streams_until_ctrl_c(pulse, osc) -> None:  # type: ignore[no-untyped-def]
+def test_lipsync_live_microphone_streams_until_ctrl_c(pulse, osc) -> None:
     import signal
 
     env = dict(os.environ, PULSE_SERVER=pulse)

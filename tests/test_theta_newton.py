@@ -98,7 +98,7 @@ def test_theta_and_weights_are_one_state(rng: np.random.Generator) -> None:
     for r in (0.05, 0.2, 1.0):
         newton = PaperNewton(K.T @ K, beta=1.0, r=r)
         theta0 = rng.normal(size=12) * 20.0 / r  # some beyond the clamp
-        theta, _ = newton.minimise(theta0, c, 0.0, max_iter=30)
+        theta, _ = newton.minimise(theta0, c, max_iter=30)
         from_theta = newton.b.copy()
         b, _ = newton.minimise_weights(newton.weights(theta0), c, max_iter=30)
         np.testing.assert_array_equal(b, from_theta)

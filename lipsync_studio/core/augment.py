@@ -58,13 +58,7 @@ def spectral_warp(y: np.ndarray, *, sample_rate: int, factor: float) -> np.ndarr
     |Y(f)| = |X(f / factor)|: ``factor`` > 1 moves every formant up (a shorter vocal tract).
     Unlike a phase-vocoder pitch shift, timing and frame phases are untouched.
 
-    Parameters
-    ----------
-    y : np.ndarray [shape=(n,)]
-
-    Returns
-    -------
-    np.ndarray [shape=(n,)]
+    ``y`` [shape=(n,)] in, as many samples out.
     """
     if not 0.5 <= factor <= 2.0:
         raise ParameterError(f"a warp factor must be in [0.5, 2], got {factor}")

@@ -25,7 +25,9 @@ added signal. GRID utterances have about 0.5 s of silence at each end, so over t
 Additive conditions are not clipped (a device's gain would be set for the mixture); only
 ``loud_20db`` is, and as GRID is peak-normalised that clips 18 % of the samples on average
 (10 to 43 %): it measures a too-hot input level, distortion included. Every condition returns
-exactly as many samples as it was given.
+exactly as many samples as it was given: the building blocks take mono samples ``y``
+[shape=(n,)] (anything else is a ``ParameterError``) and return the changed samples
+[shape=(n,)], but for ``resample_through``, which returns the signal at the lower rate.
 """
 
 from __future__ import annotations
@@ -65,16 +67,7 @@ def _mono(y: np.ndarray) -> np.ndarray:
 
 
 def pitch_shift(y: np.ndarray, *, sample_rate: int, semitones: float) -> np.ndarray:
-    """Formants and pitch moved together by ``semitones`` (phase vocoder and resampling).
-
-    Parameters
-    ----------
-    y : np.ndarray [shape=(n,)]
-
-    Returns
-    -------
-    np.ndarray [shape=(n,)]
-    """
+    """Formants and pitch moved together by ``semitones`` (phase vocoder and resampling)."""
     import librosa
 
     y = _mono(y)
@@ -84,16 +77,7 @@ def pitch_shift(y: np.ndarray, *, sample_rate: int, semitones: float) -> np.ndar
 def band_limit(
     y: np.ndarray, *, sample_rate: int, low_hz: float, high_hz: float, order: int = 4
 ) -> np.ndarray:
-    """Zero-phase Butterworth band-pass (the filter runs forwards and backwards: twice ``order``).
-
-    Parameters
-    ----------
-    y : np.ndarray [shape=(n,)]
-
-    Returns
-    -------
-    np.ndarray [shape=(n,)]
-    """
+    """Zero-phase Butterworth band-pass (the filter runs forwards and backwards: twice ``order``)."""
     y = _mono(y)
     if not 0 < low_hz < high_hz < sample_rate / 2:
         raise ParameterError(f"need 0 < low_hz < high_hz < {sample_rate / 2:g} Hz, got {low_hz}, {high_hz}")
@@ -123,14 +107,6 @@ def mu_law(y: np.ndarray, *, bits: int = 8, mu: float = 255.0) -> np.ndarray:
     """Mu-law companding: compress, quantise to ``2**bits`` mid-rise levels, expand.
 
     Samples beyond full scale are clipped to [-1, 1] first, as an encoder would.
-
-    Parameters
-    ----------
-    y : np.ndarray [shape=(n,)]
-
-    Returns
-    -------
-    np.ndarray [shape=(n,)]
     """
     y = np.clip(_mono(y), -1.0, 1.0)
     compressed = np.sign(y) * np.log1p(mu * np.abs(y)) / np.log1p(mu)

@@ -183,29 +183,13 @@ class PaperNewton:
         return u / self._r
 
     def minimise(
-        self,
-        theta0: np.ndarray,
-        projection: np.ndarray,
-        delta_energy: float,
-        *,
-        max_iter: int,
-        tol: float = NEWTON_TOLERANCE,
+        self, theta0: np.ndarray, projection: np.ndarray, *, max_iter: int, tol: float = NEWTON_TOLERANCE
     ) -> tuple[np.ndarray, int]:
-        """Minimise eq. 12 over theta from ``theta0`` (see the module docstring).
+        """Minimise eq. 12 over theta from ``theta0`` (see the module docstring): the weights'
+        :meth:`minimise_weights` from ``b = sigmoid(r theta0)``, carried back to theta.
 
-        Parameters
-        ----------
-        theta0 : np.ndarray [shape=(J,)], the start (the previous frame's theta)
-        projection : np.ndarray [shape=(J,)], ``c = K^T d``
-        delta_energy : float, ``d^T d``: it only shifts E, and the line search compares
-            energy changes, so it is not used (the argument matches ``PaperLBFGS.minimise``)
-        max_iter : int, iteration budget
-        tol : float, stop once the KKT residual of the box QP at b is at most this (weight units)
-
-        Returns
-        -------
-        theta : np.ndarray [shape=(J,)], a new array; :attr:`b` holds its weights
-        iterations : int
+        The arguments and results are those of ``PaperLBFGS.minimise`` but for E's constant
+        ``d^T d``, which the line search has no use for: it compares changes of energy.
         """
         b, iterations = self.minimise_weights(self.weights(theta0), projection, max_iter=max_iter, tol=tol)
         return self.theta(b), iterations

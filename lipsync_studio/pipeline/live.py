@@ -42,6 +42,8 @@ LOOKAHEAD_SECONDS = 0.25
 """How far ahead of the playback clock a file's causal conversion runs."""
 POLL_SECONDS = 0.004
 """The file loop's sleep between clock reads: well under one 10 ms frame."""
+STATUS_SECONDS = 1.0
+"""How often ``run`` hands its status line to ``on_status``."""
 
 BLOCK_MS_CHOICES = (10, 20, 40)
 """The input block sizes the app offers, in ms: shorter blocks cut latency, longer ones ride out
@@ -139,7 +141,7 @@ def live_config(config: ConvertConfig) -> ConvertConfig:
 
 
 class _Stream:
-    """What both sources share: the senders, the counters and the status line."""
+    """What both sources share: the senders, the counters, the status line, and ``run``."""
 
     source = ""
     clock = ""
@@ -166,6 +168,39 @@ class _Stream:
 
     def _xruns(self) -> int:
         return 0
+
+    def run(
+        self,
+        *,
+        stop: threading.Event | None = None,
+        on_status: StatusCallback | None = None,
+        status_interval: float = STATUS_SECONDS,
+        seconds: float | None = None,
+    ) -> LiveStatus:
+        """Convert and stream until ``stop`` is set, the source ends (Ctrl-C for a microphone), or
+        ``seconds`` of audio have been streamed, calling ``on_status`` with the status every
+        ``status_interval`` seconds; returns the final status.
+
+        Raises
+        ------
+        AudioDeviceError
+            when a device that is needed is missing, or goes away while streaming.
+        """
+        self._last_status = (time.monotonic(), 0)
+        next_status = time.monotonic() + status_interval
+
+        def report() -> None:
+            nonlocal next_status
+            if on_status is not None and time.monotonic() >= next_status:
+                next_status += status_interval
+                on_status(self.status())
+
+        self._stream(stop or threading.Event(), report, seconds)
+        return self.status()
+
+    def _stream(self, stop: threading.Event, report: Callable[[], None], seconds: float | None) -> None:
+        """The source's own loop; it calls ``report`` as it goes (it reports only when one is due)."""
+        raise NotImplementedError
 
     def status(self) -> LiveStatus:
         """A snapshot of the counters; the level and packet rate cover the time since the last call."""
@@ -239,23 +274,8 @@ class MicrophoneStream(_Stream):
     def _xruns(self) -> int:
         return self.recorder.xruns if self.recorder is not None else 0
 
-    def run(
-        self,
-        *,
-        stop: threading.Event | None = None,
-        on_status: StatusCallback | None = None,
-        status_interval: float = 1.0,
-        seconds: float | None = None,
-    ) -> LiveStatus:
-        """Convert and stream until ``stop`` is set, Ctrl-C, or ``seconds`` of audio have been
-        streamed; returns the final status.
-
-        Raises
-        ------
-        AudioDeviceError
-            when there is no input device, or it goes away while streaming.
-        """
-        stop = stop or threading.Event()
+    def _stream(self, stop: threading.Event, report: Callable[[], None], seconds: float | None) -> None:
+        """Record and stream; ``AudioDeviceError`` when there is no input device, or it goes away."""
         with tempfile.TemporaryDirectory(prefix="lipsync-live-") as folder:
             path = self.wav_path or Path(folder) / "live.wav"
             fc = self.pipeline.model.feature_config
@@ -266,8 +286,6 @@ class MicrophoneStream(_Stream):
             recorder = Recorder(path, device=self.device, blocksize=self.blocksize)
             recorder.start()
             self.recorder = recorder
-            self._last_status = (time.monotonic(), 0)
-            next_status = time.monotonic() + status_interval
             try:
                 for block in recorder.live_blocks(timeout=0.05):
                     if stop.is_set():
@@ -286,9 +304,7 @@ class MicrophoneStream(_Stream):
                         raise AudioDeviceError(
                             f"the input device {recorder.device.name!r} went away; streaming stopped"
                         )
-                    if on_status is not None and time.monotonic() >= next_status:
-                        next_status += status_interval
-                        on_status(self.status())
+                    report()
                     if seconds is not None and self._seconds >= seconds:
                         break
             finally:
@@ -296,7 +312,6 @@ class MicrophoneStream(_Stream):
                     recorder.stop()
                 except AudioDeviceError as exc:
                     logger.warning("%s", exc)
-        return self.status()
 
 
 class FileStream(_Stream):
@@ -377,24 +392,14 @@ class FileStream(_Stream):
         start = time.monotonic()
         return lambda: time.monotonic() - start
 
-    def run(
-        self,
-        *,
-        stop: threading.Event | None = None,
-        on_status: StatusCallback | None = None,
-        status_interval: float = 1.0,
-        seconds: float | None = None,
-    ) -> LiveStatus:
-        """Play and stream to the end of the file (or its first ``seconds``), or until ``stop``
-        is set; the final status."""
-        stop = stop or threading.Event()
+    def _stream(self, stop: threading.Event, report: Callable[[], None], seconds: float | None) -> None:
+        """Play and stream to the end of the file (or its first ``seconds``); an output device
+        asked for by name that cannot play is an ``AudioDeviceError``."""
         produce, produced_all = self._frames()
         produce(LOOKAHEAD_SECONDS)
         samples, rate = self.audio.samples, self.audio.sample_rate
         duration = self.audio.seconds if seconds is None else min(seconds, self.audio.seconds)
         clock = self._start_clock()
-        self._last_status = (time.monotonic(), 0)
-        next_status = time.monotonic() + status_interval
         heard = 0
         try:
             while not stop.is_set():
@@ -412,13 +417,10 @@ class FileStream(_Stream):
                 if upto > heard:
                     self._level = max(self._level, float(np.max(np.abs(samples[heard:upto]))))
                     heard = upto
-                if on_status is not None and time.monotonic() >= next_status:
-                    next_status += status_interval
-                    on_status(self.status())
+                report()
                 if now >= duration and (seconds is not None or (produced_all() and not pending)):
                     break
                 time.sleep(POLL_SECONDS)
         finally:
             if self.player is not None:
                 self.player.close()
-        return self.status()

@@ -1,11 +1,13 @@
-"""The sound devices PortAudio offers: listing, lookup by name or index, rescanning, and the
-mono float32 stream that the player and the recorder open on one."""
+"""The sound devices PortAudio offers: listing, lookup by name or index, rescanning, and
+``DeviceStream``, the mono float32 stream the player and the recorder each open on one."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from types import ModuleType
 from typing import Any
+
+import numpy as np
 
 from lipsync_studio.errors import AudioDeviceError, ParameterError
 
@@ -139,25 +141,55 @@ def rescan_devices() -> None:
         raise AudioDeviceError(f"could not look for sound devices again: {exc}") from exc
 
 
-def start_stream(stream_class: Any, owner: Any) -> Any:
-    """Open and start a mono float32 stream for a Player or Recorder (its rate, block, device)."""
-    stream = stream_class(
-        samplerate=owner.sample_rate,
-        blocksize=owner.blocksize,
-        device=owner.device.index,
-        channels=1,
-        dtype="float32",
-        callback=owner._callback,
-    )
-    stream.start()
-    return stream
+class DeviceStream:
+    """What the player and the recorder share: a device of one ``kind``, the stream's rate and
+    block size, and the one mono float32 PortAudio stream whose callback (``_callback``, which
+    only copies) each serves.
 
+    Parameters
+    ----------
+    device : name, index or None (the default device of ``kind``)
+    sample_rate, blocksize : stream settings, in Hz and frames
+    """
 
-def stream_died(stream: Any) -> bool:
-    """A stream that was started has stopped by itself (its device went away or failed)."""
-    if stream is None:
-        return False
-    try:
-        return not bool(stream.active)
-    except Exception:  # noqa: BLE001 - a stream that cannot even say is gone
-        return True
+    kind = ""
+    """``"output"`` or ``"input"``."""
+
+    def __init__(self, device: str | int | None, *, sample_rate: int, blocksize: int) -> None:
+        self.device = find_device(device, self.kind)
+        self.sample_rate = int(sample_rate)
+        self.blocksize = int(blocksize)
+        self.xruns = 0
+        self._stream: Any = None
+
+    def _callback(self, data: np.ndarray, frames: int, time_info: Any, status: Any) -> None:
+        raise NotImplementedError
+
+    def _start_stream(self, doing: str) -> None:
+        """Open and start the stream; an ``AudioDeviceError`` saying what could not be done
+        (``doing``, e.g. "play on") on which device, when PortAudio refuses."""
+        sd = portaudio()
+        stream_class = sd.OutputStream if self.kind == "output" else sd.InputStream
+        try:
+            stream = stream_class(
+                samplerate=self.sample_rate,
+                blocksize=self.blocksize,
+                device=self.device.index,
+                channels=1,
+                dtype="float32",
+                callback=self._callback,
+            )
+            stream.start()
+        except sd.PortAudioError as exc:
+            raise AudioDeviceError(f"could not {doing} {self.device.label}: {exc}") from exc
+        self._stream = stream
+
+    @property
+    def device_lost(self) -> bool:
+        """The stream was started and has stopped by itself: its device went away or failed."""
+        if self._stream is None:
+            return False
+        try:
+            return not bool(self._stream.active)
+        except Exception:  # noqa: BLE001 - a stream that cannot even say is gone
+            return True

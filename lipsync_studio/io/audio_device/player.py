@@ -9,19 +9,13 @@ from typing import Any
 import numpy as np
 
 from lipsync_studio.config import SAMPLE_RATE
-from lipsync_studio.errors import AudioDeviceError, ParameterError
-from lipsync_studio.io.audio_device.devices import (
-    BLOCK_FRAMES,
-    find_device,
-    portaudio,
-    start_stream,
-    stream_died,
-)
+from lipsync_studio.errors import ParameterError
+from lipsync_studio.io.audio_device.devices import BLOCK_FRAMES, DeviceStream
 
 logger = logging.getLogger(__name__)
 
 
-class Player:
+class Player(DeviceStream):
     """Play a mono clip from memory, with seek, loop and a clock of the frames actually played.
 
     Parameters
@@ -48,12 +42,9 @@ class Player:
         samples = np.ascontiguousarray(samples, dtype=np.float32).reshape(-1)
         if samples.size == 0:
             raise ParameterError("nothing to play: the clip is empty")
+        super().__init__(device, sample_rate=sample_rate, blocksize=blocksize)
         self.samples = samples
-        self.sample_rate = int(sample_rate)
         self.loop = loop
-        self.device = find_device(device, "output")
-        self.blocksize = blocksize
-        self.xruns = 0
         self.frames_played = 0
         self._next = 0
         self._seek_to: int | None = None
@@ -61,9 +52,10 @@ class Player:
         self._floor: float | None = None
         """The last frame ``position_seconds`` gave since the stream (re)started or sought."""
         self._finished = threading.Event()
-        self._stream: Any = None
 
     # -- the callback: copies only -------------------------------------------------------------
+    kind = "output"
+
     def _callback(self, outdata: np.ndarray, frames: int, time_info: Any, status: Any) -> None:
         if status.output_underflow:
             self.xruns += 1
@@ -95,18 +87,13 @@ class Player:
     # -- control (main thread) -----------------------------------------------------------------
     def start(self) -> None:
         """Open the output stream and start playing from the current position."""
-        sd = portaudio()
         if self._stream is not None:
             return
         if self._next >= len(self.samples):
             self._next = 0
         self._finished.clear()
         self._anchor, self._floor = None, None
-        try:
-            self._stream = start_stream(sd.OutputStream, self)
-        except sd.PortAudioError as exc:
-            self._stream = None
-            raise AudioDeviceError(f"could not play on {self.device.label}: {exc}") from exc
+        self._start_stream("play on")
         logger.info("playing %.2f s on %s", len(self.samples) / self.sample_rate, self.device.label)
 
     def stop(self) -> None:
@@ -126,11 +113,6 @@ class Player:
     @property
     def playing(self) -> bool:
         return self._stream is not None and self._stream.active and not self._finished.is_set()
-
-    @property
-    def device_lost(self) -> bool:
-        """The stream was started and has stopped by itself: the device went away or failed."""
-        return stream_died(self._stream)
 
     @property
     def finished(self) -> bool:

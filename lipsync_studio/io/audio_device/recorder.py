@@ -19,13 +19,7 @@ import numpy as np
 
 from lipsync_studio.config import SAMPLE_RATE
 from lipsync_studio.errors import AudioDeviceError
-from lipsync_studio.io.audio_device.devices import (
-    BLOCK_FRAMES,
-    find_device,
-    portaudio,
-    start_stream,
-    stream_died,
-)
+from lipsync_studio.io.audio_device.devices import BLOCK_FRAMES, DeviceStream
 
 logger = logging.getLogger(__name__)
 
@@ -49,7 +43,7 @@ class RecordingStats:
     dropped_blocks: int
 
 
-class Recorder:
+class Recorder(DeviceStream):
     """Record mono audio to a WAV file as it arrives, and hand the blocks to live conversion.
 
     Parameters
@@ -60,7 +54,9 @@ class Recorder:
 
     ``live_blocks()`` yields the recorded blocks in order for a consumer thread; when the
     consumer falls more than ~10 s behind, the oldest blocks are dropped from its queue (never
-    from the file) and ``dropped_blocks`` counts them.
+    from the file) and ``dropped_blocks`` counts them. When ``device_lost`` turns True (device
+    unplugged, sound server gone), ``stop()`` closes the file, which holds everything recorded
+    until then.
     """
 
     def __init__(
@@ -71,18 +67,14 @@ class Recorder:
         sample_rate: int = SAMPLE_RATE,
         blocksize: int = BLOCK_FRAMES,
     ) -> None:
+        super().__init__(device, sample_rate=sample_rate, blocksize=blocksize)
         self.path = Path(path)
-        self.device = find_device(device, "input")
-        self.sample_rate = int(sample_rate)
-        self.blocksize = int(blocksize)
-        self.xruns = 0
         self.dropped_blocks = 0
         self.frames_written = 0
         self.level = 0.0
         """Peak of the last written block, in [0, 1], for a level meter."""
         self._incoming: queue.Queue[np.ndarray | None] = queue.Queue(maxsize=_QUEUE_BLOCKS)
         self._live: queue.Queue[np.ndarray | None] = queue.Queue(maxsize=_QUEUE_BLOCKS)
-        self._stream: Any = None
         self._writer: threading.Thread | None = None
         self._error: BaseException | None = None
         self._stopped = threading.Event()
@@ -96,11 +88,7 @@ class Recorder:
     def recording(self) -> bool:
         return self._stream is not None
 
-    @property
-    def device_lost(self) -> bool:
-        """The stream has stopped by itself (device unplugged, sound server gone); call ``stop()``
-        to close the file, which holds everything recorded until then."""
-        return stream_died(self._stream)
+    kind = "input"
 
     def _callback(self, indata: np.ndarray, frames: int, time_info: Any, status: Any) -> None:
         if status.input_overflow:
@@ -140,7 +128,6 @@ class Recorder:
         """Open the WAV file and the input stream; blocks start arriving at once."""
         import soundfile as sf
 
-        sd = portaudio()
         if self._stream is not None:
             return
         try:
@@ -158,12 +145,11 @@ class Recorder:
         )
         self._writer.start()
         try:
-            self._stream = start_stream(sd.InputStream, self)
-        except sd.PortAudioError as exc:
-            self._stream = None
+            self._start_stream("record from")
+        except AudioDeviceError:
             self._incoming.put(None)
             self._writer.join()
-            raise AudioDeviceError(f"could not record from {self.device.label}: {exc}") from exc
+            raise
         logger.info("recording from %s to %s", self.device.label, self.path)
 
     def live_blocks(self, timeout: float = 0.1) -> Iterator[np.ndarray | None]:
