@@ -227,10 +227,9 @@ def read_csv(path: str | Path, *, fps: float | None = None) -> WeightTrack:
     Returns
     -------
     WeightTrack with names ``ARKIT_52`` (camelCase) and weights (T, 52) clipped to [0, 1], at
-    the rate of the rows (the timecode's rate for this writer's files, about 60 for Live Link
-    Face's), rounded to a whole rate. Rows that are not evenly spaced (a
-    capture that dropped some) are interpolated onto frames k / rate, counted as
-    ``core.timing.frame_times`` counts them.
+    the rate of the rows rounded to a whole rate (the timecode's rate for this writer's files,
+    about 60 for Live Link Face's). Rows that are not evenly spaced (a capture that dropped
+    some) are interpolated onto frames k / rate, counted as ``core.timing.frame_times`` does.
     """
     take = read_take(path, fps=fps)
     t, weights = take.times, take.weights
