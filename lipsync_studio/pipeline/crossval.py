@@ -244,6 +244,8 @@ def run_crossval(
             per_fold = per_label[(label, m)]
             row: dict[str, Any] = {"method": label, "mixtures": m}
             for key in per_fold[0]:
+                if any(isinstance(f[key], (list, tuple)) for f in per_fold):
+                    continue  # one figure per utterance of a fold (lip_gap_r_each): not a fold's mean
                 vals = [float(v) for f in per_fold if (v := f[key]) is not None]
                 row[key] = float(np.mean(vals)) if vals else None
             row["rmse_fold_std"] = float(np.std([float(f["rmse"] or 0.0) for f in per_fold]))
