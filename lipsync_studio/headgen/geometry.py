@@ -7,8 +7,9 @@ import numpy as np
 
 TIE = 1e-6
 """Scores (centimetres or degrees) closer than this are a tie. The mesh is mirror-symmetric, so
-twins either side of the mid-line score the same but for rounding (at most about 1e-13 on the
-skin), which differs from machine to machine; anything the build tells apart differs by far more."""
+twins either side of the mid-line score the same but for rounding (on the skin their positions
+differ by at most about 2e-12 cm), which differs from machine to machine; anything the build
+tells apart differs by far more."""
 
 
 def pick(candidates: np.ndarray, score: np.ndarray) -> int:
