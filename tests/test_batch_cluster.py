@@ -37,7 +37,10 @@ def cluster() -> Iterator[tuple[str, tuple[Any, set[int]]]]:
     """(address, client) of a LocalCluster of 2 single-thread worker processes on 127.0.0.1."""
     from distributed import Client, LocalCluster
 
+    from lipsync_studio.pipeline.cluster import environment_kept
+
     with (
+        environment_kept(),
         LocalCluster(
             n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
             dashboard_address="127.0.0.1:0", silence_logs=40,

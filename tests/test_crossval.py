@@ -65,6 +65,8 @@ def test_sweep_on_a_local_cluster_equals_the_local_run(
     parameter within 1e-9 of its array's largest magnitude. The two runs differ only in how the
     BLAS on each process orders its sums (a few 1e-16 on this data); one EM iteration fewer
     moves an unconverged fit's parameters by 0.4-16 % of that scale."""
+    import os
+
     import numpy as np
     import psutil
 
@@ -79,7 +81,10 @@ def test_sweep_on_a_local_cluster_equals_the_local_run(
     _, _, datas = prepare_folds(corpus, cfg, FeatureConfig())
     local = fit_sweep(datas, tmp_path / "local", cfg)
     before = {p.pid for p in psutil.Process().children(recursive=True)}
+    environment = dict(os.environ)
     result = run_crossval(corpus, tmp_path / "cluster", replace(cfg, n_jobs=2, scheduler="local"))
+    # Dask's thread limits for its workers do not stay in this process's environment.
+    assert dict(os.environ) == environment
     assert len(result["rows"]) == 2 * 3 and len(local) == 2 * (2 + 2 + 1 + 2)
     for fold, name in local:
         file = f"fold{fold}_{name}.npz"

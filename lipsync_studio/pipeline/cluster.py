@@ -110,6 +110,26 @@ def compute_backend(
 
 
 @contextmanager
+def environment_kept() -> Iterator[None]:
+    """This process's environment as it was, once the block ends.
+
+    Dask's nannies limit their workers' threads by setting ``OMP_NUM_THREADS``,
+    ``OPENBLAS_NUM_THREADS``, ``MKL_NUM_THREADS`` (and ``PYTHONHASHSEED``, ...) in the environment
+    of the process that starts the cluster, and leave them there: every process it started
+    afterwards would run BLAS on one thread and round differently from this one.
+    """
+    saved = dict(os.environ)
+    try:
+        yield
+    finally:
+        for key in [k for k in os.environ if k not in saved]:
+            del os.environ[key]
+        for key, value in saved.items():
+            if os.environ.get(key) != value:
+                os.environ[key] = value
+
+
+@contextmanager
 def _dask_client(scheduler: str, local_workers: int) -> Iterator[Any]:
     """A connected ``distributed.Client``: to a fresh LocalCluster, or to ``scheduler``."""
     from distributed import Client, LocalCluster
@@ -121,6 +141,7 @@ def _dask_client(scheduler: str, local_workers: int) -> Iterator[Any]:
         # One thread a worker: the solver and EM are numpy-bound, and BLAS threads inside each
         # process (limited to one by the nanny) would only fight over the same cores.
         with (
+            environment_kept(),
             LocalCluster(
                 n_workers=local_workers,
                 threads_per_worker=1,
