@@ -148,7 +148,7 @@ def test_osc_decoder_reads_every_argument_type_python_osc_writes(addon) -> None:
     from pythonosc.osc_message_builder import OscMessageBuilder as B
 
     b = B(address="/VMC/Ext/Blend/Val")
-    for value, kind in [
+    arguments: list[tuple[Any, str]] = [
         ("mouthSmileLeft", B.ARG_TYPE_STRING),
         ("", B.ARG_TYPE_STRING),
         ("ÄÖü☺", B.ARG_TYPE_STRING),
@@ -163,7 +163,8 @@ def test_osc_decoder_reads_every_argument_type_python_osc_writes(addon) -> None:
         (True, B.ARG_TYPE_TRUE),
         (False, B.ARG_TYPE_FALSE),
         (None, B.ARG_TYPE_NIL),
-    ]:
+    ]
+    for value, kind in arguments:
         b.add_arg(value, kind)
     b.add_arg([1, [2.5, "x"], True], None)
     dgram = b.build().dgram
@@ -198,7 +199,7 @@ def test_osc_decoder_opens_nested_bundles_in_order(addon) -> None:
     dgram = outer.build().dgram
 
     def flatten(bundle: OscBundle) -> list[tuple[str, list[Any]]]:
-        out = []
+        out: list[tuple[str, list[Any]]] = []
         for item in bundle:
             out += flatten(item) if isinstance(item, OscBundle) else [(item.address, item.params)]
         return out
@@ -220,7 +221,7 @@ def test_osc_decoder_reads_our_own_vmc_frames(addon, rng) -> None:
             assert completed == 1
             sent = np.asarray(encoder.values(weights), dtype=np.float32)
             assert list(frames.latest) == list(encoder.names)
-            np.testing.assert_array_equal(np.float32(list(frames.latest.values())), sent)
+            np.testing.assert_array_equal(np.asarray(list(frames.latest.values()), dtype=np.float32), sent)
 
 
 def test_osc_decoder_refuses_malformed_packets_with_a_reason(addon, rng) -> None:
@@ -256,14 +257,13 @@ def test_osc_decoder_refuses_malformed_packets_with_a_reason(addon, rng) -> None
         addon.osc.messages(deep)
     # Cut short or with bytes flipped, a packet decodes or raises OscError: never anything else.
     for _ in range(2000):
-        packet = bytearray(good)
-        cut = int(rng.integers(0, len(packet) + 1))
-        packet = packet[:cut]
+        cut = int(rng.integers(0, len(good) + 1))
+        damaged = bytearray(good[:cut])
         for at in rng.integers(0, max(cut, 1), size=int(rng.integers(0, 3))):
-            if packet:
-                packet[int(at) % len(packet)] ^= int(rng.integers(1, 256))
+            if damaged:
+                damaged[int(at) % len(damaged)] ^= int(rng.integers(1, 256))
         try:
-            addon.osc.messages(bytes(packet))
+            addon.osc.messages(bytes(damaged))
         except OscError:
             pass
 

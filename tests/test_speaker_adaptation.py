@@ -18,6 +18,7 @@ from lipsync_studio.core.adapt import (
 )
 from lipsync_studio.core.gmm import JointGMM
 from lipsync_studio.core.shape_model import ShapeModel
+from lipsync_studio.pipeline import Pipeline
 
 
 def _gmm(rng: np.random.Generator, m: int = 3, dx: int = 4, dy: int = 2) -> JointGMM:
@@ -195,16 +196,17 @@ def test_a_minute_of_video_adapts_the_bundled_model_to_another_speaker(
     assert f"with the calibration {voice}" in proc.stderr and "done" in proc.stdout
 
 
-def test_audio_alone_calibrates_the_voice_to_another_speaker(s4_folders: tuple[Path, Path]) -> None:
+def test_audio_alone_calibrates_the_voice_to_another_speaker(
+    s4_folders: tuple[Path, Path], default_pipeline: Pipeline
+) -> None:
     """Her speech without video: a warp below 1 (her formants lie higher than his) and a gain on
     clips of hers the calibration never heard."""
     from lipsync_studio.data.corpus import read_corpus
     from lipsync_studio.io.audio import load_audio
-    from lipsync_studio.pipeline import Pipeline
     from lipsync_studio.pipeline.evaluate import evaluate_corpus
 
     adapt, scored = s4_folders
-    pipeline = Pipeline.load()
+    pipeline = default_pipeline
     speech = [load_audio(p) for p in sorted(adapt.glob("*.wav"))]
     calibrated = pipeline.calibrate(speech)
     assert calibrated.feature_config.vtln_warp < 0.95
@@ -219,18 +221,17 @@ def test_audio_alone_calibrates_the_voice_to_another_speaker(s4_folders: tuple[P
 
 
 def test_a_video_calibration_round_trips_through_its_file(
-    s4_folders: tuple[Path, Path], tmp_path: Path
+    s4_folders: tuple[Path, Path], tmp_path: Path, default_pipeline: Pipeline
 ) -> None:
     from dataclasses import replace
 
     from lipsync_studio.data.corpus import read_corpus
     from lipsync_studio.errors import ModelFileError
     from lipsync_studio.io.voice_file import load_voice, save_voice
-    from lipsync_studio.pipeline import Pipeline
     from lipsync_studio.pipeline.calibration import calibrate_from_corpus
 
     adapt, scored = s4_folders
-    pipeline = Pipeline.load()
+    pipeline = default_pipeline
     model = pipeline.model
     adapted = calibrate_from_corpus(model, read_corpus(adapt, feature_config=model.feature_config))
     back = load_voice(save_voice(tmp_path / "v.npz", adapted, base=model), model)

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import soundfile as sf
 
-from lipsync_studio.core.shape_model import inner_lip_gap
+from lipsync_studio.core.shape_model import ShapeModel, inner_lip_gap
 
 
 def _cli(*args: str) -> subprocess.CompletedProcess[str]:
@@ -176,9 +176,11 @@ def test_two_speakers_train_one_model_of_their_motion(
     assert [s["name"] for s in speakers] == ["grid_s1", "grid_s4"]
     assert speakers[0]["warp"] == 1.0 and speakers[1]["warp"] < 0.95
     assert speakers[1]["copies"] == 1 and len(speakers[1]["train_utterances"]) == 12
-    faces = model.visual_model.faces_
+    shape_model = model.visual_model
+    assert isinstance(shape_model, ShapeModel)
+    faces = shape_model.faces_
     assert faces.shape == (2, 68, 2)
-    np.testing.assert_allclose(model.visual_model.face_, faces[0], atol=1e-9)
+    np.testing.assert_allclose(shape_model.face_, faces[0], atol=1e-9)
     test4 = tmp_path / "s4_rest"
     test4.mkdir()
     for n in s4_names[12:]:

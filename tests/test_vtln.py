@@ -35,7 +35,7 @@ def _speech(grid_utts: Path, names: list[str], factor: float | None) -> np.ndarr
 
 def test_a_higher_voice_is_heard_through_a_lower_warp(
     small_model, grid_utts: Path, grid_names: list[str]
-) -> None:  # type: ignore[no-untyped-def]
+) -> None:
     """The training speaker's own voice keeps the filterbank; with his formants raised by 18 %
     (as a shorter vocal tract would) the warp found is below 1, from the file and as it is heard."""
     from lipsync_studio.core.vtln import WarpTracker, own_warp_mfcc
@@ -55,7 +55,7 @@ def test_a_higher_voice_is_heard_through_a_lower_warp(
 
 def test_the_warp_found_as_the_voice_is_heard_is_the_same_in_any_blocks(
     small_model, grid_utts: Path, grid_names: list[str], rng: np.random.Generator
-) -> None:  # type: ignore[no-untyped-def]
+) -> None:
     from lipsync_studio.core.vtln import WarpTracker
 
     y = _speech(grid_utts, grid_names[300:303], 1.18)
@@ -74,7 +74,7 @@ def test_the_warp_found_as_the_voice_is_heard_is_the_same_in_any_blocks(
 
 def test_the_pipeline_finds_the_warp_only_without_a_calibration(
     small_model, grid_utts: Path, grid_names: list[str]
-) -> None:  # type: ignore[no-untyped-def]
+) -> None:
     from lipsync_studio.io.audio import Audio
     from lipsync_studio.pipeline import Pipeline
 

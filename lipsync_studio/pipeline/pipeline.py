@@ -26,7 +26,7 @@ from lipsync_studio.core.key_shapes import KeyShapes, key_shapes
 from lipsync_studio.core.model import AudioVisualModel, StreamingConverter
 from lipsync_studio.core.rest_gate import RestGate
 from lipsync_studio.core.shape_model import ShapeModel
-from lipsync_studio.core.timing import interpolate_track, mfcc_frame_times
+from lipsync_studio.core.timing import frame_times, interpolate_track, mfcc_frame_times, resample
 from lipsync_studio.core.track import WeightTrack
 from lipsync_studio.core.vtln import WarpTracker
 from lipsync_studio.errors import ParameterError
@@ -41,25 +41,13 @@ LONG_AUDIO_SECONDS = 300.0
 
 def one_blas_thread() -> contextlib.AbstractContextManager[Any]:
     """BLAS limited to one thread, for conversion. Its products are small ((T, D) by (D, D) per
-    mixture component, D at most a few tens), so BLAS's worker threads mostly wait on each other;
-    and when the other core is busy (the app drawing, another job) they made a 60 s conversion
-    about 8 times slower (``lipsync bench``: realtime_factor against
+    mixture component, D at most a few tens), so BLAS's worker threads mostly wait on each other,
+    and when the other core is busy (the app drawing, another job) they make a conversion several
+    times slower (``lipsync bench`` reports both, realtime_factor and
     realtime_factor_blas_threads)."""
     from threadpoolctl import threadpool_limits
 
     return threadpool_limits(limits=1, user_api="blas")
-
-
-def output_frame_times(seconds: float, fps: float) -> np.ndarray:
-    """One output frame per 1/fps s of audio: frame i at i / fps, [shape=(round(seconds*fps),)]."""
-    return np.arange(max(int(round(seconds * fps)), 1)) / fps
-
-
-def resample_to_times(values: np.ndarray, source_times: np.ndarray, times: np.ndarray) -> np.ndarray:
-    """Linear interpolation of (T, F) ``values`` at ``times``, holding the end values outside."""
-    if values.shape[0] == 0:
-        return np.zeros((len(times), values.shape[1]))
-    return np.stack([np.interp(times, source_times, values[:, j]) for j in range(values.shape[1])], axis=1)
 
 
 @dataclass
@@ -276,8 +264,8 @@ class Pipeline:
         pca100 = self.model.convert(mfcc, config.method, config.history, articulation=config.articulation)
         if config.rest_gate.enabled and len(mfcc):
             pca100 = self.gate_towards_neutral(pca100, self.rest_gate(config.rest_gate)(mfcc[:, 0]))
-        times = output_frame_times(seconds, config.fps)
-        pca = resample_to_times(pca100, mfcc_frame_times(len(mfcc), self.model.feature_config), times)
+        times = frame_times(seconds, config.fps)
+        pca = resample(pca100, mfcc_frame_times(len(mfcc), self.model.feature_config), times)
         if len(mfcc) == 0:
             pca[:] = self.model.neutral_coefficients
         weights = (
@@ -410,7 +398,7 @@ class Pipeline:
         import soundfile as sf
 
         seconds = sf.info(str(audio_path)).duration
-        times = output_frame_times(seconds, fps)
+        times = frame_times(seconds, fps)
         pca = self.truth_pca(audio_path, times)
         if pca is None:
             return None
@@ -461,7 +449,8 @@ class StreamingSession:
             self._solver.reset()
 
     def push(self, block: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Samples at 16 kHz [shape=(n,)] -> (pca [shape=(k, K)], weights [shape=(k, J)])."""
+        """Samples at 16 kHz [shape=(n,) or (n, channels), mixed down] -> (pca [shape=(k, K)],
+        weights [shape=(k, J)])."""
         mfcc = self.features.push(block)
         k = len(mfcc)
         model = self.pipeline.model

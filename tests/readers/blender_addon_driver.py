@@ -14,6 +14,7 @@ import subprocess
 import sys
 import time
 import traceback
+from typing import Any
 
 import bpy
 
@@ -160,8 +161,9 @@ def bake_from_the_interface(module, options, cancel):
         def report(self, kind, text):
             self.reports.append([sorted(kind), text])
 
-    op, context = Interactive(), _InterfaceContext()
-    out = {"invoke": sorted(op.invoke(context, _Event("LEFTMOUSE", "PRESS")))}
+    op: Any = Interactive()
+    context = _InterfaceContext()
+    out: dict[str, Any] = {"invoke": sorted(op.invoke(context, _Event("LEFTMOUSE", "PRESS")))}
     out["other_event"] = sorted(op.modal(context, _Event("MOUSEMOVE")))
     polls = 0
     while True:
@@ -193,7 +195,7 @@ def key_state(name, frames):
     ob = bpy.data.objects[name]
     key = ob.data.shape_keys
     blocks = [kb for kb in key.key_blocks if kb != key.reference_key]
-    values = {kb.name: [] for kb in blocks}
+    values: dict[str, list[float]] = {kb.name: [] for kb in blocks}
     scene = bpy.context.scene
     for f in frames:
         scene.frame_set(f)
@@ -250,7 +252,7 @@ def scene_bake(plan):
     if plan.get("command") is not None:
         set_command(module, plan["command"])
     bpy.ops.ed.undo_push(message="before the bakes")
-    out = {"steps": []}
+    out: dict[str, Any] = {"steps": []}
     objects = {}
     for step in plan["steps"]:
         kind = step["do"]
@@ -367,7 +369,7 @@ def scene_live(plan):
     live = addon(module, "live")
     ob = import_head(plan["head"], "live head")
     port = plan["port"]
-    out = {}
+    out: dict[str, Any] = {}
 
     blocker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     blocker.bind(("127.0.0.1", port))
