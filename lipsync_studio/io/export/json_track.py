@@ -138,11 +138,6 @@ def _track_pieces(track: WeightTrack) -> Iterator[str]:
     yield "\n}\n"
 
 
-def dumps_track(track: WeightTrack) -> str:
-    """The track as JSON text: the header indented, then one line per frame."""
-    return "".join(_track_pieces(track))
-
-
 def _json_default(value: object) -> object:
     if isinstance(value, np.generic):
         return value.item()
