@@ -1,7 +1,8 @@
 """The `lipsync` command line: track, train, evaluate, crossval, adapt, convert, batch, live, render,
 export, bench.
 
-Every subcommand lives in ``lipsync_studio.commands``; this module only dispatches. Any
+Every subcommand lives in ``lipsync_studio.commands``, and ``bench`` in ``lipsync_studio.bench``
+(which nothing the commands or the app run imports); this module only dispatches. Any
 ``LipsyncError`` becomes one line on stderr and exit code 2, never a traceback.
 """
 
@@ -14,6 +15,7 @@ import sys
 from collections.abc import Sequence
 
 from lipsync_studio import __version__
+from lipsync_studio.bench import command as bench_command
 from lipsync_studio.errors import LipsyncError
 
 _COMMANDS = (
@@ -28,7 +30,6 @@ _COMMANDS = (
     "live",
     "render",
     "export",
-    "bench",
 )
 
 
@@ -53,6 +54,7 @@ def build_parser() -> argparse.ArgumentParser:
                 raise
             continue
         module.add_parser(sub)
+    bench_command.add_parser(sub)
     return parser
 
 

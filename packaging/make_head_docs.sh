@@ -16,8 +16,8 @@ if [ ! -d "$utts" ]; then
     exit 2
 fi
 
-"$py" -m lipsync_studio.render.gallery default docs --compare "$utts/bbaf2n.wav" --frames 12,24,36,48,60
-"$py" -m lipsync_studio.render.gallery ict docs
+"$py" -m lipsync_studio.bench.gallery default docs --compare "$utts/bbaf2n.wav" --frames 12,24,36,48,60
+"$py" -m lipsync_studio.bench.gallery ict docs
 
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT

@@ -20,20 +20,13 @@ from pathlib import Path
 from typing import Any
 
 
-def wait(app: Any, done: Any, seconds: float) -> bool:
-    deadline = time.monotonic() + seconds
-    while not done() and time.monotonic() < deadline:
-        app.processEvents()
-        time.sleep(0.005)
-    return bool(done())
-
-
 def main(argv: list[str]) -> int:
     scenario, audio, out_dir = argv[0], Path(argv[1]), Path(argv[2])
     from PySide6.QtCore import QSettings
     from PySide6.QtGui import QSurfaceFormat
     from PySide6.QtWidgets import QApplication
 
+    from lipsync_studio.bench.stall_probe import run_until as wait
     from lipsync_studio.io.audio_device import list_devices
     from lipsync_studio.ui.head_view import default_surface_format
     from lipsync_studio.ui.main_window import MainWindow
@@ -45,52 +38,52 @@ def main(argv: list[str]) -> int:
     window.resize(1200, 800)
     window.show()
     drawn: list[bool] = []
-    window.resultsDrawn.connect(lambda: drawn.append(True))
-    window.open_audio(audio)
+    window.display.resultsDrawn.connect(lambda: drawn.append(True))
+    window.loading.open_audio(audio)
     report: dict[str, Any] = {"converted": wait(app, lambda: bool(drawn), 120)}
     c = window.controls
-    report["play_enabled"] = c.play_button.isEnabled()
-    report["record_enabled"] = c.record_button.isEnabled()
-    report["record_tooltip"] = c.record_button.toolTip()
-    report["record_note"] = c.latency.text()
+    report["play_enabled"] = c.playback.play_button.isEnabled()
+    report["record_enabled"] = c.recording.record_button.isEnabled()
+    report["record_tooltip"] = c.recording.record_button.toolTip()
+    report["record_note"] = c.recording.latency.text()
     report["status"] = window.statusBar().currentMessage()
 
     if scenario == "no-device":
         report["devices"] = [d.label for d in list_devices()]
-        report["play_started"] = window.play()
-        report["record_started"] = window.start_recording(out_dir / "never.wav")
-        written = window.export(json=out_dir / "clip.json", fps=30.0)
+        report["play_started"] = window.playback.play()
+        report["record_started"] = window.recording.start(out_dir / "never.wav")
+        written = window.exporter.export(json=out_dir / "clip.json", fps=30.0)
         report["exported"] = [str(p) for p in written]
-        window.refresh_devices(rescan=True)
-        report["record_enabled_after_rescan"] = c.record_button.isEnabled()
+        window.playback.refresh_devices(rescan=True)
+        report["record_enabled_after_rescan"] = c.recording.record_button.isEnabled()
     elif scenario == "device-lost":
         pulse_pid = int(argv[3])
         target = out_dir / "lost.wav"
-        report["record_started"] = window.start_recording(target)
-        recorder = window.recorder
+        report["record_started"] = window.recording.start(target)
+        recorder = window.recording.recorder
         wait(app, lambda: recorder is not None and recorder.frames_written > 16000, 30)
         report["frames_before_kill"] = recorder.frames_written if recorder is not None else 0
         drawn_before = len(drawn)
         os.kill(pulse_pid, signal.SIGKILL)
         start = time.monotonic()
-        report["stopped_by_itself"] = wait(app, lambda: window.recorder is None, 15)
+        report["stopped_by_itself"] = wait(app, lambda: window.recording.recorder is None, 15)
         report["seconds_to_notice"] = round(time.monotonic() - start, 2)
-        stats = window.last_recording
+        stats = window.recording.last_recording
         report["recording_path"] = str(stats.path) if stats is not None else None
         report["recording_frames"] = stats.frames if stats is not None else None
         report["opened"] = window.state.audio_path
         report["reconverted"] = wait(app, lambda: len(drawn) > drawn_before, 60)
     elif scenario == "crash":
         target = out_dir / "crash.wav"
-        report["record_started"] = window.start_recording(target)
-        recorder = window.recorder
+        report["record_started"] = window.recording.start(target)
+        recorder = window.recording.recorder
         wait(app, lambda: recorder is not None and recorder.frames_written > 16000, 30)
         frames = recorder.frames_written if recorder is not None else 0
         print(json.dumps({"frames_before_crash": frames, "path": str(target)}), flush=True)
         os.kill(os.getpid(), signal.SIGKILL)  # no clean-up of any kind: as a crash
     else:
         raise SystemExit(f"unknown scenario {scenario!r}")
-    report["errors"] = list(window.errors)
+    report["errors"] = list(window.feedback.errors)
     window.close()
     window.deleteLater()
     app.processEvents()

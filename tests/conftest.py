@@ -1,12 +1,12 @@
-"""Shared fixtures: the seeded rng, the shared data folder, a small real-data model, and the
-desktop (Xvfb and PulseAudio) that the GUI modules use."""
+"""Shared fixtures: the seeded rng, the shared data folder, a small real-data model, the desktop
+(Xvfb and PulseAudio) that the GUI modules use, and the main window."""
 
 from __future__ import annotations
 
 import os
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pytest
@@ -99,3 +99,40 @@ def ctx() -> Iterator[moderngl.Context]:
     context = create_offscreen_context()
     yield context
     context.release()
+
+
+@pytest.fixture
+def make_window(desktop: dict[str, str], qtbot: Any, tmp_path: Path) -> Iterator[Callable[..., Any]]:
+    """Main windows (``desktop_env.new_window``): ``make_window(model, folder=None)`` keeps the
+    window's settings and L cache in ``folder`` (the first in ``tmp_path``, the next ones in
+    ``tmp_path/window<k>``); every window made is closed and deleted at the end of the test."""
+    import shiboken6
+    from desktop_env import new_window
+
+    made: list[Any] = []
+
+    def make(model: Path, folder: Path | None = None, *, timeout_ms: int = 60000) -> Any:
+        if folder is None:
+            folder = tmp_path if not made else tmp_path / f"window{len(made)}"
+        folder.mkdir(parents=True, exist_ok=True)
+        made.append(new_window(qtbot, model, folder, timeout_ms=timeout_ms))
+        return made[-1]
+
+    yield make
+    for w in made:
+        if shiboken6.isValid(w):
+            w.close()
+            w.deleteLater()
+
+
+@pytest.fixture
+def window_model(model_file: Path) -> Path:
+    """The model the ``window`` opens: the small real-data model (a module may override it)."""
+    return model_file
+
+
+@pytest.fixture
+def window(make_window: Callable[..., Any], window_model: Path) -> Any:
+    """The main window on ``window_model``, its settings and L cache in ``tmp_path``, shown and
+    loaded (the one window fixture of the GUI tests)."""
+    return make_window(window_model)

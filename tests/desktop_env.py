@@ -1,8 +1,10 @@
-"""A private X server (Xvfb) and sound server (PulseAudio with a null sink) for GUI and audio tests.
+"""A private X server (Xvfb) and sound server (PulseAudio with a null sink) for GUI and audio
+tests, and the main window as the tests make it.
 
-Both run as children of the test session, in a temporary folder, and are stopped at its end.
-They work as root on a fresh Debian with ``xvfb`` and ``pulseaudio`` installed. Nothing here
-skips: a missing program or a server that does not come up fails the test with what to do.
+Both servers run as children of the test session, in a temporary folder, and are stopped at its
+end (they are started by ``lipsync_studio.bench.rigs``, which the benchmarks use too). They work
+as root on a fresh Debian with ``xvfb`` and ``pulseaudio`` installed. Nothing here skips: a
+missing program or a server that does not come up fails the test with what to do.
 """
 
 from __future__ import annotations
@@ -17,8 +19,7 @@ from typing import Any
 
 import pytest
 
-from lipsync_studio.commands.live_rig import start_pulseaudio
-from lipsync_studio.commands.virtual_display import start_xvfb
+from lipsync_studio.bench.rigs import start_pulseaudio, start_xvfb
 from lipsync_studio.errors import LipsyncError
 
 NULL_SINK = "lipsync_null"
@@ -93,17 +94,29 @@ def _terminate(proc: subprocess.Popen[bytes]) -> None:
         proc.kill()
 
 
+WINDOW_SIZE = (1400, 900)
+"""The main window's size in the tests (unless its settings remember another, as in the app)."""
+
+
 def new_window(qtbot: Any, model: Path, folder: Path, *, timeout_ms: int = 60000) -> Any:
-    """A main window on ``model`` with its settings and L cache in ``folder``, 1400x900, shown,
-    exposed and with its model loaded (the window loads it on a thread)."""
+    """A main window on ``model`` with its settings (``folder/settings.ini``) and L cache
+    (``folder/cache``), ``WINDOW_SIZE`` unless the settings remember a size, shown, exposed and
+    with its model loaded (the window loads it on a thread)."""
     from PySide6.QtCore import QSettings
 
     from lipsync_studio.ui.main_window import MainWindow
 
     settings = QSettings(str(folder / "settings.ini"), QSettings.Format.IniFormat)
     w = MainWindow(model=str(model), settings=settings, retrain_options={"cache_dir": folder / "cache"})
-    w.resize(1400, 900)
+    if not w.settings.geometry()[0]:  # as the app does: a remembered size wins
+        w.resize(*WINDOW_SIZE)
     with qtbot.waitExposed(w, timeout=timeout_ms):
         w.show()
-    qtbot.waitUntil(lambda: w.pipeline is not None, timeout=timeout_ms)
+    qtbot.waitUntil(lambda: w.state.pipeline is not None, timeout=timeout_ms)
     return w
+
+
+def open_and_wait(qtbot: Any, window: Any, path: Path, *, timeout_ms: int = 60000) -> None:
+    """Open the clip at ``path`` in ``window`` and wait until its results are drawn."""
+    with qtbot.waitSignal(window.display.resultsDrawn, timeout=timeout_ms):
+        assert window.loading.open_audio(path)

@@ -89,7 +89,7 @@ def test_gui_bench_measures_the_real_window_and_exits_cleanly() -> None:
 
     from shared_data import require_shared
 
-    from lipsync_studio.commands.gui_bench import COMPARE_UTTERANCE, gui_bench
+    from lipsync_studio.bench.gui import COMPARE_UTTERANCE, gui_bench
 
     require_shared(*COMPARE_UTTERANCE.split("/"))  # Compare mode with ground truth: three heads
     env = {k: os.environ.pop(k) for k in ("DISPLAY", "WAYLAND_DISPLAY") if k in os.environ}

@@ -9,6 +9,7 @@ import pytest
 from scipy.optimize import lsq_linear, minimize
 from shared_data import require_shared
 
+from lipsync_studio.bench.solver import clamped_box_qp
 from lipsync_studio.config import SolverConfig
 from lipsync_studio.core.blendshape_solver import (
     REST_THETA,
@@ -21,7 +22,6 @@ from lipsync_studio.core.blendshape_solver import (
 )
 from lipsync_studio.core.key_shapes import KeyShapes, fit_similarity, key_shapes
 from lipsync_studio.core.lbfgs import B_MIN, THETA_LIMIT, PaperLBFGS
-from lipsync_studio.core.solver_bench import clamped_box_qp
 from lipsync_studio.errors import ParameterError
 
 

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import soundfile as sf
+from desktop_env import new_window, open_and_wait
 
 from lipsync_studio.config import SHIPPED_HISTORIES
 from lipsync_studio.core.evaluation import rmse
@@ -30,26 +31,11 @@ def utterance(grid_utts: Path, grid_names: list[str]) -> Path:
     return path
 
 
-@pytest.fixture
-def window(qtbot, model_file: Path, tmp_path: Path):  # type: ignore[no-untyped-def]
-    from desktop_env import new_window
-
-    w = new_window(qtbot, model_file, tmp_path)
-    yield w
-    w.close()
-    w.deleteLater()
-
-
-def open_and_wait(qtbot, window, path: Path) -> None:  # type: ignore[no-untyped-def]
-    with qtbot.waitSignal(window.resultsDrawn, timeout=60000):
-        window.open_audio(path)
-
-
 def test_playback_advances_the_playhead_with_the_audio_clock(qtbot, window, utterance: Path) -> None:  # type: ignore[no-untyped-def]
     open_and_wait(qtbot, window, utterance)
     assert window.state.results.has_truth
-    assert window.play()
-    player = window.player
+    assert window.playback.play()
+    player = window.playback.player
     qtbot.waitUntil(lambda: window.state.position > 0.3, timeout=10000)
     samples = []
     for _ in range(25):
@@ -59,7 +45,7 @@ def test_playback_advances_the_playhead_with_the_audio_clock(qtbot, window, utte
     assert samples[-1][0] > samples[0][0] + 0.2
     assert all(pos <= handed + 1e-6 for pos, handed in samples)
     assert abs(window.plots.playhead_seconds() - window.state.position) < 0.1
-    window.stop_playback()
+    window.playback.stop()
     stopped = window.state.position
     qtbot.wait(200)
     assert window.state.position == pytest.approx(stopped)
@@ -74,7 +60,7 @@ def test_moving_beta_changes_the_weights(qtbot, window, utterance: Path) -> None
     open_and_wait(qtbot, window, utterance)
     before = window.state.results.weights["proposed"].copy()
     with qtbot.waitSignal(window.state.resultsChanged, timeout=30000):
-        window.controls.beta.box.setValue(200.0)
+        window.controls.conversion.beta.box.setValue(200.0)
     after = window.state.results.weights["proposed"]
     assert window.state.solver.beta == pytest.approx(200.0)
     assert after.shape == before.shape
@@ -87,16 +73,16 @@ def test_moving_beta_changes_the_weights(qtbot, window, utterance: Path) -> None
 
 def test_mouth_only_shapes_leave_brows_and_lids_at_rest(qtbot, window, utterance: Path) -> None:  # type: ignore[no-untyped-def]
     open_and_wait(qtbot, window, utterance)
-    names = list(window.pipeline.names)
+    names = list(window.state.pipeline.names)
     upper = [i for i, n in enumerate(names) if n.startswith(("eye", "brow"))]
     mouth = [i for i, n in enumerate(names) if n.startswith(("jaw", "mouth"))]
     with qtbot.waitSignal(window.state.resultsChanged, timeout=30000):
-        window.controls.shapes.setCurrentText("mouth")
+        window.controls.conversion.shapes.setCurrentText("mouth")
     assert window.state.solver.shapes == "mouth"
     for method, weights in window.state.results.weights.items():
         assert np.all(weights[:, upper] == 0.0), method
         assert weights[:, mouth].max() > 0.05, method
-    assert window.current_track().params["shapes"] == "mouth"
+    assert window.exporter.current_track().params["shapes"] == "mouth"
 
 
 @pytest.mark.slow
@@ -104,55 +90,56 @@ def test_shipped_L_switches_at_once_and_a_new_L_trains_and_caches(
     qtbot, window, utterance: Path, tmp_path: Path
 ) -> None:  # type: ignore[no-untyped-def]
     open_and_wait(qtbot, window, utterance)
-    shipped = window.pipeline.model.histories
+    shipped = window.state.pipeline.model.histories
     other = next(h for h in shipped if h != window.state.history)
-    with qtbot.waitSignal(window.resultsDrawn, timeout=60000):
-        window.choose_history(str(other))
-        assert window.state.history == other and window.retrain is None
+    with qtbot.waitSignal(window.display.resultsDrawn, timeout=60000):
+        window.training.choose(str(other))
+        assert window.state.history == other and window.training.retrain is None
     shipped_pca = window.state.results.pca["proposed"].copy()
     new = next(h for h in range(2, 40) if h not in shipped and h not in SHIPPED_HISTORIES)
-    with qtbot.waitSignal(window.trainingDone, timeout=300000) as blocker:
-        window.choose_history(str(new))
-        assert window.retrain is not None and window.controls.train_row.isVisibleTo(window.controls)
+    with qtbot.waitSignal(window.training.trainingDone, timeout=300000) as blocker:
+        window.training.choose(str(new))
+        assert window.training.retrain is not None and window.controls.conversion.train_row.isVisibleTo(
+            window.controls
+        )
     assert blocker.args == [new]
     assert window.state.history == new
-    assert new in window.pipeline.model.histories
+    assert new in window.state.pipeline.model.histories
     cached = list((tmp_path / "cache").glob(f"*_L{new}.npz"))
     assert len(cached) == 1
     # The clip is converted again with the new L, and the trajectory differs from the shipped L's.
-    qtbot.waitUntil(lambda: window._result_generation == window._generation, timeout=60000)
+    qtbot.waitUntil(
+        lambda: window.conversion.result_generation == window.conversion.generation, timeout=60000
+    )
     assert not np.allclose(window.state.results.pca["proposed"], shipped_pca)
     # A fresh pipeline gets the new L from the cache, without training.
     from lipsync_studio.pipeline.pipeline import Pipeline
     from lipsync_studio.pipeline.retrain import ensure_history
 
-    fresh = Pipeline.load(window.pipeline.model_path)
+    fresh = Pipeline.load(window.state.pipeline.model_path)
     gmm, trained = ensure_history(fresh.model, new, cache_dir=tmp_path / "cache")
     assert not trained
-    np.testing.assert_allclose(gmm.means_, window.pipeline.model.proposed.principal_gmms[new].means_)
+    np.testing.assert_allclose(gmm.means_, window.state.pipeline.model.proposed.principal_gmms[new].means_)
 
 
 def test_training_a_new_L_can_be_cancelled(qtbot, window, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
-    window.choose_history("37")
-    worker = window.retrain
+    window.training.choose("37")
+    worker = window.training.retrain
     assert worker is not None
     with qtbot.waitSignal(worker.cancelled, timeout=60000):
-        window.cancel_training()
-    qtbot.waitUntil(lambda: window.retrain is None, timeout=10000)
-    assert 37 not in window.pipeline.model.histories
+        window.training.cancel()
+    qtbot.waitUntil(lambda: window.training.retrain is None, timeout=10000)
+    assert 37 not in window.state.pipeline.model.histories
     assert not list((tmp_path / "cache").glob("*_L37.npz"))
     assert window.state.history != 37
 
 
 def test_a_new_L_finds_the_corpus_by_name_in_LIPSYNC_DATA_or_says_what_to_do(
-    qtbot, model_file: Path, grid_utts: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+    qtbot, make_window, model_file: Path, grid_utts: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:  # type: ignore[no-untyped-def]
-    from PySide6.QtCore import QSettings
-
     from lipsync_studio.data.model_corpus import corpus_root
     from lipsync_studio.errors import CorpusError
     from lipsync_studio.io.model_file import load_model, save_model
-    from lipsync_studio.ui.main_window import MainWindow
 
     # As the bundled model records it: the corpus folder's name only.
     model = load_model(model_file)
@@ -170,29 +157,24 @@ def test_a_new_L_finds_the_corpus_by_name_in_LIPSYNC_DATA_or_says_what_to_do(
     empty = tmp_path / "empty"
     empty.mkdir()
     monkeypatch.setenv("LIPSYNC_DATA", str(empty))
-    settings = QSettings(str(tmp_path / "s.ini"), QSettings.Format.IniFormat)
-    w = MainWindow(model=str(named), settings=settings, retrain_options={"cache_dir": tmp_path / "cache"})
-    w.show()
-    qtbot.waitUntil(lambda: w.pipeline is not None, timeout=60000)
+    w = make_window(named, tmp_path)
     before = w.state.history
-    w.choose_history("4")
-    qtbot.waitUntil(lambda: w.retrain is None, timeout=30000)
-    assert any("LIPSYNC_DATA" in e and "not found" in e for e in w.errors), w.errors
-    assert w.state.history == before and 4 not in w.pipeline.model.histories
+    w.training.choose("4")
+    qtbot.waitUntil(lambda: w.training.retrain is None, timeout=30000)
+    assert any("LIPSYNC_DATA" in e and "not found" in e for e in w.feedback.errors), w.feedback.errors
+    assert w.state.history == before and 4 not in w.state.pipeline.model.histories
     assert not list((tmp_path / "cache").glob("*_L4.npz"))
-    w.close()
-    w.deleteLater()
 
 
 def test_compare_shows_truth_and_metrics(qtbot, window, utterance: Path) -> None:  # type: ignore[no-untyped-def]
     open_and_wait(qtbot, window, utterance)
-    window.controls.compare.setChecked(True)
+    window.controls.conversion.compare.setChecked(True)
     qtbot.waitUntil(lambda: len(window.head_view.weights) == 3, timeout=5000)
     assert window.head_view.labels == ["Conventional", "Proposed", "Ground truth"]
     r = window.state.results
     expected = rmse(r.pca["proposed"], r.pca["truth"])
     assert r.metrics["proposed"]["rmse"] == pytest.approx(expected)
-    assert f"{expected:.2f}" in window.controls.metrics.text()
+    assert f"{expected:.2f}" in window.controls.conversion.metrics.text()
     visible = [c for c in window.plots._pca_curves.values() if c.isVisible()]
     assert len(visible) == 3 * len(window.state.selected_pca)
     # Heads are drawn in Compare mode into a reduced canvas shown whole, magnified: after the
@@ -202,7 +184,7 @@ def test_compare_shows_truth_and_metrics(qtbot, window, utterance: Path) -> None
     qtbot.waitUntil(lambda: not surface._pending, timeout=5000)
     before = _thirds(_on_screen(window))
     for t in (0.8, 1.0, 1.25):
-        window.seek(t)
+        window.playback.seek(t)
         qtbot.wait(5)
     qtbot.waitUntil(lambda: not surface._pending, timeout=5000)
     qtbot.wait(100)
@@ -235,20 +217,25 @@ def test_record_from_the_null_sink_monitor_while_playing(
     qtbot, window, utterance: Path, tmp_path: Path
 ) -> None:  # type: ignore[no-untyped-def]
     open_and_wait(qtbot, window, utterance)
-    assert window.controls.record_button.isEnabled()
-    window.state.input_device = "pulse"
-    window.state.output_device = "pulse"
+    assert window.controls.recording.record_button.isEnabled()
+    window.state.set_input_device("pulse")
+    window.state.set_output_device("pulse")
     target = tmp_path / "take.wav"
-    assert window.start_recording(target)
-    live = window.live_worker
-    assert window.play()
-    qtbot.waitUntil(lambda: window.recorder is not None and window.recorder.level > 0.01, timeout=10000)
-    start_frames = window.recorder.frames_written
-    qtbot.waitUntil(lambda: window.recorder.frames_written - start_frames >= 2 * 16000, timeout=15000)
-    with qtbot.waitSignal(window.resultsDrawn, timeout=60000):
-        path = window.stop_recording()
+    assert window.recording.start(target)
+    live = window.recording.live_worker
+    assert window.playback.play()
+    qtbot.waitUntil(
+        lambda: window.recording.recorder is not None and window.recording.recorder.level > 0.01,
+        timeout=10000,
+    )
+    start_frames = window.recording.recorder.frames_written
+    qtbot.waitUntil(
+        lambda: window.recording.recorder.frames_written - start_frames >= 2 * 16000, timeout=15000
+    )
+    with qtbot.waitSignal(window.display.resultsDrawn, timeout=60000):
+        path = window.recording.stop()
     assert path == target
-    stats = window.last_recording
+    stats = window.recording.last_recording
     info = sf.info(str(target))
     assert info.samplerate == 16000 and info.frames == stats.frames >= 2 * 16000
     data, _ = sf.read(str(target), dtype="float32")
@@ -265,35 +252,29 @@ def test_export_json(qtbot, window, utterance: Path, tmp_path: Path) -> None:  #
     from lipsync_studio.io.export import read_track
 
     open_and_wait(qtbot, window, utterance)
-    written = window.export(json=tmp_path / "out.json")
+    written = window.exporter.export(json=tmp_path / "out.json")
     assert written == [tmp_path / "out.json"]
     track = read_track(tmp_path / "out.json")
-    assert track.names == window.pipeline.names
+    assert track.names == window.state.pipeline.names
     np.testing.assert_allclose(track.weights, window.state.results.weights["proposed"], atol=1e-5)
     assert track.params["beta"] == window.state.solver.beta
 
 
 def test_no_widget_or_thread_leaks(qtbot, model_file: Path, utterance: Path, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
-    from PySide6.QtCore import QSettings
     from PySide6.QtWidgets import QApplication
-
-    from lipsync_studio.ui.main_window import MainWindow
 
     before_threads = {t.ident for t in threading.enumerate()}
     before_widgets = set(map(id, QApplication.topLevelWidgets()))
-    w = MainWindow(
-        model=str(model_file), settings=QSettings(str(tmp_path / "s.ini"), QSettings.Format.IniFormat)
-    )
-    w.show()
+    w = new_window(qtbot, model_file, tmp_path)
     open_and_wait(qtbot, w, utterance)
-    w.play()
+    w.playback.play()
     qtbot.wait(300)
     import shiboken6
 
     worker = w.worker
     w.close()
     assert not worker.isRunning()
-    assert w.player is not None and not w.player.playing
+    assert w.playback.player is not None and not w.playback.player.playing
     w.deleteLater()
     qtbot.wait(100)
     QApplication.processEvents()
@@ -358,3 +339,4 @@ def test_without_a_display_it_says_how_to_get_one(tmp_path: Path) -> None:
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1
     assert "DISPLAY" in lines[0] and "lipsync convert" in lines[0]
+

@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from desktop_env import new_window, open_and_wait
 from PySide6.QtCore import QMimeData, QObject, QPoint, QPointF, Qt, QTimer, QUrl
 from PySide6.QtGui import QDragEnterEvent, QDropEvent, QImage
 from PySide6.QtWidgets import QApplication, QDialogButtonBox, QWidget
@@ -56,39 +57,6 @@ def ict_head() -> Path:
     return require_shared("ict_facekit", "ict_facekit_expressions.npz")
 
 
-def new_window(qtbot: QtBot, model: Path, folder: Path) -> MainWindow:
-    """A window on ``model`` with its settings and L cache in ``folder`` (see desktop_env)."""
-    from desktop_env import new_window as shown
-
-    window: MainWindow = shown(qtbot, model, folder, timeout_ms=WAIT_MS)
-    return window
-
-
-def close_window(w: MainWindow) -> None:
-    w.close()
-    w.deleteLater()
-
-
-@pytest.fixture
-def make_window(qtbot: QtBot, tmp_path: Path) -> Iterator[Callable[[Path], MainWindow]]:
-    """A fresh window on the given model, shown; closed at the end of the test."""
-    made: list[MainWindow] = []
-
-    def make(model: Path) -> MainWindow:
-        w = new_window(qtbot, model, tmp_path / f"window{len(made)}")
-        made.append(w)
-        return w
-
-    yield make
-    for w in made:
-        close_window(w)
-
-
-@pytest.fixture
-def window(make_window: Callable[[Path], MainWindow], model_file: Path) -> MainWindow:
-    return make_window(model_file)
-
-
 @pytest.fixture(scope="module")
 def converted_window(
     qapp: QApplication,
@@ -99,15 +67,11 @@ def converted_window(
 ) -> Iterator[MainWindow]:
     """One window with a converted clip, shared by the tests that only export from it."""
     qtbot = QtBot(request)
-    w = new_window(qtbot, model_file, tmp_path_factory.mktemp("converted"))
-    open_and_wait(qtbot, w, utterances[0])
+    w: MainWindow = new_window(qtbot, model_file, tmp_path_factory.mktemp("converted"), timeout_ms=WAIT_MS)
+    open_and_wait(qtbot, w, utterances[0], timeout_ms=WAIT_MS)
     yield w
-    close_window(w)
-
-
-def open_and_wait(qtbot: QtBot, window: MainWindow, path: Path) -> None:
-    with qtbot.waitSignal(window.resultsDrawn, timeout=WAIT_MS):
-        assert window.open_audio(path)
+    w.close()
+    w.deleteLater()
 
 
 def listing(folder: Path) -> set[str]:
@@ -188,16 +152,16 @@ def test_export_dialog_writes_the_formats_rate_and_method_picked(
     qtbot: QtBot, converted_window: MainWindow, tmp_path: Path
 ) -> None:
     w = converted_window
-    assert w.audio is not None and w.pipeline is not None
-    errors = len(w.errors)
+    assert w.state.audio is not None and w.state.pipeline is not None
+    errors = len(w.feedback.errors)
     stem = tmp_path / "take"
     # The files are written on a thread: the window says when (exportFinished).
     with ExportDriver(fill(stem, ("json", "fbx", "gltf", "csv"), "24", "conventional")) as driver:
-        with qtbot.waitSignal(w.exportFinished, timeout=WAIT_MS) as finished:
-            w.export_dialog()
+        with qtbot.waitSignal(w.exporter.finished, timeout=WAIT_MS) as finished:
+            w.exporter.open_dialog()
     assert driver.seen is not None
     assert finished.args is not None and finished.args[1] == "" and len(finished.args[0]) == 4
-    assert w.errors[errors:] == []
+    assert w.feedback.errors[errors:] == []
     names = {"take.json", "take.fbx", "take.glb", "take.csv"}
     assert listing(tmp_path) == names  # and no temporaries left behind
     assert all((tmp_path / n).stat().st_size > 0 for n in names)
@@ -206,9 +170,9 @@ def test_export_dialog_writes_the_formats_rate_and_method_picked(
     doc = json.loads((tmp_path / "take.json").read_text(encoding="utf-8"))
     assert doc["format"] == "lipsync-studio.weights" and doc["version"] == 1
     assert doc["fps"] == 24.0 and doc["params"]["method"] == "conventional"
-    assert doc["names"] == list(w.pipeline.names)
+    assert doc["names"] == list(w.state.pipeline.names)
     weights = np.asarray(doc["weights"])
-    seconds = w.audio.seconds
+    seconds = w.state.audio.seconds
     assert doc["audio"]["seconds"] == pytest.approx(seconds, abs=1e-6)
     # One frame per 1/24 s of the clip, the last one inside it.
     n = len(weights)
@@ -216,12 +180,12 @@ def test_export_dialog_writes_the_formats_rate_and_method_picked(
     # What `lipsync convert --fps 24 --method conventional` gives with the window's settings:
     # the clip converted and solved at 24 fps, not the 100 fps weights interpolated.
     config = dataclasses.replace(w.state.convert_config, method="conventional", fps=24.0)
-    expected = w.pipeline.convert_file(w.state.audio_path, config).weights
+    expected = w.state.pipeline.convert_file(w.state.audio_path, config).weights
     assert n == len(expected) == round(seconds * 24)
     np.testing.assert_allclose(weights, expected, atol=1e-6)
-    assert not np.allclose(weights, w.current_track("proposed").weights[: len(weights)])
+    assert not np.allclose(weights, w.exporter.current_track("proposed").weights[: len(weights)])
     # The dialog writes what the window's own export writes for the same settings.
-    (direct,) = w.export(fps=24, method="conventional", json=tmp_path / "direct.json")
+    (direct,) = w.exporter.export(fps=24, method="conventional", json=tmp_path / "direct.json")
     assert direct.read_bytes() == (tmp_path / "take.json").read_bytes()
 
     assert (tmp_path / "take.fbx").read_bytes()[:20] == b"Kaydara FBX Binary  "
@@ -233,7 +197,7 @@ def test_export_dialog_writes_the_formats_rate_and_method_picked(
 def test_export_dialog_cancel_writes_nothing(converted_window: MainWindow, tmp_path: Path) -> None:
     w = converted_window
     assert w.state.results is not None
-    errors, message = len(w.errors), w.statusBar().currentMessage()
+    errors, message = len(w.feedback.errors), w.statusBar().currentMessage()
     offered: dict[str, Any] = {}
 
     def look_then_cancel(dialog: ExportDialog) -> None:
@@ -250,10 +214,10 @@ def test_export_dialog_cancel_writes_nothing(converted_window: MainWindow, tmp_p
         press(dialog, QDialogButtonBox.StandardButton.Cancel)
 
     with ExportDriver(look_then_cancel) as driver:
-        w.export_dialog()
+        w.exporter.open_dialog()
     assert driver.seen is not None
     assert listing(tmp_path) == set()
-    assert w.errors[errors:] == [] and w.statusBar().currentMessage() == message
+    assert w.feedback.errors[errors:] == [] and w.statusBar().currentMessage() == message
     # What the dialog offered: beside the clip, JSON, the clip's rate, every converted method.
     assert offered["stem"] == str(Path(w.state.audio_path).with_suffix(""))
     assert offered["ticked"] == ["json"]
@@ -267,16 +231,16 @@ def test_export_dialog_with_an_empty_file_name_says_so(
 ) -> None:
     w = converted_window
     monkeypatch.chdir(tmp_path)  # where a relative file name would land
-    errors = len(w.errors)
+    errors = len(w.feedback.errors)
 
     def clear_the_name(dialog: ExportDialog) -> None:
         dialog.stem.setText("")
         press(dialog, QDialogButtonBox.StandardButton.Ok)
 
     with ExportDriver(clear_the_name) as driver:
-        w.export_dialog()
+        w.exporter.open_dialog()
     assert driver.seen is not None
-    assert len(w.errors) == errors + 1 and "\n" not in w.errors[-1]
+    assert len(w.feedback.errors) == errors + 1 and "\n" not in w.feedback.errors[-1]
     assert listing(tmp_path) == set()
 
 
@@ -285,19 +249,19 @@ def test_export_before_anything_is_converted_says_so(
 ) -> None:
     never = ExportDriver(fill(tmp_path / "take", ("json",), "30", "proposed"))
     with never:
-        window.export_dialog()
+        window.exporter.open_dialog()
     assert never.seen is None, "no dialog should open with nothing to export"
-    assert window.errors == ["nothing to export yet: open and convert an audio file first"]
-    assert window.errors[-1] in window.statusBar().currentMessage()
+    assert window.feedback.errors == ["nothing to export yet: open and convert an audio file first"]
+    assert window.feedback.errors[-1] in window.statusBar().currentMessage()
     # Opened but not converted yet (the worker's result is not delivered before the event loop
     # runs again): the same, and the window's own export refuses too, writing nothing.
-    assert window.open_audio(utterances[0])
+    assert window.loading.open_audio(utterances[0])
     with never:
-        window.export_dialog()
-    assert never.seen is None and len(window.errors) == 2
-    assert window.errors[-1].startswith("nothing to export yet")
+        window.exporter.open_dialog()
+    assert never.seen is None and len(window.feedback.errors) == 2
+    assert window.feedback.errors[-1].startswith("nothing to export yet")
     with pytest.raises(LipsyncError, match="nothing to export yet"):
-        window.export(json=tmp_path / "take.json")
+        window.exporter.export(json=tmp_path / "take.json")
     assert not (tmp_path / "take.json").exists()
 
 
@@ -341,14 +305,14 @@ def test_export_to_a_missing_or_read_only_folder_says_so_and_leaves_no_file(
     if case != "missing folder":
         (tmp_path / "take.json").write_bytes(previous)
         refuse_temporaries(monkeypatch, refused)
-    errors = len(w.errors)
+    errors = len(w.feedback.errors)
     with ExportDriver(fill(folder / "take", ("json", "fbx", "gltf", "csv"), "30", "proposed")) as driver:
-        with qtbot.waitSignal(w.exportFinished, timeout=WAIT_MS) as finished:
-            w.export_dialog()
+        with qtbot.waitSignal(w.exporter.finished, timeout=WAIT_MS) as finished:
+            w.exporter.open_dialog()
     assert driver.seen is not None
     assert finished.args is not None and finished.args[0] == [] and finished.args[1]
-    assert len(w.errors) == errors + 1
-    message = w.errors[-1]
+    assert len(w.feedback.errors) == errors + 1
+    message = w.feedback.errors[-1]
     assert "\n" not in message and reason in message and str(folder) in message, message
     if case == "missing folder":
         assert listing(tmp_path) == set()
@@ -382,13 +346,13 @@ def converted_or_failed(qtbot: QtBot, window: MainWindow, act: Callable[[], None
     def on_drawn() -> None:
         drawn.append(True)
 
-    errors = len(window.errors)
-    window.resultsDrawn.connect(on_drawn)
+    errors = len(window.feedback.errors)
+    window.display.resultsDrawn.connect(on_drawn)
     try:
         act()
-        qtbot.waitUntil(lambda: bool(drawn) or len(window.errors) > errors, timeout=WAIT_MS)
+        qtbot.waitUntil(lambda: bool(drawn) or len(window.feedback.errors) > errors, timeout=WAIT_MS)
     finally:
-        window.resultsDrawn.disconnect(on_drawn)
+        window.display.resultsDrawn.disconnect(on_drawn)
 
 
 @pytest.mark.parametrize(
@@ -416,26 +380,28 @@ def test_choosing_a_model_reloads_the_pipeline_and_converts_the_clip_again(
     w = make_window(first)
     open_and_wait(qtbot, w, utterances[0])
     if history != w.state.history:
-        with qtbot.waitSignal(w.resultsDrawn, timeout=WAIT_MS):
-            w.choose_history(str(history))
+        with qtbot.waitSignal(w.display.resultsDrawn, timeout=WAIT_MS):
+            w.training.choose(str(history))
     assert w.state.history == history
-    assert w.pipeline is not None and w.state.results is not None
+    assert w.state.pipeline is not None and w.state.results is not None
     before = w.state.results.weights["proposed"].copy()
-    head = w.pipeline.head
+    head = w.state.pipeline.head
     asked = pick_file(monkeypatch, chosen)
-    converted_or_failed(qtbot, w, w.choose_model)
+    converted_or_failed(qtbot, w, w.loading.choose_model)
     assert asked == ["Open a model"]
-    assert w.errors == []
-    assert w.pipeline.model_path == str(chosen)
-    label = w.controls.model_label.text()
-    histories = ", ".join(map(str, w.pipeline.model.histories))
+    assert w.feedback.errors == []
+    assert w.state.pipeline.model_path == str(chosen)
+    label = w.controls.model.model_label.text()
+    histories = ", ".join(map(str, w.state.pipeline.model.histories))
     assert label.startswith(chosen.name) and f"L in {histories}" in label, label
     # The head stays; the clip was converted again, by the chosen model.
-    assert w.pipeline.head is not None and head is not None and w.pipeline.head.source == head.source
-    assert w.state.audio_path == str(utterances[0]) and w.audio is not None
+    assert (
+        w.state.pipeline.head is not None and head is not None and w.state.pipeline.head.source == head.source
+    )
+    assert w.state.audio_path == str(utterances[0]) and w.state.audio is not None
     assert w.state.results is not None
     after = w.state.results.weights["proposed"]
-    expected = convert_clip(Pipeline.load(chosen, head.source), w.audio, w.state.convert_config)
+    expected = convert_clip(Pipeline.load(chosen, head.source), w.state.audio, w.state.convert_config)
     np.testing.assert_allclose(after, expected.weights["proposed"], atol=1e-9)
     assert after.shape == before.shape and not np.allclose(after, before)
 
@@ -463,21 +429,21 @@ def test_a_corrupt_model_says_so_in_one_line_and_keeps_the_pipeline(
         data = model_file.read_bytes()
         bad.write_bytes(data[: len(data) // 2])
     open_and_wait(qtbot, window, utterances[0])
-    pipeline, label = window.pipeline, window.controls.model_label.text()
-    generation = window._generation
+    pipeline, label = window.state.pipeline, window.controls.model.model_label.text()
+    generation = window.conversion.generation
     pick_file(monkeypatch, bad)
-    window.choose_model()
-    qtbot.waitUntil(lambda: len(window.errors) > 0, timeout=WAIT_MS)  # the model loads on a thread
-    assert len(window.errors) == 1
-    one_line_naming(window.errors[0], bad)
-    assert window.errors[0] in window.statusBar().currentMessage()
-    assert window.pipeline is pipeline and window.controls.model_label.text() == label
-    assert window._generation == generation, "nothing should have been converted again"
+    window.loading.choose_model()
+    qtbot.waitUntil(lambda: len(window.feedback.errors) > 0, timeout=WAIT_MS)  # the model loads on a thread
+    assert len(window.feedback.errors) == 1
+    one_line_naming(window.feedback.errors[0], bad)
+    assert window.feedback.errors[0] in window.statusBar().currentMessage()
+    assert window.state.pipeline is pipeline and window.controls.model.model_label.text() == label
+    assert window.conversion.generation == generation, "nothing should have been converted again"
     # The previous pipeline still converts: another method, the same clip.
-    with qtbot.waitSignal(window.resultsDrawn, timeout=WAIT_MS):
+    with qtbot.waitSignal(window.display.resultsDrawn, timeout=WAIT_MS):
         window.state.set_method("conventional")
     assert window.state.results is not None and "conventional" in window.state.results.weights
-    assert len(window.errors) == 1
+    assert len(window.feedback.errors) == 1
 
 
 @pytest.mark.parametrize("picker", ["choose_model", "choose_head"])
@@ -489,17 +455,17 @@ def test_cancelling_a_picker_changes_nothing(
     picker: str,
 ) -> None:
     open_and_wait(qtbot, window, utterances[0])
-    pipeline, head = window.pipeline, window.head_view.head
-    labels = window.controls.model_label.text(), window.controls.head_label.text()
-    generation, results = window._generation, window.state.results
+    pipeline, head = window.state.pipeline, window.head_view.head
+    labels = window.controls.model.model_label.text(), window.controls.model.head_label.text()
+    generation, results = window.conversion.generation, window.state.results
     asked = pick_file(monkeypatch, "")
-    getattr(window, picker)()
+    getattr(window.loading, picker)()
     qtbot.wait(50)
     assert asked == ["Open a model" if picker == "choose_model" else "Open a head"]
-    assert window.pipeline is pipeline and window.head_view.head is head
-    assert (window.controls.model_label.text(), window.controls.head_label.text()) == labels
-    assert window._generation == generation and window.state.results is results
-    assert window.errors == []
+    assert window.state.pipeline is pipeline and window.head_view.head is head
+    assert (window.controls.model.model_label.text(), window.controls.model.head_label.text()) == labels
+    assert window.conversion.generation == generation and window.state.results is results
+    assert window.feedback.errors == []
 
 
 # ---------------------------------------------------------------------------------------------
@@ -544,18 +510,18 @@ def test_choosing_the_ict_head_shows_it_and_converts_onto_it(
     asked = pick_file(monkeypatch, ict_head)
     with qtbot.captureExceptions() as caught:
         if clip_first:
-            converted_or_failed(qtbot, window, window.choose_head)
+            converted_or_failed(qtbot, window, window.loading.choose_head)
         else:
-            window.choose_head()
+            window.loading.choose_head()
             open_and_wait(qtbot, window, utterances[0])
     assert not caught, format_captured_exceptions(caught)
     assert asked == ["Open a head"]
-    assert window.errors == []
+    assert window.feedback.errors == []
     head = window.head_view.head
-    assert window.pipeline is not None and head is not None and head is window.pipeline.head
-    assert head.name == "ICT-FaceKit" == window.controls.head_label.text()
+    assert window.state.pipeline is not None and head is not None and head is window.state.pipeline.head
+    assert head.name == "ICT-FaceKit" == window.controls.model.head_label.text()
     assert head.n_vertices == ict.n_vertices and head.source == str(ict_head)
-    assert window.pipeline.names == ict.blendshape_names
+    assert window.state.pipeline.names == ict.blendshape_names
     results = window.state.results
     assert results is not None
     assert results.weights["proposed"].shape[1] == ict.n_blendshapes
@@ -578,23 +544,27 @@ def test_a_bad_head_file_says_so_in_one_line_and_the_old_head_stays(
     if fault == "random bytes":
         random_bytes(bad, rng)
     else:
-        assert window.pipeline is not None and window.pipeline.head is not None
-        with np.load(window.pipeline.head.source, allow_pickle=False) as z:
+        assert window.state.pipeline is not None and window.state.pipeline.head is not None
+        with np.load(window.state.pipeline.head.source, allow_pickle=False) as z:
             arrays = {k: z[k] for k in z.files}
         arrays["delta_values"] = arrays["delta_values"][:-1]  # one delta fewer than its vertices
         np.savez(bad, **arrays)
     open_and_wait(qtbot, window, utterances[0])
-    head, pipeline, label = window.head_view.head, window.pipeline, window.controls.head_label.text()
+    head, pipeline, label = (
+        window.head_view.head,
+        window.state.pipeline,
+        window.controls.model.head_label.text(),
+    )
     pick_file(monkeypatch, bad)
-    window.choose_head()
-    qtbot.waitUntil(lambda: len(window.errors) > 0, timeout=WAIT_MS)  # the head loads on a thread
-    assert len(window.errors) == 1
-    one_line_naming(window.errors[0], bad)
-    assert window.head_view.head is head and window.pipeline is pipeline
-    assert window.controls.head_label.text() == label
+    window.loading.choose_head()
+    qtbot.waitUntil(lambda: len(window.feedback.errors) > 0, timeout=WAIT_MS)  # the head loads on a thread
+    assert len(window.feedback.errors) == 1
+    one_line_naming(window.feedback.errors[0], bad)
+    assert window.head_view.head is head and window.state.pipeline is pipeline
+    assert window.controls.model.head_label.text() == label
     # The old head still draws the clip.
     drawn = window.head_view.frames_drawn
-    window.seek(1.0)
+    window.playback.seek(1.0)
     qtbot.waitUntil(lambda: window.head_view.frames_drawn > drawn, timeout=WAIT_MS)
     assert drawn_pixels(window.head_view.grab_frame()) > 0.05
 
@@ -623,13 +593,13 @@ def drop(target: QObject, paths: list[Path], at: QPoint) -> tuple[bool, bool]:
 def test_a_file_dropped_on_the_window_opens_and_converts(
     qtbot: QtBot, window: MainWindow, utterances: list[Path]
 ) -> None:
-    with qtbot.waitSignal(window.resultsDrawn, timeout=WAIT_MS):
+    with qtbot.waitSignal(window.display.resultsDrawn, timeout=WAIT_MS):
         accepted = drop(window, [utterances[1]], QPoint(window.width() - 50, window.height() // 2))
     assert accepted == (True, True)
     assert window.state.audio_path == str(utterances[1])
-    assert window.audio is not None and window.audio.path == str(utterances[1])
+    assert window.state.audio is not None and window.state.audio.path == str(utterances[1])
     assert window.state.results is not None and window.state.results.n_frames > 0
-    assert window.errors == []
+    assert window.feedback.errors == []
 
 
 def test_a_file_dropped_on_the_head_area_opens_and_converts(
@@ -638,13 +608,13 @@ def test_a_file_dropped_on_the_head_area_opens_and_converts(
     surface = window.head_view.surface
     seen: list[list[str]] = []
     surface.filesDropped.connect(seen.append)
-    with qtbot.waitSignal(window.resultsDrawn, timeout=WAIT_MS):
+    with qtbot.waitSignal(window.display.resultsDrawn, timeout=WAIT_MS):
         accepted = drop(surface, [utterances[1]], QPoint(surface.width() // 2, surface.height() // 2))
     assert accepted == (True, True)
     assert seen == [[str(utterances[1])]]
     assert window.state.audio_path == str(utterances[1])
     assert window.state.results is not None and window.state.results.n_frames > 0
-    assert window.errors == []
+    assert window.feedback.errors == []
 
 
 @pytest.mark.parametrize("where", ["window", "head area"])
@@ -652,13 +622,13 @@ def test_several_dropped_files_open_the_first_and_say_the_rest_were_ignored(
     qtbot: QtBot, window: MainWindow, utterances: list[Path], where: str
 ) -> None:
     target = window if where == "window" else window.head_view.surface
-    with qtbot.waitSignal(window.resultsDrawn, timeout=WAIT_MS):
+    with qtbot.waitSignal(window.display.resultsDrawn, timeout=WAIT_MS):
         drop(target, utterances, QPoint(10, 10))
         message = window.statusBar().currentMessage()
     assert "2 more dropped file(s) ignored" in message and utterances[0].name in message, message
     assert window.state.audio_path == str(utterances[0])
     assert window.settings.recent_files() == [str(utterances[0])]
-    assert window.errors == []
+    assert window.feedback.errors == []
 
 
 def test_a_dropped_non_audio_file_says_so_and_the_window_keeps_working(
@@ -667,17 +637,17 @@ def test_a_dropped_non_audio_file_says_so_and_the_window_keeps_working(
     fake = tmp_path / "notes.wav"
     fake.write_text("these are meeting notes, not audio\n" * 20, encoding="utf-8")
     drop(window, [fake], QPoint(10, 10))
-    qtbot.waitUntil(lambda: len(window.errors) > 0, timeout=WAIT_MS)
-    assert len(window.errors) == 1
-    one_line_naming(window.errors[0], fake)
-    assert window.state.results is None and window.audio is None
+    qtbot.waitUntil(lambda: len(window.feedback.errors) > 0, timeout=WAIT_MS)
+    assert len(window.feedback.errors) == 1
+    one_line_naming(window.feedback.errors[0], fake)
+    assert window.state.results is None and window.state.audio is None
     # It is neither the window's clip nor a recent file, and Play has nothing to play.
     assert fake.name not in window.windowTitle() and str(fake) not in window.settings.recent_files()
-    assert not window.play()
+    assert not window.playback.play()
     # A real clip dropped next opens and converts as usual.
-    with qtbot.waitSignal(window.resultsDrawn, timeout=WAIT_MS):
+    with qtbot.waitSignal(window.display.resultsDrawn, timeout=WAIT_MS):
         drop(window, [utterances[0]], QPoint(10, 10))
     assert window.state.audio_path == str(utterances[0]) and window.state.results is not None
     assert utterances[0].name in window.windowTitle()
     assert str(utterances[0]) in window.settings.recent_files()
-    assert len(window.errors) == 2 and window.errors[1] == "open an audio file first"
+    assert len(window.feedback.errors) == 2 and window.feedback.errors[1] == "open an audio file first"

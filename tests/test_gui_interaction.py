@@ -3,12 +3,13 @@ under the mouse, looped playback on the audio clock, and settings kept between r
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import pytest
-from PySide6.QtCore import QEvent, QPoint, QPointF, QSettings, Qt
+from desktop_env import open_and_wait
+from PySide6.QtCore import QEvent, QPoint, QPointF, Qt
 from PySide6.QtGui import QMouseEvent
 from PySide6.QtTest import QTest
 from PySide6.QtWidgets import QApplication
@@ -16,7 +17,7 @@ from pytestqt.qtbot import QtBot
 
 from lipsync_studio.ui.main_window import MainWindow
 
-pytestmark = pytest.mark.usefixtures("desktop")
+pytestmark = pytest.mark.usefixtures("desktop", "clip")
 
 WAIT_MS = 60000
 
@@ -27,26 +28,11 @@ def utterance(grid_utts: Path, grid_names: list[str]) -> Path:
     return grid_utts / f"{grid_names[210]}.wav"
 
 
-def make_window(qtbot: QtBot, model_file: Path, settings_path: Path) -> MainWindow:
-    settings = QSettings(str(settings_path), QSettings.Format.IniFormat)
-    cache = settings_path.parent / "cache"
-    w = MainWindow(model=str(model_file), settings=settings, retrain_options={"cache_dir": cache})
-    if not w.settings.geometry()[0]:  # as the app does: a saved size wins
-        w.resize(1400, 900)
-    with qtbot.waitExposed(w, timeout=30000):
-        w.show()
-    qtbot.waitUntil(lambda: w.pipeline is not None, timeout=WAIT_MS)  # loaded on a thread
-    return w
-
-
 @pytest.fixture
-def window(qtbot: QtBot, model_file: Path, utterance: Path, tmp_path: Path) -> Iterator[MainWindow]:
-    w = make_window(qtbot, model_file, tmp_path / "settings.ini")
-    with qtbot.waitSignal(w.resultsDrawn, timeout=WAIT_MS):
-        w.open_audio(utterance)
-    yield w
-    w.close()
-    w.deleteLater()
+def clip(qtbot: QtBot, window: MainWindow, utterance: Path) -> Path:
+    """The utterance, opened and converted in the window (every test here starts from it)."""
+    open_and_wait(qtbot, window, utterance)
+    return utterance
 
 
 def test_clicking_a_plot_seeks_there(qtbot: QtBot, window: MainWindow) -> None:
@@ -90,43 +76,45 @@ def test_the_camera_follows_the_mouse_and_a_double_click_resets_it(qtbot: QtBot,
 
 
 def test_looped_playback_starts_again_at_the_beginning(qtbot: QtBot, window: MainWindow) -> None:
-    assert window.audio is not None
-    duration = window.audio.seconds
-    window.controls.loop.setChecked(True)
-    window.seek(duration - 0.4)
-    assert window.play()
+    assert window.state.audio is not None
+    duration = window.state.audio.seconds
+    window.controls.playback.loop.setChecked(True)
+    window.playback.seek(duration - 0.4)
+    assert window.playback.play()
     # Near the end first, then back near the start, on the audio clock, still playing.
     qtbot.waitUntil(
-        lambda: window.state.position < 0.5 and window.player.frames_played > 0.4 * 16000, timeout=10000
+        lambda: window.state.position < 0.5 and window.playback.player.frames_played > 0.4 * 16000,
+        timeout=10000,
     )
-    assert window.player.playing and window.controls.play_button.isChecked()
-    window.stop_playback()
+    assert window.playback.player.playing and window.controls.playback.play_button.isChecked()
+    window.playback.stop()
 
 
 def test_settings_are_kept_between_runs(
-    qtbot: QtBot, window: MainWindow, model_file: Path, utterance: Path, tmp_path: Path
+    window: MainWindow,
+    make_window: Callable[..., MainWindow],
+    model_file: Path,
+    utterance: Path,
+    tmp_path: Path,
 ) -> None:
     c = window.controls
-    c.beta.box.setValue(42.0)
-    c.shapes.setCurrentText("mouth")
-    c.solver.setCurrentText("qp")
+    c.conversion.beta.box.setValue(42.0)
+    c.conversion.shapes.setCurrentText("mouth")
+    c.conversion.solver.setCurrentText("qp")
     window.state.set_method("conventional")
-    c.compare.setChecked(True)
-    c.loop.setChecked(True)
+    c.conversion.compare.setChecked(True)
+    c.playback.loop.setChecked(True)
     window.resize(1200, 800)
     window.close()
-    again = make_window(qtbot, model_file, tmp_path / "settings.ini")
-    try:
-        s = again.state
-        assert s.solver.beta == pytest.approx(42.0) and s.solver.shapes == "mouth" and s.solver.solver == "qp"
-        assert s.method == "conventional" and s.compare and s.loop
-        assert again.controls.beta.box.value() == pytest.approx(42.0)
-        assert again.controls.shapes.currentText() == "mouth"
-        assert str(utterance) in again.settings.recent_files()
-        assert (again.width(), again.height()) == (1200, 800)
-    finally:
-        again.close()
-        again.deleteLater()
+    again = make_window(model_file, tmp_path)
+    s = again.state
+    assert s.solver.beta == pytest.approx(42.0) and s.solver.shapes == "mouth" and s.solver.solver == "qp"
+    assert s.method == "conventional" and s.compare and s.loop
+    assert again.controls.conversion.beta.box.value() == pytest.approx(42.0)
+    assert again.controls.conversion.shapes.currentText() == "mouth"
+    assert again.controls.conversion.compare.isChecked() and again.controls.playback.loop.isChecked()
+    assert str(utterance) in again.settings.recent_files()
+    assert (again.width(), again.height()) == (1200, 800)
 
 
 @pytest.mark.qt_no_exception_capture

@@ -5,7 +5,6 @@ by Model…; a cancelled flow leaves nothing; and the flow without Qt (``pipelin
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -41,15 +40,17 @@ def videos() -> list[Path]:
 
 
 @pytest.fixture
-def window(qtbot: QtBot, tmp_path: Path) -> Iterator[object]:
-    from desktop_env import new_window
+def window_model() -> Path:
+    """The window here opens the bundled model."""
+    return default_model_path()
 
-    w = new_window(qtbot, default_model_path(), tmp_path, timeout_ms=WAIT_MS)
-    w.new_speaker.train_config = SMALL
-    w.new_speaker.data_dir = tmp_path / "data"
-    yield w
-    w.close()
-    w.deleteLater()
+
+@pytest.fixture
+def speaker(window: object, tmp_path: Path) -> object:
+    """The window's File > New speaker, training with small M into ``tmp_path/data``."""
+    window.new_speaker.train_config = SMALL  # type: ignore[attr-defined]
+    window.folders.data = tmp_path / "data"  # type: ignore[attr-defined]
+    return window.new_speaker  # type: ignore[attr-defined]
 
 
 def leftovers(data: Path) -> list[str]:
@@ -70,6 +71,7 @@ def trigger_menu(window: object, text: str) -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.usefixtures("speaker")
 def test_new_speaker_from_videos_shows_the_table_and_loads_the_model(
     qtbot: QtBot, window: object, videos: list[Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -91,7 +93,7 @@ def test_new_speaker_from_videos_shows_the_table_and_loads_the_model(
         dialog.start_button.click()
         qtbot.waitUntil(lambda: dialog.cancel_button.isVisible(), timeout=5000)
     result = made.args[0]
-    qtbot.waitUntil(lambda: w.pipeline.model_path == str(result.model_path), timeout=WAIT_MS)  # type: ignore[attr-defined]
+    qtbot.waitUntil(lambda: w.state.pipeline.model_path == str(result.model_path), timeout=WAIT_MS)  # type: ignore[attr-defined]
     dialog.grab().save(str(tmp_path / "dialog_done.png"))
 
     # Each stage showed progress, tracking first; the bad file is named with its reason.
@@ -118,8 +120,8 @@ def test_new_speaker_from_videos_shows_the_table_and_loads_the_model(
     for method, value in rows.items():
         assert value == pytest.approx(again[method]["rmse"], abs=1e-3), method
     # Loaded in the window, kept in the data folder with its corpus, nothing half-made beside it.
-    assert w.errors == []  # type: ignore[attr-defined]
-    assert w.controls.model_label.text().startswith("Alex.npz")  # type: ignore[attr-defined]
+    assert w.feedback.errors == []  # type: ignore[attr-defined]
+    assert w.controls.model.model_label.text().startswith("Alex.npz")  # type: ignore[attr-defined]
     assert result.model_path == tmp_path / "data" / "models" / "Alex.npz"
     assert sorted(p.stem for p in result.corpus_dir.glob("*.npz")) == sorted(v.stem for v in videos)
     assert leftovers(tmp_path / "data") == []
@@ -131,13 +133,14 @@ def test_new_speaker_from_videos_shows_the_table_and_loads_the_model(
         return "", ""
 
     monkeypatch.setattr(loading.QFileDialog, "getOpenFileName", get_open_file_name)
-    w.controls.model_button.click()  # type: ignore[attr-defined]
+    w.controls.model.model_button.click()  # type: ignore[attr-defined]
     assert asked and result.model_path in Path(asked[0]).glob("*.npz")
     # The same name again is refused, saying why.
     dialog.start_button.click()
     assert "exists already" in dialog.status.text()
 
 
+@pytest.mark.usefixtures("speaker")
 def test_cancelling_the_flow_leaves_nothing(
     qtbot: QtBot, window: object, videos: list[Path], tmp_path: Path
 ) -> None:
@@ -156,6 +159,7 @@ def test_cancelling_the_flow_leaves_nothing(
     assert not (data / "speakers").exists() or list((data / "speakers").iterdir()) == []
 
 
+@pytest.mark.usefixtures("speaker")
 def test_an_empty_or_bad_name_is_refused_before_any_work(
     qtbot: QtBot, window: object, videos: list[Path]
 ) -> None:

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from desktop_env import open_and_wait
 from pythonosc.dispatcher import Dispatcher
 from pythonosc.osc_server import BlockingOSCUDPServer
 
@@ -55,16 +56,12 @@ def utterance(grid_utts: Path, grid_names: list[str]) -> Path:
 
 
 @pytest.fixture
-def window(qtbot, model_file: Path, utterance: Path, tmp_path: Path):  # type: ignore[no-untyped-def]
-    from desktop_env import new_window
-
-    w = new_window(qtbot, model_file, tmp_path, timeout_ms=TIMEOUT_MS)
-    with qtbot.waitSignal(w.resultsDrawn, timeout=TIMEOUT_MS):
-        w.open_audio(utterance)
-    w.state.input_device = w.state.output_device = "pulse"
-    yield w
-    w.close()
-    w.deleteLater()
+def clip(qtbot, window, utterance: Path) -> Path:  # type: ignore[no-untyped-def]
+    """The utterance converted in the window, which plays and records on the null sink."""
+    open_and_wait(qtbot, window, utterance, timeout_ms=TIMEOUT_MS)
+    window.state.set_input_device("pulse")
+    window.state.set_output_device("pulse")
+    return utterance
 
 
 def start_stream(qtbot, window, port: int, host: str = "127.0.0.1") -> None:  # type: ignore[no-untyped-def]
@@ -82,12 +79,13 @@ def packets_per_second(status: str) -> int:
     return int(head) if " packets/s" in status and head.isdigit() else 0
 
 
+@pytest.mark.usefixtures("clip")
 def test_playback_streams_the_frames_on_the_audio_clock(qtbot, window, receiver: Receiver) -> None:  # type: ignore[no-untyped-def]
     start_stream(qtbot, window, receiver.port)
     qtbot.waitUntil(lambda: window.stream.streaming, timeout=5000)
     start = 0.8  # GRID clips open with silence: play from where the speech is
-    window.seek(start)
-    assert window.play()
+    window.playback.seek(start)
+    assert window.playback.play()
     # Until the clock has moved through the speech: on a loaded machine the null sink can hold
     # the clock for a second or more before it pulls on, so a count of frames is not enough.
     qtbot.waitUntil(
@@ -96,7 +94,7 @@ def test_playback_streams_the_frames_on_the_audio_clock(qtbot, window, receiver:
     # The status line counts once a second: packets per second and the receiver.
     panel = window.controls.stream
     qtbot.waitUntil(lambda: packets_per_second(panel.status.text()) > 0, timeout=3000)
-    window.stop_playback()
+    window.playback.stop()
     assert f"packets/s to VMC 127.0.0.1:{receiver.port}" in panel.status.text()
     sender = window.stream.live_sender
     # The sender's thread may still hold frames on a busy machine: let it drain first.
@@ -104,7 +102,7 @@ def test_playback_streams_the_frames_on_the_audio_clock(qtbot, window, receiver:
     qtbot.waitUntil(lambda: len(receiver.frames) == sender.frames_sent, timeout=3000)
 
     results = window.state.results
-    names = window.pipeline.names
+    names = window.state.pipeline.names
     weights = np.clip(results.weights[window.state.method], 0.0, 1.0)
     jaw = weights[:, names.index("jawOpen")]
     got = np.array([f["jawOpen"] for f in receiver.frames])
@@ -120,6 +118,7 @@ def test_playback_streams_the_frames_on_the_audio_clock(qtbot, window, receiver:
     assert abs(index[-1] - window.state.position * results.fps) <= 0.1 * results.fps + 2
 
 
+@pytest.mark.usefixtures("clip")
 def test_recording_from_the_monitor_streams_the_live_frames(
     qtbot, window, receiver: Receiver, tmp_path: Path
 ) -> None:  # type: ignore[no-untyped-def]
@@ -127,20 +126,20 @@ def test_recording_from_the_monitor_streams_the_live_frames(
 
     start_stream(qtbot, window, receiver.port)
     qtbot.waitUntil(lambda: window.stream.streaming, timeout=5000)
-    window.state.loop = True
-    assert window.play()
-    assert window.start_recording(tmp_path / "take.wav")
+    window.state.set_loop(True)
+    assert window.playback.play()
+    assert window.recording.start(tmp_path / "take.wav")
     made: list[np.ndarray] = []
-    window.live_worker.frames.connect(
+    window.recording.live_worker.frames.connect(
         lambda w, _ms: made.append(w.copy()), Qt.ConnectionType.DirectConnection
     )
     qtbot.waitUntil(lambda: len(receiver.frames) >= 100, timeout=20000)
     sender = window.stream.live_sender
-    window.stop_recording()
-    window.stop_playback()
+    window.recording.stop()
+    window.playback.stop()
     qtbot.waitUntil(lambda: len(receiver.frames) == sender.frames_sent, timeout=3000)
     assert sender.frames_dropped == 0
-    jaw = window.pipeline.names.index("jawOpen")
+    jaw = window.state.pipeline.names.index("jawOpen")
     got = np.array([f["jawOpen"] for f in receiver.frames])
     # What the live worker made, in order, is what arrived (the frames made before the test
     # connected its own slot come first).
@@ -149,49 +148,46 @@ def test_recording_from_the_monitor_streams_the_live_frames(
     assert np.ptp(got) > 0.05  # it heard speech, not silence
 
 
+@pytest.mark.usefixtures("clip")
 def test_the_block_size_reaches_the_recorder_and_is_kept(
-    qtbot, window, model_file: Path, tmp_path: Path
+    qtbot, window, make_window, model_file: Path, tmp_path: Path
 ) -> None:  # type: ignore[no-untyped-def]
-    from desktop_env import new_window
     from PySide6.QtCore import Qt
 
-    block = window.controls.block_size
+    block = window.controls.recording.block_size
     block.setCurrentIndex(block.findData(10))
-    window.state.loop = True
-    assert window.play()
-    assert window.start_recording(tmp_path / "take.wav")
+    window.state.set_loop(True)
+    assert window.playback.play()
+    assert window.recording.start(tmp_path / "take.wav")
     assert not block.isEnabled()  # a recording keeps the block it started with
     converted: list[int] = []
-    worker = window.live_worker
+    worker = window.recording.live_worker
     worker.frames.connect(
         lambda _w, _ms: converted.append(worker.frames_converted), Qt.ConnectionType.DirectConnection
     )
     qtbot.waitUntil(lambda: len(converted) >= 30, timeout=20000)
     assert window.recording.recorder.blocksize == 160
-    window.stop_recording()
-    window.stop_playback()
+    window.recording.stop()
+    window.playback.stop()
     assert block.isEnabled()
     # 10 ms blocks at the features' 10 ms hop: one frame a block (a 20 ms block makes two).
     assert np.median(np.diff(converted)) == 1
     window.close()
-    again = new_window(qtbot, model_file, tmp_path, timeout_ms=TIMEOUT_MS)
-    try:
-        assert again.controls.block_size.currentData() == 10 and again.recording.block_ms == 10
-    finally:
-        again.close()
-        again.deleteLater()
+    again = make_window(model_file, tmp_path, timeout_ms=TIMEOUT_MS)
+    assert again.controls.recording.block_size.currentData() == 10 and again.state.block_ms == 10
 
 
+@pytest.mark.usefixtures("clip")
 def test_a_bad_host_is_one_line_in_the_panel_and_the_stream_stays_off(qtbot, window) -> None:  # type: ignore[no-untyped-def]
-    errors = len(window.errors)
+    errors = len(window.feedback.errors)
     start_stream(qtbot, window, 39539, host="no-such-host.invalid")
     panel = window.controls.stream
     qtbot.waitUntil(lambda: "streaming is off" in panel.status.text(), timeout=15000)
     assert "no-such-host.invalid" in panel.status.text()
     assert not panel.on_button.isChecked() and not window.stream.streaming
-    assert len(window.errors) == errors  # the panel says it, not a dialog or the status bar
-    assert window.play()  # the window carries on
-    window.stop_playback()
+    assert len(window.feedback.errors) == errors  # the panel says it, not a dialog or the status bar
+    assert window.playback.play()  # the window carries on
+    window.playback.stop()
 
 
 def test_the_target_is_remembered(qtbot, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]

@@ -6,8 +6,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from desktop_env import open_and_wait
 
-pytestmark = pytest.mark.usefixtures("desktop")
+pytestmark = pytest.mark.usefixtures("desktop", "clip")
 
 CONVERT_TIMEOUT_MS = 60000
 
@@ -49,16 +50,11 @@ def other_voice(grid_utts: Path, grid_names: list[str], voice_files: list[Path],
 
 
 @pytest.fixture
-def window(qtbot, model_file: Path, utterance: Path, tmp_path: Path):  # type: ignore[no-untyped-def]
-    """The app on the small real-data model (it has articulation scales), with a clip converted."""
-    from desktop_env import new_window
-
-    w = new_window(qtbot, model_file, tmp_path, timeout_ms=CONVERT_TIMEOUT_MS)
-    with qtbot.waitSignal(w.resultsDrawn, timeout=CONVERT_TIMEOUT_MS):
-        w.open_audio(utterance)
-    yield w
-    w.close()
-    w.deleteLater()
+def clip(qtbot, window, utterance: Path) -> Path:  # type: ignore[no-untyped-def]
+    """The utterance converted in the window (on the small real-data model, which has
+    articulation scales): every test here starts from it."""
+    open_and_wait(qtbot, window, utterance, timeout_ms=CONVERT_TIMEOUT_MS)
+    return utterance
 
 
 def converted(window) -> dict[str, np.ndarray]:  # type: ignore[no-untyped-def]
@@ -76,7 +72,7 @@ def assert_same(a: dict[str, np.ndarray], b: dict[str, np.ndarray]) -> None:
 
 
 def calibrate(qtbot, window, voice_files: list[Path]) -> None:  # type: ignore[no-untyped-def]
-    with qtbot.waitSignal(window.resultsDrawn, timeout=CONVERT_TIMEOUT_MS):
+    with qtbot.waitSignal(window.display.resultsDrawn, timeout=CONVERT_TIMEOUT_MS):
         assert window.voice.calibrate_from_files(voice_files)
         assert window.voice.job is not None  # on its thread, not the GUI's
 
@@ -84,14 +80,14 @@ def calibrate(qtbot, window, voice_files: list[Path]) -> None:  # type: ignore[n
 def test_calibrating_from_files_converts_again_and_clearing_restores_the_numbers(
     qtbot, window, voice_files: list[Path], model_file: Path
 ) -> None:  # type: ignore[no-untyped-def]
-    label = window.controls.voice_label
+    label = window.controls.voice.label
     assert label.text() == "Voice: as trained"
-    trained = window.pipeline
+    trained = window.state.pipeline
     before = converted(window)
 
     calibrate(qtbot, window, voice_files)
-    assert window.voice.calibrated and window.pipeline is not trained
-    seconds = window.pipeline.voice["seconds"]
+    assert window.state.calibrated and window.state.pipeline is not trained
+    seconds = window.state.pipeline.voice["seconds"]
     assert 20.0 < seconds < 30.0  # eight GRID utterances of about 3 s
     assert label.text() == f"Voice: calibrated from {seconds:.1f} s ({voice_files[0].name} + 7 more)"
     after = converted(window)
@@ -100,20 +96,20 @@ def test_calibrating_from_files_converts_again_and_clearing_restores_the_numbers
         assert after[f"pca/{method}"].shape == before[f"pca/{method}"].shape
         assert not np.allclose(after[f"pca/{method}"], before[f"pca/{method}"], atol=1e-6), method
     # The shape model and head are the trained pipeline's: only where the GMMs listen moved.
-    assert window.pipeline.model.visual_model is trained.model.visual_model
+    assert window.state.pipeline.model.visual_model is trained.model.visual_model
 
-    with qtbot.waitSignal(window.resultsDrawn, timeout=CONVERT_TIMEOUT_MS):
+    with qtbot.waitSignal(window.display.resultsDrawn, timeout=CONVERT_TIMEOUT_MS):
         window.voice.clear()
-    assert window.pipeline is trained and not window.voice.calibrated
+    assert window.state.pipeline is trained and not window.state.calibrated
     assert label.text() == "Voice: as trained"
     assert_same(converted(window), before)
 
     # Another model loaded while calibrated: the label goes back to "as trained".
     calibrate(qtbot, window, voice_files)
-    with qtbot.waitSignal(window.pipelineLoaded, timeout=CONVERT_TIMEOUT_MS):
-        window.load_pipeline(str(model_file))
+    with qtbot.waitSignal(window.state.pipelineChanged, timeout=CONVERT_TIMEOUT_MS):
+        window.loading.load_pipeline(str(model_file))
     assert label.text() == "Voice: as trained"
-    assert not window.voice.calibrated and window.pipeline.voice == {}
+    assert not window.state.calibrated and window.state.pipeline.voice == {}
 
 
 def test_a_saved_voice_loads_to_the_same_numbers(
@@ -121,21 +117,21 @@ def test_a_saved_voice_loads_to_the_same_numbers(
 ) -> None:  # type: ignore[no-untyped-def]
     calibrate(qtbot, window, voice_files)
     calibrated = converted(window)
-    text = window.controls.voice_label.text()
+    text = window.controls.voice.label.text()
     with qtbot.waitSignal(window.voice.saved, timeout=CONVERT_TIMEOUT_MS) as blocker:
         assert window.voice.save(tmp_path / "voice.npz")
     assert blocker.args == [tmp_path / "voice.npz"] and (tmp_path / "voice.npz").is_file()
-    with qtbot.waitSignal(window.resultsDrawn, timeout=CONVERT_TIMEOUT_MS):
+    with qtbot.waitSignal(window.display.resultsDrawn, timeout=CONVERT_TIMEOUT_MS):
         window.voice.clear()
-    assert window.controls.voice_label.text() == "Voice: as trained"
+    assert window.controls.voice.label.text() == "Voice: as trained"
 
-    with qtbot.waitSignal(window.resultsDrawn, timeout=CONVERT_TIMEOUT_MS):
+    with qtbot.waitSignal(window.display.resultsDrawn, timeout=CONVERT_TIMEOUT_MS):
         assert window.voice.load(tmp_path / "voice.npz")
-    assert window.voice.calibrated
+    assert window.state.calibrated
     assert_same(converted(window), calibrated)
     # The same speech, now named by the voice file it came from.
-    assert text.split(" (")[0] in window.controls.voice_label.text()
-    assert window.controls.voice_label.text().endswith("(voice.npz)")
+    assert text.split(" (")[0] in window.controls.voice.label.text()
+    assert window.controls.voice.label.text().endswith("(voice.npz)")
 
 
 def test_saving_without_a_calibration_says_so(qtbot, window, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
@@ -146,58 +142,59 @@ def test_saving_without_a_calibration_says_so(qtbot, window, tmp_path: Path) -> 
 
 
 def test_a_voice_for_another_model_is_refused_and_changes_nothing(qtbot, window, other_voice: Path) -> None:  # type: ignore[no-untyped-def]
-    pipeline, generation, before = window.pipeline, window._generation, converted(window)
+    pipeline, generation, before = window.state.pipeline, window.conversion.generation, converted(window)
     with qtbot.waitSignal(window.voice.failed, timeout=CONVERT_TIMEOUT_MS) as blocker:
         assert window.voice.load(other_voice)
     message = blocker.args[0]
     assert "another model" in message and "\n" not in message
-    assert window.errors[-1] == message == window.statusBar().currentMessage()
+    assert window.feedback.errors[-1] == message == window.statusBar().currentMessage()
     qtbot.waitUntil(lambda: window.voice.job is None, timeout=5000)
-    assert window.pipeline is pipeline and window._generation == generation
-    assert window.controls.voice_label.text() == "Voice: as trained"
+    assert window.state.pipeline is pipeline and window.conversion.generation == generation
+    assert window.controls.voice.label.text() == "Voice: as trained"
     assert_same(converted(window), before)
 
 
 def test_under_five_seconds_of_speech_says_so_and_changes_nothing(
     qtbot, window, voice_files: list[Path]
 ) -> None:  # type: ignore[no-untyped-def]
-    pipeline, generation = window.pipeline, window._generation
+    pipeline, generation = window.state.pipeline, window.conversion.generation
     with qtbot.waitSignal(window.voice.failed, timeout=CONVERT_TIMEOUT_MS) as blocker:
         assert window.voice.calibrate_from_files(voice_files[:1])  # one GRID utterance, about 3 s
     assert "too little to calibrate" in blocker.args[0] and "at least 5 s" in blocker.args[0]
     qtbot.waitUntil(lambda: window.voice.job is None, timeout=5000)
-    assert window.pipeline is pipeline and window._generation == generation
-    assert window.controls.voice_label.text() == "Voice: as trained"
-    assert not window.controls.voice_row.isVisibleTo(window.controls)
+    assert window.state.pipeline is pipeline and window.conversion.generation == generation
+    assert window.controls.voice.label.text() == "Voice: as trained"
+    assert not window.controls.voice.progress_row.isVisibleTo(window.controls)
 
 
 def test_calibrating_from_the_microphone_counts_down_and_calibrates(qtbot, window, utterance: Path) -> None:  # type: ignore[no-untyped-def]
     # The null sink's monitor hears the clip played on a loop: about 6 s of GRID speech.
-    window.state.input_device = window.state.output_device = "pulse"
-    window.state.loop = True
-    assert window.play()
-    with qtbot.waitSignal(window.voice.voiceChanged, timeout=CONVERT_TIMEOUT_MS):
+    window.state.set_input_device("pulse")
+    window.state.set_output_device("pulse")
+    window.state.set_loop(True)
+    assert window.playback.play()
+    with qtbot.waitSignal(window.state.calibrationChanged, timeout=CONVERT_TIMEOUT_MS):
         assert window.voice.calibrate_from_microphone(6.0)
         assert window.voice.recorder is not None
         qtbot.waitUntil(lambda: window.voice.recorder.frames_written > 16000, timeout=10000)
-        bar = window.controls.voice_bar
-        assert window.controls.voice_row.isVisibleTo(window.controls) and bar.maximum() == 60
+        bar = window.controls.voice.bar
+        assert window.controls.voice.progress_row.isVisibleTo(window.controls) and bar.maximum() == 60
         qtbot.waitUntil(lambda: bar.value() >= 10 and "s left" in bar.format(), timeout=5000)
         # The microphone is the calibration's until it is done.
-        assert not window.start_recording()
-    window.stop_playback()
-    seconds = window.pipeline.voice["seconds"]
+        assert not window.recording.start()
+    window.playback.stop()
+    seconds = window.state.pipeline.voice["seconds"]
     assert 5.9 <= seconds <= 6.5
-    assert window.controls.voice_label.text().startswith(f"Voice: calibrated from {seconds:.1f} s (")
+    assert window.controls.voice.label.text().startswith(f"Voice: calibrated from {seconds:.1f} s (")
     assert window.voice.recorder is None
 
 
 def test_articulation_opens_the_mouth_wider(qtbot, window) -> None:  # type: ignore[no-untyped-def]
     assert window.state.convert_config.articulation == 0.0
-    jaw = window.pipeline.names.index("jawOpen")
+    jaw = window.state.pipeline.names.index("jawOpen")
     at_zero = converted(window)
-    with qtbot.waitSignal(window.resultsDrawn, timeout=CONVERT_TIMEOUT_MS):
-        window.controls.articulation.box.setValue(1.0)  # the slider's spin box, as a user types
+    with qtbot.waitSignal(window.display.resultsDrawn, timeout=CONVERT_TIMEOUT_MS):
+        window.controls.conversion.articulation.box.setValue(1.0)  # the slider's spin box, as a user types
     assert window.state.convert_config.articulation == 1.0
     at_one = converted(window)
     for method in ("conventional", "proposed"):
@@ -205,4 +202,4 @@ def test_articulation_opens_the_mouth_wider(qtbot, window) -> None:  # type: ign
         assert np.ptp(one) > 1.05 * np.ptp(zero), method
         # Variance scaling about the training mean: the PCA trajectories spread out.
         assert at_one[f"pca/{method}"].std(axis=0).sum() > at_zero[f"pca/{method}"].std(axis=0).sum()
-    assert window.current_track().params["articulation"] == 1.0
+    assert window.exporter.current_track().params["articulation"] == 1.0

@@ -12,6 +12,7 @@ import pytest
 import soundfile
 from render_heads import build_ict_head
 
+from lipsync_studio.bench.contact_sheet import contact_sheet
 from lipsync_studio.config import RenderConfig
 from lipsync_studio.core.head import Head, Material
 from lipsync_studio.core.track import WeightTrack
@@ -23,7 +24,6 @@ from lipsync_studio.render import (
     create_offscreen_context,
     weights_for,
 )
-from lipsync_studio.render.contact_sheet import contact_sheet
 from lipsync_studio.render.labels import label_image
 from lipsync_studio.render.mesh_buffers import BlendshapeMesh
 from lipsync_studio.render.video import write_stills, write_video
@@ -364,7 +364,7 @@ def test_render_command_writes_stills_from_a_track(ict: Head, tmp_path: Path) ->
 
 
 def test_compare_strip_rows_are_frames_and_columns_are_tracks(ict: Head, tmp_path: Path) -> None:
-    from lipsync_studio.render.gallery import compare_strip
+    from lipsync_studio.bench.gallery import compare_strip
 
     moving = _track(ict, 10)
     still = WeightTrack(
@@ -547,7 +547,7 @@ def test_lash_cards_are_not_drawn(ict: Head) -> None:
 
 
 def test_render_bench_reports_its_frames(ict: Head) -> None:
-    from lipsync_studio.render.bench import render_bench
+    from lipsync_studio.bench.render import render_bench
 
     figures = render_bench(ict, size=(96, 64), frames=6, warmup=1)
     assert figures["n_triangles"] == ict.triangles.shape[0] and figures["frames"] == 6

@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 from shared_data import require_shared
 
+from lipsync_studio.bench.solver import clamped_box_qp
 from lipsync_studio.config import SolverConfig
 from lipsync_studio.core.blendshape_solver import REST_THETA, BlendshapeSolver, sigmoid_weights
 from lipsync_studio.core.key_shapes import fit_similarity, key_shapes
 from lipsync_studio.core.lbfgs import ARMIJO_C1, B_MIN, MAX_BACKTRACKS, THETA_LIMIT
-from lipsync_studio.core.solver_bench import clamped_box_qp
 from lipsync_studio.core.theta_newton import FACTOR_CACHE, PaperNewton, armijo_step
 
 

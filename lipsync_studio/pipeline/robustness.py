@@ -9,7 +9,6 @@ evaluates every method beside the training-mean baseline (``core.evaluation.eval
 from __future__ import annotations
 
 import dataclasses
-import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -28,11 +27,6 @@ from lipsync_studio.io.audio import load_audio
 
 OUTLIER_SD = 3.0
 """A predicted PCA coefficient this many training standard deviations from the mean is an outlier."""
-
-BENCH_UTTERANCES = 40
-BENCH_SKIP_SECONDS = 1.0
-"""The full benchmark (``lipsync bench --robustness``): the first 40 held-out utterances, and the
-RMSE after the first second too."""
 
 BABBLE_CORPUS = ("facegood", "utts")
 """Where, under the shared data folder, the babble condition's other speech is (Mandarin, one
@@ -229,34 +223,3 @@ def evaluate_perturbed(
         "conditions": results,
         "baseline_ratio": {m: baseline_rmse / clean[m]["rmse"] for m in methods},
     }
-
-
-def robustness_bench(
-    model: AudioVisualModel,
-    *,
-    corpus: str | Path | None = None,
-    limit: int = BENCH_UTTERANCES,
-    skip_seconds: float = BENCH_SKIP_SECONDS,
-    n_jobs: int = 1,
-) -> dict[str, Any]:
-    """The full benchmark: every condition and method of the model on its first ``limit``
-    held-out utterances, from its own training corpus unless ``corpus`` is given.
-
-    Returns
-    -------
-    dict with ``robustness`` (``evaluate_perturbed``'s result) and ``robustness_seconds``
-    (the whole run, reading included)
-    """
-    from lipsync_studio.data.model_corpus import corpus_root
-
-    start = time.perf_counter()
-    root = Path(corpus) if corpus is not None else corpus_root(model)
-    result = evaluate_perturbed(
-        model,
-        root,
-        held_out_names(model, limit=limit),
-        methods=model.methods,
-        skip_seconds=skip_seconds,
-        n_jobs=n_jobs,
-    )
-    return {"robustness": result, "robustness_seconds": round(time.perf_counter() - start, 2)}

@@ -2,7 +2,8 @@
 
 On llvmpipe 4x MSAA roughly triples the cost of a frame (every sample is rasterised, shaded for
 each partly covered block and resolved); drawing one sample and smoothing edges afterwards keeps
-silhouettes and lip contours smooth for a fraction of that (figures in render/bench.py).
+silhouettes and lip contours smooth for a fraction of that (``lipsync bench --render`` measures
+both, ``bench/render.py``).
 """
 
 from __future__ import annotations

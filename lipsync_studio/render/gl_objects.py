@@ -20,7 +20,7 @@ from lipsync_studio.render.shading import (
 )
 
 BLEND_MODES: tuple[str, ...] = ("cpu", "gpu")
-"""Where blendshapes are blended: numpy (the default, see render/bench.py) or the vertex shader."""
+"""Where blendshapes are blended: numpy (the default, see bench/render.py) or the vertex shader."""
 
 MAX_GPU_ACTIVE = 256
 """Size of the active-shape uniform arrays in ``head_gpu_blend.vert``."""

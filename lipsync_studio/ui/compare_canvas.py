@@ -20,9 +20,9 @@ FXAA-style pass as off-screen renders (``render/edge_filter.py``) before it is s
 canvas's scale that costs about a tenth of drawing the head.
 
 With the canvas, every changed head redrawn in one paint, the meshes blended only in the paint
-and a coarser head side by side (``head_surface``), each head in Compare mode is redrawn 28.3
-and 32.9 times a second, 0.55 and 0.62 times as often as one head is on the same clip
-(``lipsync bench --gui``: ``compare_vs_one_head``, load 1.4-2.1 on 2 cores).
+and a coarser head side by side (``head_surface``), ``lipsync bench --gui`` reports how often
+each head in Compare mode is redrawn against one head on the same clip (``compare_vs_one_head``;
+figures in docs/gui-performance.md).
 """
 
 from __future__ import annotations
@@ -70,8 +70,8 @@ class CompareCanvas:
     smooth : pass each redrawn head through the edge filter (see the module notes)
     tight : for a renderer of one head at ``scale`` 1: filter only the pixels it may cover
         (``HeadRenderer.drawn_region``) and copy the rest as drawn, straight onto the window
-        when shown. At the window's full size that halves the filter's pixels for ~0.2 ms of
-        CPU; a third of a reduced canvas is cheaper to filter whole.
+        when shown. At the window's full size that halves the filter's pixels; a third of a
+        reduced canvas is cheaper to filter whole.
     """
 
     def __init__(

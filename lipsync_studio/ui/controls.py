@@ -1,14 +1,17 @@
-"""The control panel: method, L, articulation, beta, iterations, compare, metrics, voice
-calibration, plot picks, audio, advanced r.
+"""The control panel: a column of sections, each a widget of its own.
 
-Widgets write to the ``AppState`` and follow its signals; buttons that start work (open, play,
-record, train, calibrate) are exposed for the main window to connect. No maths here.
+Conversion (method, L, articulation, beta, iterations, solver, shapes, Compare, metrics), Plots
+(the PCA coefficients and weights plotted), Model and head, and Advanced (r) are bound to the
+``AppState``: they write to it and follow its signals. Voice, Audio (playback and recording) and
+Stream belong to the controllers that act on them (``voice``, ``playback``, ``recording``,
+``stream``); each of those sections says what it shows through its methods and asks for what the
+user starts through its signals, which the main window connects to the controllers. No maths here.
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
+from pathlib import Path
 
 from PySide6.QtCore import Qt, Signal
 from PySide6.QtGui import QIntValidator
@@ -16,16 +19,11 @@ from PySide6.QtWidgets import (
     QAbstractItemView,
     QCheckBox,
     QComboBox,
-    QDoubleSpinBox,
-    QFormLayout,
     QGroupBox,
-    QHBoxLayout,
     QLabel,
     QListWidget,
     QListWidgetItem,
-    QProgressBar,
     QPushButton,
-    QSlider,
     QSpinBox,
     QVBoxLayout,
     QWidget,
@@ -33,131 +31,45 @@ from PySide6.QtWidgets import (
 
 from lipsync_studio.config import SHAPE_SETS, SOLVERS
 from lipsync_studio.errors import ParameterError
-from lipsync_studio.pipeline.live import BLOCK_MS_CHOICES
+from lipsync_studio.ui.playback import PlaybackSection
+from lipsync_studio.ui.recording import RecordingSection
 from lipsync_studio.ui.state import AppState
 from lipsync_studio.ui.stream import StreamPanel
+from lipsync_studio.ui.voice import VoiceSection
+from lipsync_studio.ui.widgets import LogSlider, UnitSlider, align_labels, form_on, progress_row
 
-SLIDER_STEPS = 1000
 R_NOTE = "Moves no weight beyond rounding (the solver is invariant to rescaling theta): tune Iterations."
 
+ReportError = Callable[[str], None]
 
-class LogSlider(QWidget):
-    """A slider on a log scale between ``low`` and ``high`` with a numeric box beside it.
+
+def _guarded(report_error: ReportError, resync: Callable[[], None], change: Callable[[], None]) -> None:
+    """Make a change to the state; a value it refuses is told and the widgets show the state."""
+    try:
+        change()
+    except ParameterError as exc:
+        report_error(str(exc))
+        resync()
+
+
+class ConversionSection(QGroupBox):
+    """Method, L (with the bar of an L being trained), articulation, beta, iterations, solver,
+    shapes, Compare and the metrics against ground truth.
 
     Signals
     -------
-    valueChanged(float)
+    historyChosen(str) : an L picked from the list or typed and entered (``training.py``
+        switches to it or trains it)
+    cancelTrainingRequested()
     """
 
-    valueChanged = Signal(float)
+    historyChosen = Signal(str)
+    cancelTrainingRequested = Signal()
 
-    def __init__(
-        self,
-        low: float,
-        high: float,
-        decimals: int,
-        parent: QWidget | None = None,
-        *,
-        minimum: float | None = None,
-    ) -> None:
-        super().__init__(parent)
-        self.low, self.high = math.log10(low), math.log10(high)
-        self.slider = QSlider(Qt.Orientation.Horizontal)
-        self.slider.setRange(0, SLIDER_STEPS)
-        self.box = QDoubleSpinBox()
-        self.box.setDecimals(decimals)
-        self.box.setRange(minimum if minimum is not None else low, high)
-        self.box.setSingleStep(10 ** (-decimals + 1))
-        self.box.setKeyboardTracking(False)
-        layout = QHBoxLayout(self)
-        layout.setContentsMargins(0, 0, 0, 0)
-        layout.addWidget(self.slider, 3)
-        layout.addWidget(self.box, 1)
-        self.slider.valueChanged.connect(self._from_slider)
-        self.box.valueChanged.connect(self._from_box)
-
-    def _to_slider(self, value: float) -> int:
-        if value <= 0:
-            return 0
-        x = (math.log10(value) - self.low) / (self.high - self.low)
-        return int(round(min(max(x, 0.0), 1.0) * SLIDER_STEPS))
-
-    def _from_slider(self, position: int) -> None:
-        value = 10 ** (self.low + (self.high - self.low) * position / SLIDER_STEPS)
-        self.box.blockSignals(True)
-        self.box.setValue(value)
-        self.box.blockSignals(False)
-        self.valueChanged.emit(float(self.box.value()))
-
-    def _from_box(self, value: float) -> None:
-        self.slider.blockSignals(True)
-        self.slider.setValue(self._to_slider(value))
-        self.slider.blockSignals(False)
-        self.valueChanged.emit(float(value))
-
-    def value(self) -> float:
-        return float(self.box.value())
-
-    def set_value(self, value: float) -> None:
-        """Show ``value`` without emitting."""
-        for w in (self.slider, self.box):
-            w.blockSignals(True)
-        self.box.setValue(value)
-        self.slider.setValue(self._to_slider(value))
-        for w in (self.slider, self.box):
-            w.blockSignals(False)
-
-
-class UnitSlider(LogSlider):
-    """A ``LogSlider`` on a linear scale from 0 to 1."""
-
-    def __init__(self, decimals: int = 2, parent: QWidget | None = None) -> None:
-        super().__init__(0.01, 1.0, decimals, parent, minimum=0.0)
-
-    def _to_slider(self, value: float) -> int:
-        return int(round(min(max(value, 0.0), 1.0) * SLIDER_STEPS))
-
-    def _from_slider(self, position: int) -> None:
-        self.box.blockSignals(True)
-        self.box.setValue(position / SLIDER_STEPS)
-        self.box.blockSignals(False)
-        self.valueChanged.emit(float(self.box.value()))
-
-
-def _form(title: str) -> tuple[QGroupBox, QFormLayout]:
-    box = QGroupBox(title)
-    form = QFormLayout(box)
-    form.setFieldGrowthPolicy(QFormLayout.FieldGrowthPolicy.AllNonFixedFieldsGrow)
-    return box, form
-
-
-def _progress_row() -> tuple[QWidget, QProgressBar, QPushButton]:
-    """A progress bar with a Cancel button beside it, hidden until a long job shows it."""
-    bar = QProgressBar()
-    bar.setTextVisible(True)
-    cancel = QPushButton("Cancel")
-    row_widget = QWidget()
-    row = QHBoxLayout(row_widget)
-    row.setContentsMargins(0, 0, 0, 0)
-    row.addWidget(bar, 1)
-    row.addWidget(cancel)
-    row_widget.setVisible(False)
-    return row_widget, bar, cancel
-
-
-class ControlsPanel(QWidget):
-    """Every control, bound to ``state``."""
-
-    def __init__(
-        self, state: AppState, report_error: Callable[[str], None], parent: QWidget | None = None
-    ) -> None:
-        super().__init__(parent)
+    def __init__(self, state: AppState, report_error: ReportError, parent: QWidget | None = None) -> None:
+        super().__init__("Conversion", parent)
         self.state = state
         self.report_error = report_error
-        layout = QVBoxLayout(self)
-        layout.setContentsMargins(6, 6, 6, 6)
-
-        box, form = _form("Conversion")
         self.method = QComboBox()
         self.history = QComboBox()
         self.history.setEditable(True)
@@ -166,8 +78,7 @@ class ControlsPanel(QWidget):
             "L, frames of previous visual state (eq. 11). Shipped values switch "
             "instantly; type another and press Enter to train it."
         )
-        train_row, self.train_bar, self.train_cancel = _progress_row()
-        self.train_row = train_row
+        self.train_row, self.train_bar, self.train_cancel = progress_row()
         self.compare = QCheckBox("Compare conventional | proposed (| truth)")
         self.articulation = UnitSlider()
         self.articulation.setToolTip(
@@ -175,8 +86,6 @@ class ControlsPanel(QWidget):
             "(GMM conversion under-opens the mouth; 1 costs a little RMSE)"
         )
         self.beta = LogSlider(0.01, 1000.0, 2, minimum=0.0)
-        self.r = LogSlider(0.01, 10.0, 3)
-        self.r.setToolTip("Sigmoid slope of eq. 13, b = 1 / (1 + exp(-r theta)); see docs/solver.md")
         self.max_iter = QSpinBox()
         self.max_iter.setRange(1, 1000)
         self.solver = QComboBox()
@@ -191,208 +100,80 @@ class ControlsPanel(QWidget):
             "all: every blendshape of the head; mouth: only the jaw and mouth shapes are solved, "
             "brows and lids stay at rest"
         )
+        self.metrics = QLabel("No ground truth for this clip.")
+        self.metrics.setTextFormat(Qt.TextFormat.RichText)
+        self.metrics.setWordWrap(True)
+        form = form_on(self)
         form.addRow("Method", self.method)
         form.addRow("L (history)", self.history)
-        form.addRow("", train_row)
+        form.addRow("", self.train_row)
         form.addRow("Articulation", self.articulation)
         form.addRow("beta", self.beta)
         form.addRow("Iterations", self.max_iter)
         form.addRow("Solver", self.solver)
         form.addRow("Shapes", self.shapes)
         form.addRow(self.compare)
-        self.metrics = QLabel("No ground truth for this clip.")
-        self.metrics.setTextFormat(Qt.TextFormat.RichText)
-        self.metrics.setWordWrap(True)
         form.addRow(self.metrics)
-        layout.addWidget(box)
 
-        box, form = _form("Voice")
-        self.voice_label = QLabel("Voice: as trained")
-        self.voice_label.setWordWrap(True)
-        self.voice_label.setToolTip(
-            "A calibration moves where each GMM mixture listens to this voice (MAP adaptation "
-            "of the audio means); the mapping to faces stays as trained"
-        )
-        self.calibrate_button = QPushButton("Calibrate…")
-        self.calibrate_button.setToolTip("Calibrate to the voice in one or more audio files (5 s or more)")
-        self.calibrate_mic_button = QPushButton("Microphone (20 s)")
-        self.calibrate_mic_button.setToolTip("Record 20 s from the input device, then calibrate to it")
-        self.clear_voice_button = QPushButton("Clear")
-        self.clear_voice_button.setEnabled(False)
-        buttons = QWidget()
-        row = QHBoxLayout(buttons)
-        row.setContentsMargins(0, 0, 0, 0)
-        for button in (self.calibrate_button, self.calibrate_mic_button, self.clear_voice_button):
-            row.addWidget(button)
-        voice_row, self.voice_bar, self.voice_cancel = _progress_row()
-        self.voice_row = voice_row
-        form.addRow(self.voice_label)
-        form.addRow(buttons)
-        form.addRow(voice_row)
-        layout.addWidget(box)
-
-        box, form = _form("Plots")
-        self.pca_list = QListWidget()
-        self.weight_list = QListWidget()
-        for lst in (self.pca_list, self.weight_list):
-            lst.setSelectionMode(QAbstractItemView.SelectionMode.NoSelection)
-            lst.setMaximumHeight(96)
-        form.addRow("PCA", self.pca_list)
-        form.addRow("Weights", self.weight_list)
-        layout.addWidget(box)
-
-        box, form = _form("Audio")
-        self.open_button = QPushButton("Open…")
-        self.play_button = QPushButton("Play")
-        self.play_button.setCheckable(True)
-        self.loop = QCheckBox("Loop")
-        buttons = QWidget()
-        row = QHBoxLayout(buttons)
-        row.setContentsMargins(0, 0, 0, 0)
-        for w in (self.open_button, self.play_button, self.loop):
-            row.addWidget(w)
-        self.time_label = QLabel("0.00 / 0.00 s")
-        self.output_device = QComboBox()
-        self.input_device = QComboBox()
-        self.block_size = QComboBox()
-        self.block_size.setToolTip(
-            "Live input block: shorter blocks move the mouth sooner, longer ones ride out a busy machine"
-        )
-        for ms in BLOCK_MS_CHOICES:
-            self.block_size.addItem(f"{ms} ms", ms)
-        self.record_button = QPushButton("Record")
-        self.record_button.setCheckable(True)
-        self.level = QProgressBar()
-        self.level.setRange(0, 100)
-        self.level.setTextVisible(False)
-        self.level.setMaximumHeight(10)
-        self.latency = QLabel("")
-        self.latency.setWordWrap(True)
-        form.addRow(buttons)
-        form.addRow("Position", self.time_label)
-        form.addRow("Output", self.output_device)
-        form.addRow("Input", self.input_device)
-        form.addRow("Block", self.block_size)
-        form.addRow(self.record_button)
-        form.addRow("Level", self.level)
-        form.addRow(self.latency)
-        layout.addWidget(box)
-        self.stream = StreamPanel()
-        layout.addWidget(self.stream)
-
-        box, form = _form("Model and head")
-        self.model_label = QLabel()
-        self.head_label = QLabel()
-        for label in (self.model_label, self.head_label):
-            label.setWordWrap(True)
-        self.model_button = QPushButton("Model…")
-        self.head_button = QPushButton("Head…")
-        form.addRow(self.model_button, self.model_label)
-        form.addRow(self.head_button, self.head_label)
-        layout.addWidget(box)
-
-        # r stays settable for the paper's form (eq. 13), but out of the way: it moves no weight.
-        box, form = _form("Advanced")
-        self.r_note = QLabel(R_NOTE)
-        self.r_note.setWordWrap(True)
-        form.addRow("r (eq. 13)", self.r)
-        form.addRow(self.r_note)
-        layout.addWidget(box)
-        layout.addStretch(1)
-
-        self.method.currentTextChanged.connect(self._method)
-        self.articulation.valueChanged.connect(lambda v: self._guard(lambda: self.state.set_articulation(v)))
+        self.method.currentTextChanged.connect(self._method_picked)
+        self.articulation.valueChanged.connect(lambda v: self._change(lambda: state.set_articulation(v)))
         self.beta.valueChanged.connect(lambda v: self._solver(beta=v))
-        self.r.valueChanged.connect(lambda v: self._solver(r=v))
         self.max_iter.valueChanged.connect(lambda v: self._solver(max_iter=v))
         self.solver.currentTextChanged.connect(lambda v: self._solver(solver=v))
         self.shapes.currentTextChanged.connect(lambda v: self._solver(shapes=v))
         self.compare.toggled.connect(state.set_compare)
-        self.loop.toggled.connect(lambda on: setattr(state, "loop", on))
-        self.pca_list.itemChanged.connect(self._picked)
-        self.weight_list.itemChanged.connect(self._picked)
-        state.selectionChanged.connect(self.sync)
-        state.resultsChanged.connect(self.show_metrics)
+        self.history.activated.connect(lambda _: self.historyChosen.emit(self.history_text()))
+        line = self.history.lineEdit()
+        if line is not None:
+            line.returnPressed.connect(lambda: self.historyChosen.emit(self.history_text()))
+        self.train_cancel.clicked.connect(self.cancelTrainingRequested)
+        for signal in (state.choicesChanged, state.conversionChanged, state.solverChanged):
+            signal.connect(self.sync)
         state.compareChanged.connect(self.compare.setChecked)
+        state.resultsChanged.connect(self.show_metrics)
+        self.sync()
 
-    # -- writes to the state -------------------------------------------------------------------
-    def _guard(self, change: Callable[[], None]) -> None:
-        try:
-            change()
-        except ParameterError as exc:
-            self.report_error(str(exc))
-            self.sync()
-
-    def _method(self, text: str) -> None:
+    def _method_picked(self, text: str) -> None:
         if text:
-            self._guard(lambda: self.state.set_method(text))
+            self._change(lambda: self.state.set_method(text))
+
+    def _change(self, change: Callable[[], None]) -> None:
+        _guarded(self.report_error, self.sync, change)
 
     def _solver(self, **changes: float | int | str) -> None:
-        self._guard(lambda: self.state.set_solver(**changes))
-
-    def _picked(self, _item: QListWidgetItem) -> None:
-        pca = [
-            i
-            for i in range(self.pca_list.count())
-            if self.pca_list.item(i).checkState() == Qt.CheckState.Checked
-        ]
-        weights = [
-            self.weight_list.item(i).text()
-            for i in range(self.weight_list.count())
-            if self.weight_list.item(i).checkState() == Qt.CheckState.Checked
-        ]
-        self.state.set_selection(pca=pca, weights=weights)
+        self._change(lambda: self.state.set_solver(**changes))
 
     def history_text(self) -> str:
         return self.history.currentText().strip()
 
-    # -- follows the state ---------------------------------------------------------------------
     def sync(self) -> None:
-        """Show the state's values in every control without emitting changes."""
+        """Show the state's method, L values and parameters without emitting changes."""
         s = self.state
-        widgets = (self.method, self.history, self.max_iter, self.solver, self.shapes,
-                   self.pca_list, self.weight_list)  # fmt: skip
-        for w in widgets:
+        combos = (self.method, self.history, self.max_iter, self.solver, self.shapes)
+        for w in combos:
             w.blockSignals(True)
         if [self.method.itemText(i) for i in range(self.method.count())] != list(s.methods):
             self.method.clear()
             self.method.addItems(list(s.methods))
         self.method.setCurrentText(s.method)
-        self.history.clear()
-        self.history.addItems([str(h) for h in s.histories])
-        self.history.setCurrentText(str(s.history or ""))
+        listed = [str(h) for h in s.histories]
+        if [self.history.itemText(i) for i in range(self.history.count())] != listed:
+            self.history.clear()
+            self.history.addItems(listed)
+        if self.history.currentText() != str(s.history or ""):
+            self.history.setCurrentText(str(s.history or ""))
         self.history.setEnabled(s.method == "proposed")
         self.articulation.set_value(s.convert_config.articulation)
         self.beta.set_value(s.solver.beta)
-        self.r.set_value(s.solver.r)
         self.max_iter.setValue(s.solver.max_iter)
         self.solver.setCurrentText(s.solver.solver)
         self.shapes.setCurrentText(s.solver.shapes)
         self.compare.setChecked(s.compare)
-        k = next(iter(s.results.pca.values())).shape[1] if s.results and s.results.pca else 10
-        if self.pca_list.count() != k:
-            self.pca_list.clear()
-            for i in range(k):
-                item = QListWidgetItem(f"c{i + 1}")
-                item.setFlags(item.flags() | Qt.ItemFlag.ItemIsUserCheckable)
-                self.pca_list.addItem(item)
-        for i in range(self.pca_list.count()):
-            on = i in s.selected_pca
-            self.pca_list.item(i).setCheckState(Qt.CheckState.Checked if on else Qt.CheckState.Unchecked)
-        if [self.weight_list.item(i).text() for i in range(self.weight_list.count())] != list(s.names):
-            self.weight_list.clear()
-            for name in s.names:
-                item = QListWidgetItem(name)
-                item.setFlags(item.flags() | Qt.ItemFlag.ItemIsUserCheckable)
-                self.weight_list.addItem(item)
-        chosen = set(s.selected_weights)
-        for i in range(self.weight_list.count()):
-            item = self.weight_list.item(i)
-            item.setCheckState(Qt.CheckState.Checked if item.text() in chosen else Qt.CheckState.Unchecked)
-        for w in widgets:
+        for w in combos:
             w.blockSignals(False)
 
     def show_metrics(self) -> None:
+        """RMSE (eq. 15) and smoothness of each method against the clip's ground truth, if any."""
         r = self.state.results
         if r is None or not r.metrics:
             self.metrics.setText("No ground truth for this clip.")
@@ -408,19 +189,8 @@ class ControlsPanel(QWidget):
             f"{rows}</table>"
         )
 
-    def set_devices(self, outputs: list[str], inputs: list[str], output: str, input_: str) -> None:
-        for combo, names, current in (
-            (self.output_device, outputs, output),
-            (self.input_device, inputs, input_),
-        ):
-            combo.blockSignals(True)
-            combo.clear()
-            combo.addItems(names)
-            if current in names:
-                combo.setCurrentText(current)
-            combo.blockSignals(False)
-
     def show_training(self, stage: str, done: int, total: int) -> None:
+        """The bar of an L being trained: ``done`` of ``total`` in ``stage``."""
         self.train_row.setVisible(True)
         self.train_bar.setRange(0, max(total, 1))
         self.train_bar.setValue(done)
@@ -429,13 +199,160 @@ class ControlsPanel(QWidget):
     def hide_training(self) -> None:
         self.train_row.setVisible(False)
 
-    def show_voice_progress(self, text: str, done: int, total: int) -> None:
-        """The voice row's bar: a countdown, or busy (``total`` 0) while calibrating."""
-        self.voice_row.setVisible(True)
-        self.voice_bar.setRange(0, max(total, 0))
-        self.voice_bar.setValue(done)
-        self.voice_bar.setFormat(text)
-        self.voice_cancel.setVisible(total > 0)
 
-    def hide_voice_progress(self) -> None:
-        self.voice_row.setVisible(False)
+class PlotsSection(QGroupBox):
+    """Which PCA coefficients and which weights are plotted (ticked)."""
+
+    def __init__(self, state: AppState, parent: QWidget | None = None) -> None:
+        super().__init__("Plots", parent)
+        self.state = state
+        self.pca_list = QListWidget()
+        self.weight_list = QListWidget()
+        for lst in (self.pca_list, self.weight_list):
+            lst.setSelectionMode(QAbstractItemView.SelectionMode.NoSelection)
+            lst.setMaximumHeight(96)
+            lst.itemChanged.connect(self._picked)
+        form = form_on(self)
+        form.addRow("PCA", self.pca_list)
+        form.addRow("Weights", self.weight_list)
+        state.choicesChanged.connect(self.sync)
+        state.selectionChanged.connect(self.sync)
+        self.sync()
+
+    def _picked(self, _item: QListWidgetItem) -> None:
+        self.state.set_selection(pca=_ticked_rows(self.pca_list), weights=_ticked_texts(self.weight_list))
+
+    def sync(self) -> None:
+        """List the model's coefficients and the head's channels, the state's picks ticked."""
+        s = self.state
+        for lst, texts, ticked in (
+            (self.pca_list, [f"c{i + 1}" for i in range(s.n_pca)], {f"c{i + 1}" for i in s.selected_pca}),
+            (self.weight_list, list(s.names), set(s.selected_weights)),
+        ):
+            lst.blockSignals(True)
+            if [lst.item(i).text() for i in range(lst.count())] != texts:
+                lst.clear()
+                for text in texts:
+                    item = QListWidgetItem(text)
+                    item.setFlags(item.flags() | Qt.ItemFlag.ItemIsUserCheckable)
+                    lst.addItem(item)
+            for i in range(lst.count()):
+                item = lst.item(i)
+                item.setCheckState(
+                    Qt.CheckState.Checked if item.text() in ticked else Qt.CheckState.Unchecked
+                )
+            lst.blockSignals(False)
+
+
+def _ticked_rows(lst: QListWidget) -> list[int]:
+    return [i for i in range(lst.count()) if lst.item(i).checkState() == Qt.CheckState.Checked]
+
+
+def _ticked_texts(lst: QListWidget) -> list[str]:
+    return [lst.item(i).text() for i in _ticked_rows(lst)]
+
+
+class ModelSection(QGroupBox):
+    """The model and head loaded, and the buttons that open others.
+
+    Signals
+    -------
+    modelRequested(), headRequested() : Model… or Head… was clicked
+    """
+
+    modelRequested = Signal()
+    headRequested = Signal()
+
+    def __init__(self, state: AppState, parent: QWidget | None = None) -> None:
+        super().__init__("Model and head", parent)
+        self.state = state
+        self.model_label = QLabel()
+        self.head_label = QLabel()
+        for label in (self.model_label, self.head_label):
+            label.setWordWrap(True)
+        self.model_button = QPushButton("Model…")
+        self.head_button = QPushButton("Head…")
+        form = form_on(self)
+        form.addRow(self.model_button, self.model_label)
+        form.addRow(self.head_button, self.head_label)
+        self.model_button.clicked.connect(self.modelRequested)
+        self.head_button.clicked.connect(self.headRequested)
+        state.pipelineChanged.connect(self.show_model)
+        state.choicesChanged.connect(self.show_model)
+
+    def show_model(self) -> None:
+        """The model file, its kind and L values, and the head's name."""
+        pipeline = self.state.trained_pipeline
+        if pipeline is None:
+            return
+        histories = ", ".join(map(str, self.state.histories)) or "-"
+        self.model_label.setText(
+            f"{Path(pipeline.model_path).name} ({pipeline.model.kind}, L in {histories})"
+        )
+        self.head_label.setText(pipeline.head.name if pipeline.head else "none")
+
+
+class AdvancedSection(QGroupBox):
+    """r of eq. 13: settable for the paper's form, but out of the way, since it moves no weight."""
+
+    def __init__(self, state: AppState, report_error: ReportError, parent: QWidget | None = None) -> None:
+        super().__init__("Advanced", parent)
+        self.state = state
+        self.r = LogSlider(0.01, 10.0, 3)
+        self.r.setToolTip("Sigmoid slope of eq. 13, b = 1 / (1 + exp(-r theta)); see docs/solver.md")
+        self.note = QLabel(R_NOTE)
+        self.note.setWordWrap(True)
+        form = form_on(self)
+        form.addRow("r (eq. 13)", self.r)
+        form.addRow(self.note)
+        self.r.valueChanged.connect(
+            lambda v: _guarded(report_error, self.sync, lambda: state.set_solver(r=v))
+        )
+        state.solverChanged.connect(self.sync)
+        self.sync()
+
+    def sync(self) -> None:
+        self.r.set_value(self.state.solver.r)
+
+
+class AudioBox(QGroupBox):
+    """The Audio box: playback's rows over recording's, their labels in one column."""
+
+    def __init__(self, playback: PlaybackSection, recording: RecordingSection) -> None:
+        super().__init__("Audio")
+        layout = QVBoxLayout(self)
+        # The gap between the two forms is a gap between two rows of one.
+        layout.setSpacing(max(playback.form.verticalSpacing(), 0))
+        for section in (playback, recording):
+            layout.addWidget(section)
+        align_labels(playback.form, recording.form)
+
+
+class ControlsPanel(QWidget):
+    """Every section, top to bottom: Conversion, Voice, Plots, Audio, Stream, Model and head,
+    Advanced."""
+
+    def __init__(self, state: AppState, report_error: ReportError, parent: QWidget | None = None) -> None:
+        super().__init__(parent)
+        self.conversion = ConversionSection(state, report_error)
+        self.voice = VoiceSection(state)
+        self.plots = PlotsSection(state)
+        self.playback = PlaybackSection(state)
+        self.recording = RecordingSection(state, report_error)
+        self.audio = AudioBox(self.playback, self.recording)
+        self.stream = StreamPanel()
+        self.model = ModelSection(state)
+        self.advanced = AdvancedSection(state, report_error)
+        layout = QVBoxLayout(self)
+        layout.setContentsMargins(6, 6, 6, 6)
+        for box in (
+            self.conversion,
+            self.voice,
+            self.plots,
+            self.audio,
+            self.stream,
+            self.model,
+            self.advanced,
+        ):
+            layout.addWidget(box)
+        layout.addStretch(1)

@@ -1,5 +1,5 @@
-"""Export from the window: ``ExportDialog`` (formats, file name, rate, method) and the export
-job, written by a thread the ``ExportController`` owns and ends in ``shutdown``."""
+"""Export from the app: ``ExportDialog`` (formats, file name, rate, method) and the export job,
+written by a thread the ``ExportController`` owns and ends in ``shutdown``."""
 
 from __future__ import annotations
 
@@ -8,7 +8,6 @@ import logging
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor, wait
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 from PySide6.QtCore import QObject, QTimer, Signal
 from PySide6.QtWidgets import (
@@ -32,18 +31,23 @@ from lipsync_studio.io.export import EXPORT_SUFFIX, check_export_formats
 from lipsync_studio.io.export.resample import check_fps
 from lipsync_studio.pipeline.export import export_clip
 from lipsync_studio.pipeline.pipeline import Conversion
-
-if TYPE_CHECKING:
-    from lipsync_studio.ui.main_window import MainWindow
+from lipsync_studio.ui.feedback import Feedback
+from lipsync_studio.ui.state import AppState
 
 logger = logging.getLogger(__name__)
 
 EXPORT_POLL_MS = 50
-"""How often the window looks whether a background export is done."""
+"""How often the controller looks whether a background export is done."""
 
 
 class ExportController(QObject):
-    """Writes the window's current track to files, now (``export``) or on its own thread.
+    """Writes the current track to files, now (``export``) or on its own thread.
+
+    Parameters
+    ----------
+    state : the app state: the pipeline, the clip, its results and the parameters
+    feedback : where errors and news go
+    dialog_parent : the widget the export dialog opens over
 
     Signals
     -------
@@ -52,9 +56,11 @@ class ExportController(QObject):
 
     finished = Signal(object, str)
 
-    def __init__(self, window: MainWindow) -> None:
-        super().__init__(window)
-        self.window = window
+    def __init__(
+        self, state: AppState, feedback: Feedback, dialog_parent: QWidget, parent: QObject | None = None
+    ) -> None:
+        super().__init__(parent)
+        self.state, self.feedback, self.dialog_parent = state, feedback, dialog_parent
         self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="lipsync-export")
         self._job: Future[list[Path]] | None = None
         self._poll = QTimer(self)
@@ -63,14 +69,14 @@ class ExportController(QObject):
 
     def current_track(self, method: str | None = None) -> WeightTrack:
         """The WeightTrack of ``method`` (default: the current one) with the current parameters."""
-        w = self.window
-        results, audio = w.state.results, w.audio
-        if w.pipeline is None or results is None or audio is None:
+        state = self.state
+        results, audio, pipeline = state.results, state.audio, state.pipeline
+        if pipeline is None or results is None or audio is None:
             raise LipsyncError("nothing to export yet: open and convert an audio file first")
-        method = method or w.state.method
-        config: ConvertConfig = dataclasses.replace(w.state.convert_config, method=method)
+        method = method or state.method
+        config: ConvertConfig = dataclasses.replace(state.convert_config, method=method)
         conversion = Conversion(method, results.fps, results.pca[method], results.weights[method])
-        return w.pipeline.track(conversion, audio, config)
+        return pipeline.track(conversion, audio, config)
 
     def _export_job(
         self, fps: float | None, method: str | None, paths: dict[str, str | Path]
@@ -83,9 +89,9 @@ class ExportController(QObject):
         if fps is not None:
             check_fps(fps)
         track = self.current_track(method)  # raises when there is nothing to export
-        pipeline, audio = self.window.pipeline, self.window.audio
+        pipeline, audio = self.state.pipeline, self.state.audio
         assert pipeline is not None and audio is not None
-        config = self.window.state.convert_config
+        config = self.state.convert_config
         return lambda: export_clip(pipeline, track, audio, paths, fps=fps, config=config)
 
     def export(
@@ -96,48 +102,47 @@ class ExportController(QObject):
 
     def open_dialog(self) -> None:
         """Ask for formats, file name, rate and method, then export in the background."""
-        w = self.window
-        if w.state.results is None:
-            w.show_error("nothing to export yet: open and convert an audio file first")
+        state, results = self.state, self.state.results
+        if results is None:
+            self.feedback.error("nothing to export yet: open and convert an audio file first")
             return
         dialog = ExportDialog(
-            w,
-            Path(w.state.audio_path).with_suffix(""),
-            w.state.results.fps,
-            [m for m in w.state.results.weights if m != "truth"],
-            w.state.method,
+            self.dialog_parent,
+            Path(state.audio_path).with_suffix(""),
+            results.fps,
+            [m for m in results.weights if m != "truth"],
+            state.method,
         )
         if dialog.exec() != QDialog.DialogCode.Accepted:
             return
         if not dialog.stem.text().strip():
-            w.show_error("nothing exported: give a file name for the export")
+            self.feedback.error("nothing exported: give a file name for the export")
             return
         paths = dialog.paths()
         if not paths:
-            w.show_error("nothing exported: tick at least one format")
+            self.feedback.error("nothing exported: tick at least one format")
             return
         self.in_background(fps=dialog.fps(), method=dialog.method(), **paths)
 
     def in_background(self, *, fps: float, method: str, **paths: Path) -> bool:
         """Write the exports on the owned thread (an hour of track takes seconds) and say when
         they are done (``finished``); False, with a message, when it cannot start."""
-        w = self.window
         if self._job is not None and not self._job.done():
-            w.show_error("an export is still being written; wait for it to finish")
+            self.feedback.error("an export is still being written; wait for it to finish")
             return False
         try:
             job = self._export_job(fps, method, dict(paths))
         except LipsyncError as exc:
-            w.show_error(str(exc))
+            self.feedback.error(str(exc))
             self.finished.emit([], str(exc))
             return False
         self._job = self._executor.submit(job)
-        w.statusBar().showMessage(f"exporting {', '.join(p.name for p in paths.values())}…")
+        self.feedback.status(f"exporting {', '.join(p.name for p in paths.values())}…")
         self._poll.start()
         return True
 
     def _progress(self) -> None:
-        future, w = self._job, self.window
+        future = self._job
         if future is None or not future.done():
             return
         self._poll.stop()
@@ -145,15 +150,15 @@ class ExportController(QObject):
         try:
             written = future.result()
         except LipsyncError as exc:
-            w.show_error(str(exc))
+            self.feedback.error(str(exc))
             self.finished.emit([], str(exc))
             return
         except Exception as exc:  # noqa: BLE001 - anything else is a bug, told, not lost on stderr
             logger.exception("export failed")
-            w.show_error(f"the export failed unexpectedly: {exc}; see the log file")
+            self.feedback.error(f"the export failed unexpectedly: {exc}; see the log file")
             self.finished.emit([], str(exc))
             return
-        w.statusBar().showMessage("wrote " + ", ".join(str(p) for p in written), 10000)
+        self.feedback.status("wrote " + ", ".join(str(p) for p in written), 10000)
         self.finished.emit(list(written), "")
 
     def shutdown(self) -> None:

@@ -19,8 +19,8 @@ from typing import NamedTuple
 
 import moderngl
 import numpy as np
-from PySide6.QtCore import QEvent, QObject, QPointF, Qt, QTimer, Signal
-from PySide6.QtGui import QDropEvent, QImage, QMouseEvent, QSurfaceFormat, QWheelEvent
+from PySide6.QtCore import QPointF, Qt, QTimer, Signal
+from PySide6.QtGui import QImage, QMouseEvent, QSurfaceFormat, QWheelEvent
 from PySide6.QtOpenGL import QOpenGLWindow
 
 from lipsync_studio.config import RenderConfig
@@ -31,6 +31,7 @@ from lipsync_studio.render.level_of_detail import coarse_head
 from lipsync_studio.render.mesh_buffers import BlendshapeMesh
 from lipsync_studio.render.renderer import MAX_HEADS, HeadRenderer, prepare_mesh
 from lipsync_studio.ui.compare_canvas import CompareCanvas, canvas_for, draw_compare
+from lipsync_studio.ui.drops import catch_drops
 
 logger = logging.getLogger(__name__)
 
@@ -49,7 +50,8 @@ MAX_PREBUILT = 3
 WARM_UP_SIZE = 64
 """Pixels a side of the off-screen target each renderer draws once into when it is built."""
 RENDER_SAMPLES = 0
-"""MSAA samples of the widget's surface: llvmpipe draws 0 samples far faster than 4 (see report)."""
+"""MSAA samples of the surface: llvmpipe draws 0 samples far faster than 4; the edges are
+smoothed by the canvas instead (``compare_canvas``)."""
 
 
 class LayoutMeshes(NamedTuple):
@@ -75,28 +77,6 @@ def default_surface_format() -> QSurfaceFormat:
     fmt.setSamples(RENDER_SAMPLES)
     fmt.setSwapInterval(0)
     return fmt
-
-
-class _FileDrops(QObject):
-    """Accepts local files dragged onto the surface and emits its ``filesDropped`` on a drop."""
-
-    def __init__(self, surface: HeadSurface) -> None:
-        super().__init__(surface)
-        self._surface = surface
-
-    def eventFilter(self, _watched: QObject, event: QEvent) -> bool:
-        kind = event.type()
-        if kind in (QEvent.Type.DragEnter, QEvent.Type.DragMove) and isinstance(event, QDropEvent):
-            if event.mimeData().hasUrls():
-                event.acceptProposedAction()
-                return True
-        if kind == QEvent.Type.Drop and isinstance(event, QDropEvent):
-            paths = [u.toLocalFile() for u in event.mimeData().urls() if u.isLocalFile()]
-            if paths:
-                event.acceptProposedAction()
-                self._surface.filesDropped.emit(paths)
-                return True
-        return False
 
 
 class HeadSurface(QOpenGLWindow):
@@ -132,8 +112,8 @@ class HeadSurface(QOpenGLWindow):
         )
         # Several heads are drawn into a persistent canvas at a reduced scale, which each paint
         # shows whole: only the heads whose weights changed are drawn again, all in one paint
-        # (each paint also costs a swap and a blit: one head a paint took 93 ms of CPU a frame
-        # of three heads against 70 ms, measured under Xvfb on a busy machine).
+        # (each paint also costs a swap and a blit, so one head a paint costs more CPU a frame
+        # of three heads; docs/gui-performance.md).
         self._canvas: CompareCanvas | None = None
         self._canvas_heads = 0
         self._pending: list[int] = []
@@ -143,12 +123,8 @@ class HeadSurface(QOpenGLWindow):
         """For each head, the generation of ``set_frame`` whose weights it shows."""
         self._pending_generation: dict[int, int] = {}
         self._shown_generation = 0
-        # Drops through a filter rather than an ``event`` override: an override runs every event
-        # of the window, paint and buffer swap included, inside a Python call that holds the
-        # interpreter lock, and the live worker then waited for the lock (block lateness 39.5
-        # against 17.6 ms median with the override removed, measured while painting).
-        self._drops = _FileDrops(self)
-        self.installEventFilter(self._drops)
+        self._drops = catch_drops(self)
+        self._drops.dropped.connect(self.filesDropped)
 
     # -- what to draw (main thread) ------------------------------------------------------------
     def set_head(self, head: Head) -> None:
@@ -167,7 +143,8 @@ class HeadSurface(QOpenGLWindow):
     def prepare(self, weights: list[np.ndarray]) -> None:
         """Blend and upload the meshes for these weights now, so that the paint that shows them
         (``set_frame``) has only drawing left: the two halves then fit in separate event-loop
-        turns (blending 3 heads is ~10-30 ms of numpy, drawing them as much again on llvmpipe)."""
+        turns (blending three heads is tens of ms of numpy, drawing them as much again on
+        llvmpipe)."""
         weights = weights[:MAX_HEADS]
         if self.ctx is None or self.context() is None or not weights:
             return
@@ -296,10 +273,9 @@ class HeadSurface(QOpenGLWindow):
             gl = self.context()
             if renderer is not None and n == 1 and self._canvas is None and gl is not None:
                 # The one-head canvas too, drawn once now: its programs compile at their first
-                # draw, and the first clip's first frame took 62-74 ms (measured in the GUI
-                # bench's conversion phase, against the 50 ms the window keeps to).
-                ratio = self.devicePixelRatio()
-                window = (max(round(self.width() * ratio), 1), max(round(self.height() * ratio), 1))
+                # draw, which would otherwise be the first clip's first frame, over the 50 ms
+                # the window keeps to (docs/gui-performance.md).
+                window = self._pixels()
                 self._canvas, self._canvas_heads = canvas_for(self.ctx, window, 1), 1
                 self._canvas.draw(renderer, [0])
                 # shown onto a target of the window's size, as a paint shows it
@@ -390,31 +366,31 @@ class HeadSurface(QOpenGLWindow):
         gl = self.context()
         assert gl is not None
         size = (viewport[2], viewport[3])
-        if self._canvas is None or not self._canvas.fits(size) or self._canvas_heads != renderer.n_heads:
+        canvas = self._canvas
+        if canvas is None or not canvas.fits(size) or self._canvas_heads != renderer.n_heads:
             self._release_canvas()
-            self._canvas = canvas_for(self.ctx, size, renderer.n_heads)
+            canvas = self._canvas = canvas_for(self.ctx, size, renderer.n_heads)
             self._canvas_heads = renderer.n_heads
             self._redraw_all()
         for slot in self._pending:
             renderer.set_weights(slot, self._weights[slot])
-            self._canvas.draw(renderer, [slot])
+            canvas.draw(renderer, [slot])
             self._slot_generation[slot] = self._pending_generation.pop(slot, self._generation)
             self.head_draws += 1
         self._pending.clear()
-        self._canvas.show(gl, fbo, self._labels)
+        canvas.show(gl, fbo, self._labels)
 
     def grab_image(self) -> QImage:
         """The current frame [every head at its current weights], drawn again off screen as the
         window draws it (several heads through a ``CompareCanvas``).
 
         ``grabFramebuffer`` reads the back buffer, which after a swap holds an older frame (Qt
-        says so for NoPartialUpdate windows; measured here: it showed one head in Compare mode).
+        says so for NoPartialUpdate windows; here it showed one head in Compare mode).
         """
         gl = self.context()
         if self.ctx is None or gl is None or self.head is None or not self._weights:
             return self.grabFramebuffer()
-        ratio = self.devicePixelRatio()
-        size = (max(round(self.width() * ratio), 1), max(round(self.height() * ratio), 1))
+        ratio, size = self.devicePixelRatio(), self._pixels()
         self.makeCurrent()
         colour = self.ctx.renderbuffer(size, 4)
         depth = self.ctx.depth_renderbuffer(size)
@@ -433,6 +409,11 @@ class HeadSurface(QOpenGLWindow):
         image = QImage(rows.data, size[0], size[1], 4 * size[0], QImage.Format.Format_RGBA8888).copy()
         image.setDevicePixelRatio(ratio)
         return image
+
+    def _pixels(self) -> tuple[int, int]:
+        """The window's size in device pixels."""
+        ratio = self.devicePixelRatio()
+        return (max(round(self.width() * ratio), 1), max(round(self.height() * ratio), 1))
 
     def _release_canvas(self) -> None:
         if self._canvas is not None:
@@ -468,7 +449,6 @@ class HeadSurface(QOpenGLWindow):
         if self.ctx is not None:
             self.ctx = None
 
-    # -- files dropped on the head area -------------------------------------------------------
     # -- camera under the mouse ----------------------------------------------------------------
     def mousePressEvent(self, event: QMouseEvent) -> None:
         self._drag = (event.button(), event.position())

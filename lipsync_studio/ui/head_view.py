@@ -3,11 +3,11 @@ main window through ``QWidget.createWindowContainer``.
 
 Why not a ``QOpenGLWidget``: a window holding one composes *every* repaint of *any* widget
 through OpenGL (the backing store becomes a texture). On a software rasteriser (llvmpipe,
-which is what CI, Xvfb and GPU-less machines have) that made each playhead tick cost ~30 ms
-median and up to 60 ms in a 1400x900 window, against 0.2 ms with the GL window in a container:
-alone it broke the 50 ms event-loop budget. ``lipsync bench --gui`` measures it on every run as
+which is what CI, Xvfb and GPU-less machines have) that made each playhead tick cost tens of
+ms in a 1400x900 window, against a fraction of a ms with the GL window in a container: alone it
+broke the 50 ms event-loop budget. ``lipsync bench --gui`` measures it on every run as
 ``playhead_update_cost``: a playhead and label update in a window whose GL view only clears,
-18 ms median with a widget against 3 ms with a window (at load 2.5). A native GL child window
+with a widget and with a window (figures in docs/gui-performance.md). A native GL child window
 swaps on its own and leaves the rest of the window raster-painted.
 
 The GL window itself, its renderers and its camera are ``head_surface.HeadSurface``.
@@ -95,8 +95,8 @@ class HeadView(QWidget):
         """Free every GL object while the GL window's context still exists, then the GL window.
 
         The window goes now, not whenever Python finalises it: the container owns it in C++ and
-        the wrapper in Python, and at interpreter exit that order is not defined (a crash on
-        exit, measured, when the main window was not deleted before ``QApplication``).
+        the wrapper in Python, and at interpreter exit that order is not defined (it crashed on
+        exit when the main window was not deleted before ``QApplication``).
         """
         if not shiboken6.isValid(self.surface):
             return

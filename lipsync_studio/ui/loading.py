@@ -1,24 +1,23 @@
-"""Model, head and audio loading: pickers, drops, recent files, and a ``PipelineLoader`` thread
-that reads a model, its head and its cached principal GMMs off the GUI thread. The main thread
-installs what it reports; the newest request wins."""
+"""Model, head and audio loading: pickers, drops, and a ``PipelineLoader`` thread that reads a
+model, its head and its cached principal GMMs off the GUI thread. The main thread puts what it
+reports into the app state; the newest request wins."""
 
 from __future__ import annotations
 
 import logging
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 from PySide6.QtCore import QObject, QThread, Signal
-from PySide6.QtWidgets import QFileDialog
+from PySide6.QtWidgets import QFileDialog, QWidget
 
 from lipsync_studio.core.gmm import JointGMM
 from lipsync_studio.errors import LipsyncError
 from lipsync_studio.pipeline.new_speaker import user_models
 from lipsync_studio.pipeline.pipeline import Pipeline
 from lipsync_studio.pipeline.retrain import load_cached_histories
-
-if TYPE_CHECKING:
-    from lipsync_studio.ui.main_window import MainWindow
+from lipsync_studio.ui.feedback import Feedback
+from lipsync_studio.ui.folders import UserFolders
+from lipsync_studio.ui.state import AppState
 
 logger = logging.getLogger(__name__)
 
@@ -64,45 +63,47 @@ class PipelineLoader(QThread):
 
 
 class LoadingController(QObject):
-    """Opens models, heads and audio for the window.
+    """Opens models, heads and audio into the state: pickers, drops, and a ``PipelineLoader``
+    thread per model; the newest request wins.
 
-    Signals
-    -------
-    pipelineLoaded() : a model and head were loaded and installed in the window
+    Parameters
+    ----------
+    state : the app state the loaded pipeline and the opened clip go to
+    feedback : where errors and news go
+    folders : the user's models (Model… opens there) and the cache of new L values
+    dialog_parent : the widget the file pickers open over
     """
 
-    pipelineLoaded = Signal()
-
-    def __init__(self, window: MainWindow, cache_dir: Path | None) -> None:
-        super().__init__(window)
-        self.window = window
-        self.cache_dir = cache_dir
+    def __init__(
+        self,
+        state: AppState,
+        feedback: Feedback,
+        folders: UserFolders,
+        dialog_parent: QWidget,
+        parent: QObject | None = None,
+    ) -> None:
+        super().__init__(parent)
+        self.state, self.feedback, self.folders, self.dialog_parent = state, feedback, folders, dialog_parent
         self._request = 0
         self._loaders: set[PipelineLoader] = set()
-        self._restored = False
-        self._waiting = False
-        self._convert_waiting = False
-
-    @property
-    def loading(self) -> bool:
-        """A load is in flight: conversions wait for its pipeline."""
-        return self._waiting
 
     def load_pipeline(self, model: str | None = None, head: str | None = None) -> None:
-        """Load a model and head (the bundled ones by default) on a thread; the window keeps its
+        """Load a model and head (the bundled ones by default) on a thread; the state keeps its
         pipeline until the new one is ready, and keeps it with a message if loading fails."""
         self._request += 1
-        self._waiting = True
-        loader = PipelineLoader(self._request, model, head, self.cache_dir, self)
+        self.state.set_loading(True)
+        loader = PipelineLoader(self._request, model, head, self.folders.cache, self)
         loader.loaded.connect(self._loaded)
         loader.failed.connect(self._failed)
         loader.finished.connect(lambda: self._ended(loader))
         self._loaders.add(loader)
         loader.start()
 
-    def defer_convert(self) -> None:
-        """A conversion asked for while loading: it runs when the load ends either way."""
-        self._convert_waiting = True
+    def open_model(self, model: str | Path) -> None:
+        """Load another model onto the head shown now."""
+        pipeline = self.state.trained_pipeline
+        head = pipeline.head if pipeline is not None else None
+        self.load_pipeline(str(model), head.source if head is not None and head.source else None)
 
     def _ended(self, loader: PipelineLoader) -> None:
         self._loaders.discard(loader)
@@ -111,93 +112,58 @@ class LoadingController(QObject):
     def _failed(self, request: int, text: str) -> None:
         if request != self._request:
             return
-        self._waiting = False
-        w = self.window
-        w.show_error(text)
-        if self._convert_waiting:
-            self._convert_waiting = False
-            w.request_convert()
+        self.state.set_loading(False)
+        self.feedback.error(text)
 
     def _loaded(self, request: int, pipeline: Pipeline, gmms: dict[int, JointGMM]) -> None:
         if request != self._request:
             return  # a newer choice is on its way
-        self._waiting = False
-        w, state = self.window, self.window.state
         proposed = pipeline.model.proposed
         for history, gmm in gmms.items():
             try:
                 if proposed is not None:
                     proposed.add_principal(history, gmm)
             except LipsyncError as exc:
-                w.show_error(f"cached L={history} not used: {exc}")
-        if state.results is not None and pipeline.names != state.names:
-            # Results for another head's channels cannot be plotted or drawn on this one; the
-            # clip is converted again below.
-            state.results = None
-        w.pipeline = pipeline
-        w.voice.model_loaded(pipeline)
-        w.worker.warm_up(pipeline)
-        m = pipeline.model
-        state.set_model_info(pipeline.names, m.methods, m.histories, m.history)
-        if not self._restored:
-            # Saved parameters are checked against what the first model offers.
-            self._restored = True
-            for text in w.settings.restore_parameters(state):
-                w.show_error(text)
-        if pipeline.head is not None:
-            w.head_view.set_head(pipeline.head)
-        w.controls.model_label.setText(
-            Path(pipeline.model_path).name + f" ({m.kind}, L in {', '.join(map(str, m.histories)) or '-'})"
-        )
-        w.controls.head_label.setText(pipeline.head.name if pipeline.head else "none")
-        w.controls.sync()
-        self._convert_waiting = False
-        if state.audio_path:
-            w.request_convert()
-        self.pipelineLoaded.emit()
+                self.feedback.error(f"cached L={history} not used: {exc}")
+        self.state.set_pipeline(pipeline)
 
     def choose_model(self) -> None:
-        w = self.window
         # The picker opens on the user's own models (those File > New speaker made), if any.
-        mine = user_models(w.new_speaker.data_dir)
+        mine = user_models(self.folders.data)
         folder = str(mine[0].parent) if mine else ""
-        path, _ = QFileDialog.getOpenFileName(w, "Open a model", folder, "Models (*.npz)")
+        path, _ = QFileDialog.getOpenFileName(self.dialog_parent, "Open a model", folder, "Models (*.npz)")
         if path:
-            head = w.pipeline.head if w.pipeline else None
-            self.load_pipeline(path, head.source if head is not None and head.source else None)
+            self.open_model(path)
 
     def choose_head(self) -> None:
-        w = self.window
-        path, _ = QFileDialog.getOpenFileName(w, "Open a head", "", "Heads (*.npz *.glb *.gltf *.obj)")
-        if path and w.pipeline is not None:
-            self.load_pipeline(w.pipeline.model_path, path)
+        path, _ = QFileDialog.getOpenFileName(
+            self.dialog_parent, "Open a head", "", "Heads (*.npz *.glb *.gltf *.obj)"
+        )
+        pipeline = self.state.trained_pipeline
+        if path and pipeline is not None:
+            self.load_pipeline(pipeline.model_path, path)
 
     def choose_audio(self) -> None:
-        path, _ = QFileDialog.getOpenFileName(self.window, "Open audio", "", AUDIO_FILTER)
+        path, _ = QFileDialog.getOpenFileName(self.dialog_parent, "Open audio", "", AUDIO_FILTER)
         if path:
             self.open_audio(path)
 
     def open_audio(self, path: str | Path) -> bool:
-        """Load and convert a clip on the worker; the head and plots follow when it is done.
+        """Open a clip; the worker converts it and the head and plots follow when it is done.
 
         Returns False (with a message) when ``path`` is not a file.
         """
-        w = self.window
         path = str(path)
         if not Path(path).is_file():
-            w.show_error(f"{path}: no such audio file")
+            self.feedback.error(f"{path}: no such audio file")
             return False
-        w.playback.forget_player()
-        w.audio = None  # the previous clip is not what Play should play any more
-        w.setWindowTitle("Lipsync Studio")  # named after the clip once it has converted
-        w.state.set_audio(path)
-        w.request_convert()
+        self.state.set_audio(path)
         return True
 
     def open_dropped(self, paths: list[str]) -> None:
         """Open the first dropped file (on the window or the head area); say so if more came."""
         if self.open_audio(paths[0]) and len(paths) > 1:
-            self.window.statusBar().showMessage(
+            self.feedback.status(
                 f"opened {Path(paths[0]).name}; {len(paths) - 1} more dropped file(s) ignored "
                 "(use `lipsync convert` for many files)",
                 10000,
@@ -206,6 +172,6 @@ class LoadingController(QObject):
     def shutdown(self) -> None:
         """Wait for loads in flight; what they read is dropped."""
         self._request += 1
-        self._waiting = False
+        self.state.set_loading(False)
         for loader in list(self._loaders):
             loader.wait()

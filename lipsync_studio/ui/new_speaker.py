@@ -2,18 +2,14 @@
 process with progress for each stage and Cancel, show the held-out table, load the model.
 
 The work is ``pipeline.new_speaker.build_speaker_in_child``; ``NewSpeakerWorker`` only waits on
-its pipe, so the event loop never waits on tracking or EM. Run as
-``python -m lipsync_studio.ui.new_speaker VIDEO...`` it measures the window's worst event-loop
-stall during the flow and prints one JSON object (``lipsync bench --gui`` does this).
+its pipe, so the event loop never waits on tracking or EM.
 """
 
 from __future__ import annotations
 
 import logging
 import threading
-from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 from PySide6.QtCore import QObject, QThread, Signal
 from PySide6.QtWidgets import (
@@ -43,9 +39,8 @@ from lipsync_studio.pipeline.new_speaker import (
     build_speaker_in_child,
     check_name,
 )
-
-if TYPE_CHECKING:
-    from lipsync_studio.ui.main_window import MainWindow
+from lipsync_studio.ui.feedback import Feedback
+from lipsync_studio.ui.folders import UserFolders
 
 logger = logging.getLogger(__name__)
 
@@ -266,30 +261,42 @@ class NewSpeakerDialog(QDialog):
 
 
 class NewSpeakerController(QObject):
-    """Owns the dialog and at most one ``NewSpeakerWorker``; loads the model it makes.
+    """Owns the dialog and at most one ``NewSpeakerWorker``; says when a model is made.
 
-    ``train_config`` and ``data_dir`` are what the flow trains with and keeps the model in
-    (defaults: ``TrainConfig()`` and the user data folder); tests make them small.
+    ``train_config`` is what the flow trains with (``TrainConfig()``; tests make it small), and
+    the model and its corpus are kept in ``folders.data``.
+
+    Parameters
+    ----------
+    feedback : where errors and news go
+    folders : where the new speaker is kept
+    dialog_parent : the widget the dialog opens over
 
     Signals
     -------
-    speakerMade(object) : the ``SpeakerResult`` of a finished flow (its model is loading)
+    speakerMade(object) : the ``SpeakerResult`` of a finished flow (the main window loads its
+        model onto the head shown)
     """
 
     speakerMade = Signal(object)
 
-    def __init__(self, window: MainWindow) -> None:
-        super().__init__(window)
-        self.window = window
+    def __init__(
+        self,
+        feedback: Feedback,
+        folders: UserFolders,
+        dialog_parent: QWidget,
+        parent: QObject | None = None,
+    ) -> None:
+        super().__init__(parent)
+        self.feedback, self.folders, self.dialog_parent = feedback, folders, dialog_parent
         self.dialog: NewSpeakerDialog | None = None
         self.worker: NewSpeakerWorker | None = None
         self.train_config = TrainConfig()
-        self.data_dir: Path | None = None
         self.result: SpeakerResult | None = None
 
     def open_dialog(self) -> NewSpeakerDialog:
         if self.dialog is None:
-            self.dialog = NewSpeakerDialog(self.window)
+            self.dialog = NewSpeakerDialog(self.dialog_parent)
             self.dialog.startRequested.connect(self.start)
             self.dialog.cancelRequested.connect(self.cancel)
         self.dialog.show()
@@ -301,15 +308,16 @@ class NewSpeakerController(QObject):
         if self.worker is not None:
             dialog.show_error("a speaker is being made already; wait or cancel it first")
             return
+        data_dir = self.folders.data
         try:
-            name = check_name(name, data_dir=self.data_dir)
+            name = check_name(name, data_dir=data_dir)
         except LipsyncError as exc:
             dialog.show_error(str(exc))
             return
         dialog.reset()
         dialog.set_running(True)
         self.worker = NewSpeakerWorker(
-            list(videos), name, train_config=self.train_config, data_dir=self.data_dir, parent=self
+            list(videos), name, train_config=self.train_config, data_dir=data_dir, parent=self
         )
         self.worker.progress.connect(dialog.show_progress)
         self.worker.done.connect(self._done)
@@ -326,16 +334,13 @@ class NewSpeakerController(QObject):
         self.result = result
         if self.dialog is not None:
             self.dialog.show_result(result)
-        w = self.window
-        head = w.pipeline.head if w.pipeline is not None else None
-        w.load_pipeline(str(result.model_path), head.source if head is not None and head.source else None)
-        w.statusBar().showMessage(f"speaker {result.name} made; loading {result.model_path.name}", 8000)
+        self.feedback.status(f"speaker {result.name} made; loading {result.model_path.name}", 8000)
         self.speakerMade.emit(result)
 
     def _failed(self, text: str) -> None:
         if self.dialog is not None:
             self.dialog.show_error(text)
-        self.window.show_error(text)
+        self.feedback.error(text)
 
     def _finished(self) -> None:
         worker, self.worker = self.worker, None
@@ -349,103 +354,3 @@ class NewSpeakerController(QObject):
         if self.worker is not None:
             self.worker.cancel()
             self.worker.wait()
-
-
-# -- the stall probe (``lipsync bench --gui``) ---------------------------------------------------
-PROBE_CONFIG = TrainConfig(mixtures=4, aux_mixtures=4, history=3, histories=(3,), max_iter=10)
-"""What the probe trains with: small, as the stall and not the model is measured (the work is
-in the child process either way)."""
-
-
-def measure_flow(
-    videos: list[Path], *, model: str | None = None, cap_seconds: float = 600.0
-) -> dict[str, object]:
-    """The window's worst event-loop stall from Track and train to the new model loaded.
-
-    Returns
-    -------
-    dict with ``new_speaker_stall_ms`` (the figure kept under 50 ms: the worst of
-    ``new_speaker_work_stall_ms``, from Track and train to the table, and
-    ``new_speaker_load_stall_ms``, the model loading), ``new_speaker_seconds``,
-    ``new_speaker_videos``, ``new_speaker_ok`` and, when it failed, ``new_speaker_note``
-    """
-    import tempfile
-    import time
-
-    from PySide6.QtCore import QEvent, QSettings
-
-    from lipsync_studio.ui.main_window import MainWindow
-    from lipsync_studio.ui.stall_probe import StallProbe
-
-    def wait(done: Callable[[], bool], seconds: float) -> bool:
-        deadline = time.perf_counter() + seconds
-        while not done() and time.perf_counter() < deadline:
-            app.processEvents()
-            time.sleep(0.001)
-        return done()
-
-    from lipsync_studio.ui.app import application
-
-    app = application()
-    with tempfile.TemporaryDirectory() as tmp:
-        settings = QSettings(str(Path(tmp) / "bench.ini"), QSettings.Format.IniFormat)
-        window = MainWindow(
-            model=model, settings=settings, retrain_options={"cache_dir": Path(tmp) / "cache"}
-        )
-        window.resize(1400, 900)
-        window.show()
-        wait(lambda: window.worker.warm_ups_done > 0, 120)
-        controller = window.new_speaker
-        controller.train_config, controller.data_dir = PROBE_CONFIG, Path(tmp) / "data"
-        dialog = controller.open_dialog()
-        dialog.add_paths(list(videos))
-        dialog.name.setText("bench")
-        wait(lambda: False, 0.5)
-        probe = StallProbe()
-        probe.start()
-        start = time.perf_counter()
-        dialog.start_button.click()
-        wait(lambda: controller.worker is None, cap_seconds)
-        work_ms = probe.stop()
-        # Loading the model it made is timed on its own: that is the window's own loading path.
-        probe.start()
-        made = controller.result is not None and wait(
-            lambda: window.pipeline is not None and "bench" in window.pipeline.model_path, 120
-        )
-        wait(lambda: False, 1.0)
-        load_ms = probe.stop()
-        out: dict[str, object] = {
-            "new_speaker_seconds": round(time.perf_counter() - start, 2),
-            "new_speaker_stall_ms": round(max(work_ms, load_ms), 1),
-            "new_speaker_work_stall_ms": round(work_ms, 1),
-            "new_speaker_load_stall_ms": round(load_ms, 1),
-            "new_speaker_videos": len(videos),
-            "new_speaker_ok": bool(made and controller.result is not None),
-        }
-        if not out["new_speaker_ok"]:
-            controller.shutdown()
-            out["new_speaker_note"] = (
-                window.errors[-1] if window.errors else f"not done in {cap_seconds:.0f} s"
-            )
-        window.close()
-        # Deleted while the application exists: a GL view freed after it crashes on exit.
-        window.deleteLater()
-        app.sendPostedEvents(None, QEvent.Type.DeferredDelete)
-        app.processEvents()
-    return out
-
-
-def main(argv: list[str] | None = None) -> int:
-    import argparse
-    import json
-
-    p = argparse.ArgumentParser(prog="python -m lipsync_studio.ui.new_speaker")
-    p.add_argument("videos", nargs="+", type=Path, help="videos of one speaker")
-    p.add_argument("--model", help="the model the window opens first")
-    args = p.parse_args(argv)
-    print(json.dumps(measure_flow(list(args.videos), model=args.model)))
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -3,11 +3,11 @@
 Every curve and the playheads are made once; new results only call ``setData`` and change
 visibility. A click on any plot, or dragging a playhead, asks to seek.
 
-Painting is what costs here (Qt's raster engine, ~2 ms per 6000-point curve), so:
+Painting is what costs here (Qt's raster engine strokes every point of every curve), so:
 each curve is cached as a pixmap (a moving playhead then blits instead of re-stroking every
-curve, 75 ms -> 3 ms a tick with three methods), curves are peak-decimated to about two points
-per pixel column, pens are one pixel wide (wider pens go through Qt's stroker, 1.5x slower),
-and the two plots are refreshed on separate ticks of the window's ``RedrawPacer``.
+curve), curves are peak-decimated to about two points per pixel column, pens are one pixel wide
+(wider pens go through Qt's stroker, which is slower), and the two plots are refreshed on
+separate ticks of the window's ``RedrawPacer``. The figures are in docs/gui-performance.md.
 """
 
 from __future__ import annotations
@@ -101,7 +101,7 @@ class PlotPanel(pg.GraphicsLayoutWidget):
             offset=(-8, 4), labelTextColor=(220, 220, 220), brush=(24, 26, 30, 200)
         )
         # Made when first needed: every curve, hidden or not, does work on each change of the
-        # shared time axis (72 made up front cost ~10 ms a pan).
+        # shared time axis.
         self._pca_curves: dict[tuple[str, int], pg.PlotDataItem] = {}
         self._weight_curves: dict[tuple[str, int], pg.PlotDataItem] = {}
         self.playheads = []
@@ -117,6 +117,7 @@ class PlotPanel(pg.GraphicsLayoutWidget):
             plot.addItem(line)
             self.playheads.append(line)
         self.scene().sigMouseClicked.connect(self._clicked)
+        state.converted.connect(lambda _: self.pacer.schedule("plot-waveform", self._show_waveform))
         state.resultsChanged.connect(self.refresh)
         state.selectionChanged.connect(self.refresh)
         state.compareChanged.connect(lambda _: self.refresh())
@@ -147,6 +148,12 @@ class PlotPanel(pg.GraphicsLayoutWidget):
         self.wave.setXRange(0.0, max(duration, 0.1), padding=0.0)
         for line in self.playheads:
             line.setBounds((0.0, max(duration, 0.0)))
+
+    def _show_waveform(self) -> None:
+        results, audio = self.state.results, self.state.audio
+        if results is not None and audio is not None:
+            times, values = results.waveform
+            self.set_waveform(times, values, audio.seconds)
 
     def plotted_methods(self) -> list[str]:
         """Methods drawn in the plots: the compared ones (with truth) or the current one with truth."""

@@ -1,24 +1,117 @@
-"""Recording: the recorder on the input device with the live block size chosen in the controls
-(remembered in the settings), live conversion of what it hears, and the readouts (level,
-latency, xruns); a finished take opens as the window's clip."""
+"""Recording: the recorder on the input device with the live block chosen (remembered in the
+settings), live conversion of what it hears, and the readouts (level, latency, xruns); a
+finished take opens as the clip. ``RecordingSection`` is its part of the Audio box (the input
+device, Block, Record, the level and the latency)."""
 
 from __future__ import annotations
 
-import dataclasses
+from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING
 
-from PySide6.QtCore import QObject
+from PySide6.QtCore import QObject, QTimer, Signal
+from PySide6.QtWidgets import QComboBox, QLabel, QProgressBar, QPushButton, QWidget
 
-from lipsync_studio.errors import AudioDeviceError, LipsyncError
+from lipsync_studio.errors import AudioDeviceError, LipsyncError, ParameterError
 from lipsync_studio.io.audio_device import Recorder, RecordingStats, recording_path
 from lipsync_studio.io.latency import LiveLatency
-from lipsync_studio.pipeline.live import BLOCK_MS_CHOICES, block_frames, default_block_ms
+from lipsync_studio.pipeline.live import BLOCK_MS_CHOICES, block_frames, live_config
+from lipsync_studio.ui.feedback import Feedback
+from lipsync_studio.ui.microphone import RECORDING
+from lipsync_studio.ui.playback import NO_INPUT
+from lipsync_studio.ui.settings import Settings
+from lipsync_studio.ui.state import AppState
 from lipsync_studio.ui.toggles import show_toggle
+from lipsync_studio.ui.widgets import fill_combo, form_on
 from lipsync_studio.ui.workers import LiveWorker
 
-if TYPE_CHECKING:
-    from lipsync_studio.ui.main_window import MainWindow
+READOUT_MS = 16
+"""How often the level and latency readouts are refreshed while recording."""
+
+
+class RecordingSection(QWidget):
+    """The input device, Block, Record, the level meter and the latency readout.
+
+    Signals
+    -------
+    recordToggled(bool) : Record (True) or Stop recording (False) was clicked
+    """
+
+    recordToggled = Signal(bool)
+
+    def __init__(
+        self, state: AppState, report_error: Callable[[str], None], parent: QWidget | None = None
+    ) -> None:
+        super().__init__(parent)
+        self.state = state
+        self.input_device = QComboBox()
+        self.block_size = QComboBox()
+        self.block_size.setToolTip(
+            "Live input block: shorter blocks move the mouth sooner, longer ones ride out a busy machine"
+        )
+        for ms in BLOCK_MS_CHOICES:
+            self.block_size.addItem(f"{ms} ms", ms)
+        self.record_button = QPushButton("Record")
+        self.record_button.setCheckable(True)
+        self.level = QProgressBar()
+        self.level.setRange(0, 100)
+        self.level.setTextVisible(False)
+        self.level.setMaximumHeight(10)
+        self.latency = QLabel("")
+        self.latency.setWordWrap(True)
+        self.form = form_on(self)
+        self.form.setContentsMargins(0, 0, 0, 0)
+        self.form.addRow("Input", self.input_device)
+        self.form.addRow("Block", self.block_size)
+        self.form.addRow(self.record_button)
+        self.form.addRow("Level", self.level)
+        self.form.addRow(self.latency)
+        self._recording = False
+
+        def block_chosen(index: int) -> None:
+            try:
+                state.set_block_ms(int(self.block_size.itemData(index)))
+            except ParameterError as exc:
+                report_error(str(exc))
+                self.show_block(state.block_ms)
+
+        self.input_device.currentTextChanged.connect(state.set_input_device)
+        self.block_size.currentIndexChanged.connect(block_chosen)
+        self.record_button.toggled.connect(self.recordToggled)
+        state.devicesChanged.connect(self._devices_found)
+        state.inputChanged.connect(lambda name: fill_combo(self.input_device, state.inputs, name))
+        state.blockChanged.connect(self.show_block)
+        self.show_block(state.block_ms)
+
+    def _devices_found(self) -> None:
+        s = self.state
+        fill_combo(self.input_device, s.inputs, s.input_device)
+        self.record_button.setEnabled(bool(s.inputs))
+        self.record_button.setToolTip("" if s.inputs else NO_INPUT)
+        if not self._recording:
+            self.latency.setText("" if s.inputs else NO_INPUT)
+
+    def show_block(self, block_ms: int) -> None:
+        """Block shows ``block_ms`` (without emitting)."""
+        self.block_size.blockSignals(True)
+        self.block_size.setCurrentIndex(self.block_size.findData(block_ms))
+        self.block_size.blockSignals(False)
+
+    def show_recording(self, on: bool) -> None:
+        """Record reads Stop recording while a take records; Block is fixed until it ends."""
+        self._recording = on
+        self.block_size.setEnabled(not on)
+        show_toggle(self.record_button, on=on, on_text="Stop recording", off_text="Record")
+        if not on:
+            self.level.setValue(0)
+
+    def show_readout(self, level: float, latency: LiveLatency) -> None:
+        """The input level (0..1) and where the live path's latency goes."""
+        self.level.setValue(int(100 * min(level, 1.0)))
+        self.latency.setText(
+            f"block {latency.block_ms:.0f} ms + device {latency.device_ms:.0f} ms, algorithmic "
+            f"{latency.algorithmic_ms:.0f} ms, compute {latency.compute_ms:.1f} ms/block · "
+            f"xruns {latency.xruns} · {latency.recorded_seconds:.1f} s"
+        )
 
 
 class RecordingController(QObject):
@@ -26,80 +119,81 @@ class RecordingController(QObject):
 
     Parameters
     ----------
-    window : the main window whose pipeline, state, settings and controls this uses
+    state : the app state: the pipeline, the input device and block, the microphone
+    section : the recording rows of the Audio box
+    feedback : where errors and news go
+    settings : where the block chosen is remembered
 
-    Attributes
-    ----------
-    block_ms : the live input block in ms (the controls' Block), for the next recording
+    Signals
+    -------
+    liveStarted(object) : a recording began; the ``LiveWorker`` converting it (the Stream panel
+        sends its frames)
     """
 
-    def __init__(self, window: MainWindow) -> None:
-        super().__init__(window)
-        self.window = window
+    liveStarted = Signal(object)
+
+    def __init__(
+        self,
+        state: AppState,
+        section: RecordingSection,
+        feedback: Feedback,
+        settings: Settings,
+        parent: QObject | None = None,
+    ) -> None:
+        super().__init__(parent)
+        self.state, self.section, self.feedback = state, section, feedback
         self.recorder: Recorder | None = None
         self.live_worker: LiveWorker | None = None
         self.last_recording: RecordingStats | None = None
-        saved = window.settings.block_ms(default_block_ms())
-        self.block_ms = saved if saved in BLOCK_MS_CHOICES else default_block_ms()
-        block = window.controls.block_size
-        block.setCurrentIndex(block.findData(self.block_ms))
-        block.currentIndexChanged.connect(self._block_chosen)
-        window.controls.record_button.toggled.connect(self._record_toggled)
-
-    def _block_chosen(self, index: int) -> None:
-        ms = self.window.controls.block_size.itemData(index)
-        if ms is not None:
-            self.block_ms = int(ms)
-            self.window.settings.save_block_ms(self.block_ms)
-
-    def _record_toggled(self, on: bool) -> None:
-        if on:
-            self.start()
-        else:
-            self.stop()
+        self.readouts = QTimer(self)
+        self.readouts.setInterval(READOUT_MS)
+        self.readouts.timeout.connect(self.tick)
+        section.recordToggled.connect(lambda on: self.start() if on else self.stop())
+        state.blockChanged.connect(settings.save_block_ms)
 
     def start(self, path: str | Path | None = None) -> bool:
         """Record from the input device to ``path`` (a new file in the user data folder by
         default), converting live; False, with a message, when it cannot start."""
-        w = self.window
-        if w.pipeline is None or self.recorder is not None:
+        state, pipeline = self.state, self.state.pipeline
+        if pipeline is None or self.recorder is not None:
+            self.section.show_recording(self.recorder is not None)
             return False
-        if w.voice.recorder is not None:
-            w.show_error("the microphone is calibrating the voice; wait for it or cancel it first")
-            self._set_record_button(False)
+        refusal = state.microphone.request(RECORDING)
+        if refusal:
+            self.feedback.error(refusal)
+            self.section.show_recording(False)
             return False
         from lipsync_studio.resources import user_data_dir
 
         target = Path(path) if path else recording_path(user_data_dir() / "recordings")
-        config = w.state.convert_config
-        if config.method == "trajectory":
-            # The trajectory method needs the whole clip; live frames come from the causal one.
-            config = dataclasses.replace(config, method="proposed")
         try:
-            session = w.pipeline.stream(config)
+            # The trajectory method needs the whole clip; live frames come from a causal one.
+            session = pipeline.stream(live_config(state.convert_config))
             recorder = Recorder(
-                target, device=w.state.input_device or None, blocksize=block_frames(self.block_ms)
+                target, device=state.input_device or None, blocksize=block_frames(state.block_ms)
             )
             recorder.start()
         except LipsyncError as exc:
-            w.show_error(f"{exc}; recording is off")
-            self._set_record_button(False)
+            state.microphone.release(RECORDING)
+            self.feedback.error(f"{exc}; recording is off")
+            self.section.show_recording(False)
             return False
         self.recorder = recorder
         self.live_worker = LiveWorker(recorder, session, self)
-        self.live_worker.frames.connect(lambda weights, _ms: w.state.liveFrame.emit(weights))
-        self.live_worker.failed.connect(w.show_error)
-        w.stream.follow_live(self.live_worker)
+        self.live_worker.frames.connect(lambda weights, _ms: state.show_live_frame(weights))
+        self.live_worker.failed.connect(self.feedback.error)
+        self.liveStarted.emit(self.live_worker)
         self.live_worker.start()
-        self._set_record_button(True)
-        w.statusBar().showMessage(f"recording to {target}…")
+        self.section.show_recording(True)
+        self.readouts.start()
+        self.feedback.status(f"recording to {target}…")
         return True
 
     def tick(self) -> None:
-        """One turn of the window's clock: refresh the readouts, or notice the device is gone."""
+        """One turn of the readouts while recording: refresh them, or notice the device is gone."""
         if self.recorder is None:
-            return
-        if self.recorder.device_lost:
+            self.readouts.stop()
+        elif self.recorder.device_lost:
             self._input_lost()
         else:
             self._show_readout()
@@ -111,59 +205,47 @@ class RecordingController(QObject):
         path = self.stop()
         seconds = self.last_recording.seconds if path is not None and self.last_recording else 0.0
         where = f"the {seconds:.1f} s recorded so far are kept in {path}" if path else "nothing was kept"
-        self.window.show_error(
+        self.feedback.error(
             f"recording stopped: the input device {name!r} went away; {where}. "
             "Use Playback > Refresh devices to find it again"
         )
 
     def _show_readout(self) -> None:
-        rec, live, pipeline = self.recorder, self.live_worker, self.window.pipeline
+        rec, live, pipeline = self.recorder, self.live_worker, self.state.pipeline
         if rec is None or live is None or pipeline is None:
             return
-        controls = self.window.controls
-        controls.level.setValue(int(100 * min(rec.level, 1.0)))
         fc = pipeline.model.feature_config
-        lat = LiveLatency.of(
+        latency = LiveLatency.of(
             rec,
             win_length=fc.win_length,
             feature_rate=fc.sample_rate,
             blocks=live.blocks,
             compute_seconds=live.compute_seconds,
         )
-        controls.latency.setText(
-            f"block {lat.block_ms:.0f} ms + device {lat.device_ms:.0f} ms, algorithmic "
-            f"{lat.algorithmic_ms:.0f} ms, compute {lat.compute_ms:.1f} ms/block · xruns {lat.xruns} · "
-            f"{lat.recorded_seconds:.1f} s"
-        )
+        self.section.show_readout(rec.level, latency)
 
     def stop(self) -> Path | None:
-        """Stop, finish the WAV, and open it for offline conversion; returns its path."""
-        rec, live, w = self.recorder, self.live_worker, self.window
+        """Stop, finish the WAV, and open it as the clip (converted offline); returns its path."""
+        rec, live = self.recorder, self.live_worker
         if rec is None:
             return None
         self.recorder = None
+        self.readouts.stop()
         try:
             stats = rec.stop()
         except AudioDeviceError as exc:
-            w.show_error(str(exc))
+            self.feedback.error(str(exc))
             stats = None
         if live is not None:
             live.wait()
             self.live_worker = None
             live.deleteLater()
-        self._set_record_button(False)
-        w.controls.level.setValue(0)
+        self.state.microphone.release(RECORDING)
+        self.section.show_recording(False)
         if stats is None:
             return None
         self.last_recording = stats
-        w.statusBar().showMessage(
-            f"recorded {stats.seconds:.2f} s to {stats.path} ({stats.xruns} xruns)", 10000
-        )
+        self.feedback.status(f"recorded {stats.seconds:.2f} s to {stats.path} ({stats.xruns} xruns)", 10000)
         if stats.frames > 0:
-            w.open_audio(stats.path)
+            self.state.set_audio(str(stats.path))
         return stats.path
-
-    def _set_record_button(self, on: bool) -> None:
-        # A recording keeps the block it started with.
-        self.window.controls.block_size.setEnabled(not on)
-        show_toggle(self.window.controls.record_button, on=on, on_text="Stop recording", off_text="Record")

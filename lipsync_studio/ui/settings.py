@@ -7,6 +7,7 @@ from typing import Any
 from PySide6.QtCore import QByteArray, QSettings
 
 from lipsync_studio.errors import ParameterError
+from lipsync_studio.pipeline.live import BLOCK_MS_CHOICES
 from lipsync_studio.ui.state import AppState
 
 MAX_RECENT = 10
@@ -62,10 +63,12 @@ class Settings:
             return default
 
     def save_block_ms(self, block_ms: int) -> None:
+        """Remember the live block now (it is chosen rarely, and kept if the app dies)."""
         self.q.setValue("audio/block_ms", int(block_ms))
         self.q.sync()
 
     def save_parameters(self, state: AppState) -> None:
+        """Remember the state's parameters, the devices chosen and the live block."""
         s = state.solver
         for key, value in (
             ("method", state.method),
@@ -80,12 +83,19 @@ class Settings:
             ("loop", int(state.loop)),
         ):
             self.q.setValue(f"parameters/{key}", value)
+        self.save_devices(state.output_device, state.input_device)
+        self.save_block_ms(state.block_ms)
         self.q.sync()
 
     def restore_parameters(self, state: AppState) -> list[str]:
-        """Apply saved parameters to ``state``; returns messages for values that were refused."""
+        """Apply the saved parameters that need no model (solver, articulation, Compare, Loop, the
+        live block) to ``state``, when the window is made: the command line's flags are applied
+        after, and win. Returns messages for values that were refused."""
         refused: list[str] = []
         q: Any = self.q
+        block = self.block_ms(state.block_ms)
+        if block in BLOCK_MS_CHOICES:
+            state.set_block_ms(block)
         if not q.contains("parameters/beta"):
             return refused
         try:
@@ -98,19 +108,26 @@ class Settings:
             )
         except (ParameterError, TypeError, ValueError) as exc:
             refused.append(f"saved solver settings ignored: {exc}")
-        method = str(q.value("parameters/method", ""))
+        try:
+            state.set_articulation(float(q.value("parameters/articulation", 0.0) or 0.0))
+        except (ParameterError, TypeError, ValueError) as exc:
+            refused.append(f"saved articulation ignored: {exc}")
+        state.set_compare(bool(int(q.value("parameters/compare", 0) or 0)))
+        state.set_loop(bool(int(q.value("parameters/loop", 0) or 0)))
+        return refused
+
+    def restore_model_choices(self, state: AppState) -> list[str]:
+        """Apply the saved method and L, which the model must offer, once the first model is
+        loaded; returns messages for values that were refused."""
+        refused: list[str] = []
+        q: Any = self.q
+        method = str(q.value("parameters/method", "") or "")
         try:
             if method:
                 state.set_method(method)
         except ParameterError as exc:
             refused.append(f"saved method ignored: {exc}")
-        try:
-            state.set_articulation(float(q.value("parameters/articulation", 0.0) or 0.0))
-        except (ParameterError, TypeError, ValueError) as exc:
-            refused.append(f"saved articulation ignored: {exc}")
         history = int(q.value("parameters/history", 0) or 0)
         if history in state.histories:
             state.set_history(history)
-        state.set_compare(bool(int(q.value("parameters/compare", 0) or 0)))
-        state.loop = bool(int(q.value("parameters/loop", 0) or 0))
         return refused

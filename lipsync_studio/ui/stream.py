@@ -14,7 +14,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 from PySide6.QtCore import QObject, QSettings, Qt, QTimer, Signal
@@ -31,11 +31,11 @@ from PySide6.QtWidgets import (
 
 from lipsync_studio.errors import LipsyncError
 from lipsync_studio.io.live_out import CASINGS, DEFAULT_PORTS, LiveSender, StreamTarget, open_sender
+from lipsync_studio.ui.microphone import RECORDING
+from lipsync_studio.ui.settings import Settings
+from lipsync_studio.ui.state import AppState
 from lipsync_studio.ui.toggles import show_toggle
-
-if TYPE_CHECKING:
-    from lipsync_studio.ui.main_window import MainWindow
-    from lipsync_studio.ui.workers import LiveWorker
+from lipsync_studio.ui.workers import LiveWorker
 
 logger = logging.getLogger(__name__)
 
@@ -169,7 +169,9 @@ class StreamController(QObject):
 
     Parameters
     ----------
-    window : the main window; its controls hold the panel (``controls.stream``)
+    state : the app state: the head's channels, the playhead, the results, what plays or records
+    panel : the Stream box
+    settings : where the target is remembered
 
     Signals
     -------
@@ -180,23 +182,24 @@ class StreamController(QObject):
     opened = Signal(int, object)
     openFailed = Signal(int, str)
 
-    def __init__(self, window: MainWindow) -> None:
-        super().__init__(window)
-        self.window = window
-        self.panel: StreamPanel = window.controls.stream
+    def __init__(
+        self, state: AppState, panel: StreamPanel, settings: Settings, parent: QObject | None = None
+    ) -> None:
+        super().__init__(parent)
+        self.state, self.panel, self.settings = state, panel, settings
         self.live_sender: LiveSender | None = None
         """The open sender; read from the live worker's thread, replaced only here."""
         self.failure = ""
         self._attempt = 0
         self._last_count: tuple[float, int] | None = None
         self._live_frame_seconds = 0.01
-        load_stream_settings(window.settings.q, self.panel)
+        load_stream_settings(settings.q, self.panel)
         self.panel.on_button.toggled.connect(self._toggled)
         self.panel.targetEdited.connect(self._target_edited)
         self.opened.connect(self._opened)
         self.openFailed.connect(self._open_failed)
-        window.pipelineLoaded.connect(self._pipeline_loaded)
-        window.state.positionChanged.connect(self._playhead)
+        state.pipelineChanged.connect(self._pipeline_loaded)
+        state.positionChanged.connect(self._playhead)
         self.status_timer = QTimer(self)
         self.status_timer.setInterval(STATUS_MS)
         self.status_timer.timeout.connect(self._show_status)
@@ -208,9 +211,9 @@ class StreamController(QObject):
 
     def start(self) -> None:
         """Open a sender for the panel's target on a thread; ``opened`` or ``openFailed`` follow."""
-        w = self.window
-        save_stream_settings(w.settings.q, self.panel)
-        if w.pipeline is None:
+        save_stream_settings(self.settings.q, self.panel)
+        pipeline = self.state.pipeline
+        if pipeline is None:
             self._refuse("the model is still loading; start streaming once it is loaded")
             return
         try:
@@ -219,7 +222,7 @@ class StreamController(QObject):
             self._refuse(str(exc))
             return
         self._attempt += 1
-        attempt, names = self._attempt, tuple(w.pipeline.names)
+        attempt, names = self._attempt, tuple(pipeline.names)
         self.panel.show_status(f"opening {target.protocol} to {target.host}…")
         self._set_button(True)
         threading.Thread(
@@ -284,7 +287,7 @@ class StreamController(QObject):
             self.stop()
 
     def _target_edited(self) -> None:
-        save_stream_settings(self.window.settings.q, self.panel)
+        save_stream_settings(self.settings.q, self.panel)
         if self.panel.on_button.isChecked():
             self.start()
 
@@ -302,7 +305,7 @@ class StreamController(QObject):
         self._attempt += 1
         if sender is not None:
             sender.close()
-        save_stream_settings(self.window.settings.q, self.panel)
+        save_stream_settings(self.settings.q, self.panel)
 
     # -- frames --------------------------------------------------------------------------------
     def follow_live(self, worker: LiveWorker) -> None:
@@ -311,7 +314,7 @@ class StreamController(QObject):
         A direct connection: a queued one would wait for the GUI thread's next turn, which is
         up to a paint late on a software rasteriser.
         """
-        fc = self.window.pipeline.model.feature_config if self.window.pipeline is not None else None
+        fc = self.state.pipeline.model.feature_config if self.state.pipeline is not None else None
         self._live_frame_seconds = fc.hop_length / fc.sample_rate if fc is not None else 0.01
         worker.frames.connect(
             lambda weights, _ms: self.send_live(weights, worker.frames_converted),
@@ -325,15 +328,14 @@ class StreamController(QObject):
             sender.send(weights, frame_time=max(frames_converted - 1, 0) * self._live_frame_seconds)
 
     def _playhead(self, seconds: float) -> None:
-        w, sender = self.window, self.live_sender
-        player = w.playback.player
-        if sender is None or w.recording.recorder is not None or player is None or not player.playing:
+        state, sender = self.state, self.live_sender
+        if sender is None or state.microphone.user is RECORDING or not state.playing:
             return
-        results = w.state.results
-        weights = results.weights.get(w.state.method) if results is not None else None
+        results = state.results
+        weights = results.weights.get(state.method) if results is not None else None
         if weights is None or len(weights) == 0:
             return
-        sender.send(weights[w.state.frame_index(seconds)], frame_time=seconds)
+        sender.send(weights[state.frame_index(seconds)], frame_time=seconds)
 
     def _show_status(self) -> None:
         sender, last = self.live_sender, self._last_count

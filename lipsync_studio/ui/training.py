@@ -1,26 +1,34 @@
 """L retraining: switching to an L the model has, or training its principal GMM on a
-``RetrainWorker`` with progress and cancel, then installing it on the main thread."""
+``RetrainWorker`` with progress and Cancel, then putting it into the state on the main thread."""
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from pathlib import Path
 
 from PySide6.QtCore import QObject, Signal
 
 from lipsync_studio.core.gmm import JointGMM
 from lipsync_studio.errors import LipsyncError
+from lipsync_studio.ui.controls import ConversionSection
+from lipsync_studio.ui.feedback import Feedback
+from lipsync_studio.ui.state import AppState
 from lipsync_studio.ui.workers import RetrainWorker
-
-if TYPE_CHECKING:
-    from lipsync_studio.ui.main_window import MainWindow
 
 
 class TrainingController(QObject):
     """Owns at most one ``RetrainWorker`` at a time.
 
-    The worker only trains (or reads the cache) and emits the GMM; this main-thread object
-    installs it with ``ProposedConverter.add_principal``, which replaces the model's dict of
-    principal GMMs rather than changing it, so a conversion running meanwhile is unaffected.
+    The worker only trains (or reads the cache) and emits the GMM; this main-thread object puts
+    it into the state (``AppState.add_principal``), which installs it in the model it was trained
+    for, so a conversion running meanwhile is unaffected.
+
+    Parameters
+    ----------
+    state : the app state: the model as trained, its L values, the current L
+    section : the Conversion section (its L box and the training bar)
+    feedback : where errors and news go
+    cache_dir : where new L values are cached (None: the user data folder)
+    retrain_options : other keyword arguments for ``ensure_history``
 
     Signals
     -------
@@ -29,51 +37,58 @@ class TrainingController(QObject):
 
     trainingDone = Signal(int)
 
-    def __init__(self, window: MainWindow, retrain_options: dict[str, object]) -> None:
-        super().__init__(window)
-        self.window = window
-        self.retrain_options = retrain_options
+    def __init__(
+        self,
+        state: AppState,
+        section: ConversionSection,
+        feedback: Feedback,
+        *,
+        cache_dir: Path | None = None,
+        retrain_options: dict[str, object] | None = None,
+        parent: QObject | None = None,
+    ) -> None:
+        super().__init__(parent)
+        self.state, self.section, self.feedback = state, section, feedback
+        self.retrain_options = {**(retrain_options or {}), "cache_dir": cache_dir}
         self.retrain: RetrainWorker | None = None
-        c = window.controls
-        c.train_cancel.clicked.connect(self.cancel)
-        c.history.activated.connect(lambda _: self.choose(c.history_text()))
-        line = c.history.lineEdit()
-        if line is not None:
-            line.returnPressed.connect(lambda: self.choose(c.history_text()))
+        section.historyChosen.connect(self.choose)
+        section.cancelTrainingRequested.connect(self.cancel)
 
     def choose(self, text: str) -> None:
         """Switch L: at once if the model has it, else train it on a worker (with progress)."""
-        w = self.window
+        state, feedback = self.state, self.feedback
         if not text:
             return
-        if w.pipeline is None:
-            w.show_error("the model is still loading; choose L again once it is")
+        pipeline = state.trained_pipeline
+        if pipeline is None:
+            feedback.error("the model is still loading; choose L again once it is")
             return
         try:
             history = int(text)
         except ValueError:
-            w.show_error(f"L must be a whole number, got {text!r}")
+            feedback.error(f"L must be a whole number, got {text!r}")
+            self.section.sync()
             return
         if history < 1:
-            w.show_error(f"L must be at least 1, got {history}")
+            feedback.error(f"L must be at least 1, got {history}")
+            self.section.sync()
             return
-        if history in w.pipeline.model.histories:
-            w.state.set_history(history)
-            w.controls.sync()
+        if history in state.histories:
+            state.set_history(history)
             return
         if self.retrain is not None:
-            w.show_error(f"already training L={self.retrain.history}; wait or cancel it first")
+            feedback.error(f"already training L={self.retrain.history}; wait or cancel it first")
             return
         # Trained for the model as trained, not a voice calibration of it (its cache is that
-        # model's); a calibrated pipeline gets the new L too, in _trained.
-        self.retrain = RetrainWorker(w.voice.base or w.pipeline, history, self, **self.retrain_options)
-        self.retrain.progress.connect(w.controls.show_training)
+        # model's); a calibration gets the new L too (AppState.add_principal).
+        self.retrain = RetrainWorker(pipeline, history, self, **self.retrain_options)
+        self.retrain.progress.connect(self.section.show_training)
         self.retrain.trained.connect(self._trained)
         self.retrain.failed.connect(self._failed)
         self.retrain.cancelled.connect(self._cancelled)
         self.retrain.finished.connect(self._finished)
-        w.controls.show_training("starting", 0, 1)
-        w.statusBar().showMessage(f"training a principal GMM for L={history} in the background…")
+        self.section.show_training("starting", 0, 1)
+        feedback.status(f"training a principal GMM for L={history} in the background…")
         self.retrain.start()
 
     def cancel(self) -> None:
@@ -81,37 +96,31 @@ class TrainingController(QObject):
             self.retrain.cancel()
 
     def _trained(self, history: int, gmm: JointGMM, trained: bool) -> None:
-        w, worker = self.window, self.retrain
-        if worker is None or worker.pipeline.model.proposed is None:
+        worker = self.retrain
+        if worker is None:
             return
         try:
-            worker.pipeline.model.proposed.add_principal(history, gmm)
+            current = self.state.add_principal(worker.pipeline, history, gmm)
         except LipsyncError as exc:
             self._failed(str(exc))
             return
-        if worker.pipeline is not w.pipeline and worker.pipeline is not w.voice.base:
-            # Another model was opened meanwhile: the GMM stays with the model it was trained for.
-            return
-        w.voice.add_principal(history, gmm)
-        w.state.add_history(history)
-        w.state.set_history(history)
-        w.controls.sync()
-        w.statusBar().showMessage(
-            f"L={history} {'trained and cached' if trained else 'loaded from cache'}", 8000
-        )
+        if not current:
+            return  # another model was opened meanwhile; the GMM stays with its own
+        self.state.set_history(history)
+        self.feedback.status(f"L={history} {'trained and cached' if trained else 'loaded from cache'}", 8000)
         self.trainingDone.emit(history)
 
     def _failed(self, text: str) -> None:
-        self.window.show_error(text)
-        self.window.controls.sync()
+        self.feedback.error(text)
+        self.section.sync()
 
     def _cancelled(self, history: int) -> None:
-        self.window.statusBar().showMessage(f"training L={history} cancelled", 8000)
-        self.window.controls.sync()
+        self.feedback.status(f"training L={history} cancelled", 8000)
+        self.section.sync()
 
     def _finished(self) -> None:
         worker, self.retrain = self.retrain, None
-        self.window.controls.hide_training()
+        self.section.hide_training()
         if worker is not None:
             worker.deleteLater()
 

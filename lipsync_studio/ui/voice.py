@@ -1,9 +1,9 @@
 """Voice calibration in the app: calibrate the model to a voice from audio files or from 20 s
-of the microphone, save and load the calibration, and clear it.
+of the microphone, save and load the calibration, and clear it; ``VoiceSection`` is the Voice box.
 
 The calibration (``Pipeline.calibrate``, MAP adaptation of the GMMs' audio means) and every
-file read or written run on a ``VoiceJob`` thread; the main thread installs what it returns as
-the window's pipeline, the way ``loading.py`` installs a loaded one, and converts the clip again.
+file read or written run on a ``VoiceJob`` thread; the main thread puts what it returns into
+the state as the active calibration (``AppState.set_calibration``), and the clip converts again.
 """
 
 from __future__ import annotations
@@ -12,11 +12,10 @@ import logging
 import threading
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import Any
 
 from PySide6.QtCore import QObject, QThread, QTimer, Signal
-from PySide6.QtGui import QAction
-from PySide6.QtWidgets import QFileDialog, QMenuBar
+from PySide6.QtWidgets import QFileDialog, QGroupBox, QLabel, QPushButton, QWidget
 
 from lipsync_studio.core.model import AudioVisualModel
 from lipsync_studio.errors import LipsyncError
@@ -24,11 +23,11 @@ from lipsync_studio.io.audio import load_audio
 from lipsync_studio.io.audio_device import Recorder, recording_path
 from lipsync_studio.io.voice_file import load_voice, save_voice
 from lipsync_studio.pipeline.pipeline import Pipeline
+from lipsync_studio.ui.feedback import Feedback
 from lipsync_studio.ui.loading import AUDIO_FILTER
-
-if TYPE_CHECKING:
-    from lipsync_studio.core.gmm import JointGMM
-    from lipsync_studio.ui.main_window import MainWindow
+from lipsync_studio.ui.microphone import CALIBRATING
+from lipsync_studio.ui.state import AppState
+from lipsync_studio.ui.widgets import button_row, form_on, progress_row
 
 logger = logging.getLogger(__name__)
 
@@ -39,8 +38,8 @@ COUNTDOWN_MS = 100
 VOICE_FILTER = "Voice calibrations (*.npz);;All files (*)"
 
 
-def voice_text(voice: dict[str, object]) -> str:
-    """The controls' line for a pipeline's ``voice``: calibrated from how much of what, or not."""
+def voice_text(voice: dict[str, Any]) -> str:
+    """The Voice box's line for a pipeline's ``voice``: calibrated from how much of what, or not."""
     if not voice:
         return "Voice: as trained"
     files = voice.get("files")
@@ -52,6 +51,66 @@ def voice_text(voice: dict[str, object]) -> str:
     seconds = voice.get("seconds")
     heard = f"{seconds:.1f} s" if isinstance(seconds, int | float) else "speech"
     return f"Voice: calibrated from {heard} ({source})"
+
+
+class VoiceSection(QGroupBox):
+    """The Voice box: which calibration is active and from what, Calibrate…, Microphone (20 s),
+    Clear, and the bar of a take or a calibration with Cancel.
+
+    Signals
+    -------
+    filesRequested(), microphoneRequested(), clearRequested(), cancelRequested()
+    """
+
+    filesRequested = Signal()
+    microphoneRequested = Signal()
+    clearRequested = Signal()
+    cancelRequested = Signal()
+
+    def __init__(self, state: AppState, parent: QWidget | None = None) -> None:
+        super().__init__("Voice", parent)
+        self.state = state
+        self.label = QLabel(voice_text({}))
+        self.label.setWordWrap(True)
+        self.label.setToolTip(
+            "A calibration moves where each GMM mixture listens to this voice (MAP adaptation "
+            "of the audio means); the mapping to faces stays as trained"
+        )
+        self.calibrate_button = QPushButton("Calibrate…")
+        self.calibrate_button.setToolTip("Calibrate to the voice in one or more audio files (5 s or more)")
+        self.microphone_button = QPushButton("Microphone (20 s)")
+        self.microphone_button.setToolTip("Record 20 s from the input device, then calibrate to it")
+        self.clear_button = QPushButton("Clear")
+        self.clear_button.setEnabled(False)
+        self.progress_row, self.bar, self.cancel_button = progress_row()
+        form = form_on(self)
+        form.addRow(self.label)
+        form.addRow(button_row(self.calibrate_button, self.microphone_button, self.clear_button))
+        form.addRow(self.progress_row)
+        self.calibrate_button.clicked.connect(self.filesRequested)
+        self.microphone_button.clicked.connect(self.microphoneRequested)
+        self.clear_button.clicked.connect(self.clearRequested)
+        self.cancel_button.clicked.connect(self.cancelRequested)
+        state.pipelineChanged.connect(self.show_calibration)
+        state.calibrationChanged.connect(lambda _: self.show_calibration())
+
+    def show_calibration(self) -> None:
+        """Say which calibration is active and from what; Clear works when one is."""
+        voice = self.state.calibration
+        self.label.setText(voice_text(voice))
+        self.clear_button.setEnabled(bool(voice))
+
+    def show_progress(self, text: str, done: int, total: int) -> None:
+        """The bar: a countdown (``done`` of ``total`` tenths of a second, with Cancel), or busy
+        (``total`` 0) while calibrating."""
+        self.progress_row.setVisible(True)
+        self.bar.setRange(0, max(total, 0))
+        self.bar.setValue(done)
+        self.bar.setFormat(text)
+        self.cancel_button.setVisible(total > 0)
+
+    def hide_progress(self) -> None:
+        self.progress_row.setVisible(False)
 
 
 class VoiceJob(QThread):
@@ -105,26 +164,38 @@ def _drain(recorder: Recorder) -> None:
 
 
 class VoiceController(QObject):
-    """Owns the window's voice calibration and at most one ``VoiceJob`` at a time.
+    """Makes, saves, loads and clears the active calibration, with at most one ``VoiceJob`` at a
+    time.
 
-    ``base`` is the pipeline as trained (the one the loader installed); the window's pipeline
-    is either it or ``base.with_model(calibrated)``.
+    A calibration is made from the model as trained (``state.trained_pipeline``) and becomes the
+    state's active one (``AppState.set_calibration``); the state says so (``calibrationChanged``).
+
+    Parameters
+    ----------
+    state : the app state: the model, its calibration, the input device and the microphone
+    section : the Voice box
+    feedback : where errors and news go
+    dialog_parent : the widget the file pickers open over
 
     Signals
     -------
-    voiceChanged(object) : the window's pipeline changed calibration; its ``voice`` dict
     saved(object) : the Path a voice file was written to
     failed(str) : a voice job failed or was refused (the message is in the status bar too)
     """
 
-    voiceChanged = Signal(object)
     saved = Signal(object)
     failed = Signal(str)
 
-    def __init__(self, window: MainWindow) -> None:
-        super().__init__(window)
-        self.window = window
-        self.base: Pipeline | None = None
+    def __init__(
+        self,
+        state: AppState,
+        section: VoiceSection,
+        feedback: Feedback,
+        dialog_parent: QWidget,
+        parent: QObject | None = None,
+    ) -> None:
+        super().__init__(parent)
+        self.state, self.section, self.feedback, self.dialog_parent = state, section, feedback, dialog_parent
         self.job: VoiceJob | None = None
         self.recorder: Recorder | None = None
         self._take_seconds = MICROPHONE_SECONDS
@@ -132,49 +203,32 @@ class VoiceController(QObject):
         self._countdown = QTimer(self)
         self._countdown.setInterval(COUNTDOWN_MS)
         self._countdown.timeout.connect(self._count_down)
-        c = window.controls
-        c.calibrate_button.clicked.connect(self.choose_files)
-        c.calibrate_mic_button.clicked.connect(lambda: self.calibrate_from_microphone())
-        c.clear_voice_button.clicked.connect(self.clear)
-        c.voice_cancel.clicked.connect(self.cancel)
-
-    @property
-    def calibrated(self) -> bool:
-        w = self.window
-        return w.pipeline is not None and w.pipeline is not self.base
+        section.filesRequested.connect(self.choose_files)
+        section.microphoneRequested.connect(lambda: self.calibrate_from_microphone())
+        section.clearRequested.connect(self.clear)
+        section.cancelRequested.connect(self.cancel)
 
     @property
     def busy(self) -> bool:
         return self.job is not None or self.recorder is not None
 
-    def add_menu(self, bar: QMenuBar) -> None:
-        menu = bar.addMenu("&Voice")
-        for text, slot in (
-            ("&Calibrate to this voice from files…", self.choose_files),
-            ("Calibrate from 20 s of the &microphone", lambda: self.calibrate_from_microphone()),
-            ("&Save voice…", self.choose_save),
-            ("&Load voice…", self.choose_load),
-            ("C&lear calibration", self.clear),
-        ):
-            action = QAction(text, self)
-            action.triggered.connect(slot)
-            menu.addAction(action)
-
     # -- what the user starts ------------------------------------------------------------------
     def choose_files(self) -> None:
-        paths, _ = QFileDialog.getOpenFileNames(self.window, "Calibrate to the voice in", "", AUDIO_FILTER)
+        paths, _ = QFileDialog.getOpenFileNames(
+            self.dialog_parent, "Calibrate to the voice in", "", AUDIO_FILTER
+        )
         if paths:
             self.calibrate_from_files(paths)
 
     def choose_save(self) -> None:
         if self._refused_uncalibrated():
             return
-        path, _ = QFileDialog.getSaveFileName(self.window, "Save voice", "voice.npz", VOICE_FILTER)
+        path, _ = QFileDialog.getSaveFileName(self.dialog_parent, "Save voice", "voice.npz", VOICE_FILTER)
         if path:
             self.save(path)
 
     def choose_load(self) -> None:
-        path, _ = QFileDialog.getOpenFileName(self.window, "Load voice", "", VOICE_FILTER)
+        path, _ = QFileDialog.getOpenFileName(self.dialog_parent, "Load voice", "", VOICE_FILTER)
         if path:
             self.load(path)
 
@@ -191,19 +245,20 @@ class VoiceController(QObject):
 
     def calibrate_from_microphone(self, seconds: float = MICROPHONE_SECONDS) -> bool:
         """Record ``seconds`` from the input device, with a countdown, then calibrate to it."""
-        w = self.window
         base = self._ready("calibrate")
         if base is None:
             return False
-        if w.recorder is not None:
-            return self._refuse("stop the recording first; the microphone is busy")
+        refusal = self.state.microphone.request(CALIBRATING)
+        if refusal:
+            return self._refuse(refusal)
         from lipsync_studio.resources import user_data_dir
 
         target = recording_path(user_data_dir() / "recordings")
         try:
-            recorder = Recorder(target, device=w.state.input_device or None)
+            recorder = Recorder(target, device=self.state.input_device or None)
             recorder.start()
         except LipsyncError as exc:
+            self.state.microphone.release(CALIBRATING)
             return self._refuse(f"{exc}; not calibrated")
         self.recorder, self._take_seconds = recorder, float(seconds)
         self._cancelled.clear()
@@ -216,16 +271,16 @@ class VoiceController(QObject):
 
         status = f"speak now: recording {seconds:.0f} s to {target}…"
         self._start(listen_then_calibrate, "calibrating", status)
-        w.controls.show_voice_progress(f"speak: {seconds:.0f} s left", 0, int(seconds * 10))
+        self.section.show_progress(f"speak: {seconds:.0f} s left", 0, int(seconds * 10))
         self._countdown.start()
         return True
 
     def save(self, path: str | Path) -> bool:
-        """Write the current calibration to ``path`` on a thread (``voice_file.save_voice``)."""
+        """Write the active calibration to ``path`` on a thread (``voice_file.save_voice``)."""
         if self._refused_uncalibrated():
             return False
         base = self._ready("save the voice")
-        pipeline = self.window.pipeline
+        pipeline = self.state.pipeline
         if base is None or pipeline is None:
             return False
         target = Path(path)
@@ -233,8 +288,8 @@ class VoiceController(QObject):
         return True
 
     def load(self, path: str | Path) -> bool:
-        """Read a voice file for this model on a thread and install it; a voice made for
-        another model is refused with a message and changes nothing."""
+        """Read a voice file for this model on a thread and make it the active calibration; a
+        voice made for another model is refused with a message and changes nothing."""
         base = self._ready("load a voice")
         if base is None:
             return False
@@ -244,11 +299,10 @@ class VoiceController(QObject):
 
     def clear(self) -> None:
         """Back to the model as trained; the clip is converted again."""
-        w = self.window
-        if not self.calibrated or self.base is None or w.pipeline is None:
+        if not self.state.calibrated:
             return
-        _carry_new_histories(w.pipeline, self.base)
-        self._install(self.base, "calibration cleared: the model as trained")
+        self.state.set_calibration(None)
+        self.feedback.status("calibration cleared: the model as trained", 8000)
 
     def cancel(self) -> None:
         """Stop a microphone take before it is long enough: nothing is calibrated."""
@@ -256,44 +310,38 @@ class VoiceController(QObject):
             self._cancelled.set()
             self._stop_take()
 
-    def add_principal(self, history: int, gmm: JointGMM) -> None:
-        """A new L was trained for ``base``: a calibrated pipeline gets it too, listening with
-        the trained means (as ``load_voice`` does for an L trained after the calibration)."""
-        w = self.window
-        if self.calibrated and w.pipeline is not None and w.pipeline.model.proposed is not None:
-            w.pipeline.model.proposed.add_principal(history, gmm)
-
     # -- on the main thread, as jobs end ---------------------------------------------------------
     def _ready(self, what: str) -> Pipeline | None:
-        if self.base is None or self.window.pipeline is None:
+        base = self.state.trained_pipeline
+        if base is None or self.state.pipeline is None:
             self._refuse(f"the model is still loading; {what} once it is")
             return None
         if self.busy:
             self._refuse(f"a voice job is running; wait for it before you {what}")
             return None
-        return self.base
+        return base
 
     def _refuse(self, text: str) -> bool:
-        self.window.show_error(text)
+        self.feedback.error(text)
         self.failed.emit(text)
         return False
 
     def _refused_uncalibrated(self) -> bool:
-        if self.calibrated:
+        if self.state.calibrated:
             return False
         self._refuse("no voice calibration to save: calibrate to a voice first")
         return True
 
     def _start(self, job: Callable[[], object], what: str, status: str) -> None:
-        w, base = self.window, self.base
+        base = self.state.trained_pipeline
         self.job = VoiceJob(job, what, self)
         self.job.done.connect(lambda result: self._done(base, result))
-        self.job.failed.connect(self._failed)
+        self.job.failed.connect(self._refuse)
         self.job.finished.connect(self._finished)
         if status:
-            w.statusBar().showMessage(status)
+            self.feedback.status(status)
         if what == "calibrating" and self.recorder is None:
-            w.controls.show_voice_progress("calibrating…", 0, 0)
+            self.section.show_progress("calibrating…", 0, 0)
         self.job.start()
 
     def _count_down(self) -> None:
@@ -302,14 +350,12 @@ class VoiceController(QObject):
             return
         heard = rec.frames_written / rec.sample_rate
         left = max(self._take_seconds - heard, 0.0)
-        self.window.controls.show_voice_progress(
-            f"speak: {left:.0f} s left", int(10 * heard), int(10 * self._take_seconds)
-        )
+        self.section.show_progress(f"speak: {left:.0f} s left", int(10 * heard), int(10 * self._take_seconds))
         if rec.device_lost or left <= 0.0:
             self._stop_take()
             if not self._cancelled.is_set():
-                self.window.controls.show_voice_progress("calibrating…", 0, 0)
-                self.window.statusBar().showMessage(f"heard {heard:.1f} s; calibrating…")
+                self.section.show_progress("calibrating…", 0, 0)
+                self.feedback.status(f"heard {heard:.1f} s; calibrating…")
 
     def _stop_take(self) -> None:
         rec, self.recorder = self.recorder, None
@@ -320,66 +366,30 @@ class VoiceController(QObject):
             except LipsyncError as exc:
                 self._cancelled.set()
                 self._refuse(str(exc))
+        self.state.microphone.release(CALIBRATING)
 
     def _done(self, base: Pipeline | None, result: object) -> None:
-        w = self.window
         if isinstance(result, Path):
-            w.statusBar().showMessage(f"voice saved to {result}", 8000)
+            self.feedback.status(f"voice saved to {result}", 8000)
             self.saved.emit(result)
             return
         if not isinstance(result, AudioVisualModel):
-            w.statusBar().showMessage("calibration cancelled; nothing changed", 8000)
+            self.feedback.status("calibration cancelled; nothing changed", 8000)
             return
-        if base is not self.base or base is None:
+        if base is None or base is not self.state.trained_pipeline:
             self._refuse("calibration dropped: another model was opened meanwhile; calibrate again")
             return
-        calibrated = base.with_model(result)
-        _carry_new_histories(base, calibrated)
-        self._install(calibrated, f"calibrated to {result.meta['voice'].get('seconds', 0):.1f} s of speech")
-
-    def _failed(self, text: str) -> None:
-        self._refuse(text)
+        self.state.set_calibration(base.with_model(result))
+        self.feedback.status(f"calibrated to {result.meta['voice'].get('seconds', 0):.1f} s of speech", 8000)
 
     def _finished(self) -> None:
         job, self.job = self.job, None
-        self.window.controls.hide_voice_progress()
+        self.section.hide_progress()
         if job is not None:
             job.deleteLater()
-
-    def _install(self, pipeline: Pipeline, message: str) -> None:
-        w = self.window
-        w.pipeline = pipeline
-        self._show()
-        w.statusBar().showMessage(message, 8000)
-        w.request_convert()
-        self.voiceChanged.emit(pipeline.voice)
-
-    def _show(self) -> None:
-        w = self.window
-        voice = w.pipeline.voice if w.pipeline is not None else {}
-        w.controls.voice_label.setText(voice_text(voice))
-        w.controls.clear_voice_button.setEnabled(bool(voice))
-
-    def model_loaded(self, pipeline: Pipeline) -> None:
-        """The loader installed ``pipeline`` (another model or head): the model as trained,
-        uncalibrated."""
-        self.base = pipeline
-        self._show()
-        self.voiceChanged.emit({})
 
     def shutdown(self) -> None:
         """Stop a microphone take and wait for a job in flight; what it made is dropped."""
         self.cancel()
         if self.job is not None:
             self.job.wait()
-
-
-def _carry_new_histories(source: Pipeline, target: Pipeline) -> None:
-    """Principal GMMs ``source`` has for an L that ``target`` lacks (trained meanwhile), so
-    that the current L keeps working whichever of the two is installed."""
-    have, want = source.model.proposed, target.model.proposed
-    if have is None or want is None:
-        return
-    for history, gmm in have.principal_gmms.items():
-        if history not in want.principal_gmms:
-            want.add_principal(history, gmm)

@@ -33,8 +33,9 @@ GIL_SWITCH_SECONDS = 0.0005
 
 The solver is many small numpy calls in a Python loop, so the conversion worker holds the GIL
 almost all the time. Every PySide call the GUI thread makes releases the GIL and must win it
-back; with the default interval a slot making six Qt calls waited ~30 ms while a clip
-converted. At 0.5 ms the wait is bounded by ~0.5 ms a call, for a few percent of worker speed.
+back, waiting up to the interval each time: with the default a slot making a few Qt calls waits
+tens of ms while a clip converts. At 0.5 ms the wait is bounded by about that a call, for a few
+percent of worker speed (docs/gui-performance.md).
 """
 
 
@@ -80,10 +81,11 @@ WARM_UP_SECONDS = 0.5
 def freeze_startup_objects() -> None:
     """Move every object alive now out of the garbage collector's reach (``gc.freeze``).
 
-    After start-up the process holds ~175,000 objects (Qt wrappers, scipy, scikit-learn, numba,
-    the model); a full collection walks them all, 155 ms measured, on whichever thread happens
-    to allocate, which is often the GUI thread. Frozen, they are never scanned again; objects
-    made later are collected as usual. Call once the model is loaded and warmed up.
+    After start-up the process holds a great many objects (Qt wrappers, scipy, scikit-learn,
+    numba, the model); a full collection walks them all, for longer than the event loop may
+    wait, on whichever thread happens to allocate, which is often the GUI thread
+    (docs/gui-performance.md). Frozen, they are never scanned again; objects made later are
+    collected as usual. Call once the model is loaded and warmed up.
     """
     gc.freeze()
 
@@ -120,8 +122,8 @@ class PipelineWorker(QThread):
         """Convert a short silent clip with ``pipeline`` when idle, emitting nothing.
 
         The first conversion in a process imports librosa's numba code and compiles it, work
-        that holds the GIL for 50-120 ms at a time (measured); done at start-up, it does not
-        stall the window when the user opens a file.
+        that holds the GIL for longer than the event loop may wait; done at start-up, it does
+        not stall the window when the user opens a file.
         """
         with self._lock:
             self._warm_up = pipeline

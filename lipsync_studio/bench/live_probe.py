@@ -1,14 +1,13 @@
 """The app's side of ``lipsync bench --live``: record from the input device with the real window
 and log when each live frame of the head is painted and presented.
 
-Run as ``python -m lipsync_studio.ui.live_probe --seconds S [--model M] [--wav W] [--block-ms B]``
-(``lipsync_studio.commands.live_bench`` starts it, since the CLI never imports the UI). Once the
-window records it prints ``recording``; after ``S`` seconds it prints one JSON object with, for
-every paint of the live head, ``time.monotonic`` at the end of ``paintGL`` and the jawOpen weight
-drawn, when each paint began (the window's update request), and the times of the buffer swaps
-that presented them (``frameSwapped``); and, with their jawOpen, when the live worker made each
-frame (with the frames converted so far and the block's compute time) and when the GUI thread
-received it.
+Run as ``python -m lipsync_studio.bench.live_probe --seconds S [--model M] [--wav W] [--block-ms B]``
+(``bench.live`` starts it in a child process with a display of its own). Once the window records
+it prints ``recording``; after ``S`` seconds it prints one JSON object with, for every paint of the
+live head, ``time.monotonic`` at the end of ``paintGL`` and the jawOpen weight drawn, when each
+paint began (the window's update request), and the times of the buffer swaps that presented them
+(``frameSwapped``); and, with their jawOpen, when the live worker made each frame (with the
+frames converted so far and the block's compute time) and when the GUI thread received it.
 """
 
 from __future__ import annotations
@@ -27,11 +26,10 @@ def measure(
 ) -> dict[str, Any]:
     """Record for ``seconds`` (to ``wav``, kept, or a temporary file), with the Block control
     at ``block_ms`` (the default when None), and log the paints; see the module docstring."""
-    from PySide6.QtCore import QSettings, Qt
+    from PySide6.QtCore import Qt
 
+    from lipsync_studio.bench.stall_probe import delete_now, probe_window, run_until
     from lipsync_studio.ui.app import application
-    from lipsync_studio.ui.main_window import MainWindow
-    from lipsync_studio.ui.stall_probe import _delete, _wait
 
     app = application()
     paint_times: list[float] = []
@@ -41,22 +39,19 @@ def measure(
     made: list[tuple[float, float, float, float]] = []
     arrived: list[tuple[float, float]] = []
     with tempfile.TemporaryDirectory() as tmp:
-        settings = QSettings(str(Path(tmp) / "probe.ini"), QSettings.Format.IniFormat)
-        window = MainWindow(
-            model=model, settings=settings, retrain_options={"cache_dir": Path(tmp) / "cache"}
-        )
-        window.resize(1400, 900)
+        window = probe_window(model, Path(tmp))
         window.show()
-        _wait(app, lambda: window.pipeline is not None and window.worker.warm_ups_done > 0, 120)
-        if window.pipeline is None:
-            raise SystemExit("the model did not load: " + "; ".join(window.errors[-2:]))
-        names = window.pipeline.names
+        state, recording, errors = window.state, window.recording, window.feedback.errors
+        run_until(app, lambda: state.pipeline is not None and window.worker.warm_ups_done > 0, 120)
+        if state.pipeline is None:
+            raise SystemExit("the model did not load: " + "; ".join(errors[-2:]))
+        names = state.pipeline.names
         jaw = names.index("jawOpen") if "jawOpen" in names else 0
         surface = window.head_view.surface
 
         def painted() -> None:
             weights = surface.weights
-            if window.recorder is not None and weights:
+            if recording.recorder is not None and weights:
                 paint_times.append(time.monotonic())
                 paint_jaw.append(float(weights[0][jaw]))
 
@@ -64,17 +59,17 @@ def measure(
         surface.frameSwapped.connect(lambda: presented.append(time.monotonic()))
         paint_filter = _paint_starts(paint_started)
         surface.installEventFilter(paint_filter)
-        window.state.input_device = "pulse"
+        state.set_input_device("pulse")
         if block_ms is not None:
-            block = window.controls.block_size
+            block = window.controls.recording.block_size
             if block.findData(block_ms) < 0:
                 raise SystemExit(f"the Block control has no {block_ms} ms")
             block.setCurrentIndex(block.findData(block_ms))
         # After the window's own slot: the frame has been handed to the head view.
-        window.state.liveFrame.connect(lambda w: arrived.append((time.monotonic(), float(w[jaw]))))
-        worker = window.live_worker if window.start_recording(wav or Path(tmp) / "probe.wav") else None
+        state.liveFrame.connect(lambda w: arrived.append((time.monotonic(), float(w[jaw]))))
+        worker = recording.live_worker if recording.start(wav or Path(tmp) / "probe.wav") else None
         if worker is None:
-            raise SystemExit("recording did not start: " + "; ".join(window.errors[-2:]))
+            raise SystemExit("recording did not start: " + "; ".join(errors[-2:]))
         blocksize = worker.recorder.blocksize
         # On the live worker's thread, as each frame is made.
         worker.frames.connect(
@@ -82,13 +77,13 @@ def measure(
             Qt.ConnectionType.DirectConnection,
         )
         print("recording", flush=True)
-        _wait(app, lambda: False, seconds)
-        window.stop_recording()
-        xruns = window.last_recording.xruns if window.last_recording else None
+        run_until(app, lambda: False, seconds)
+        recording.stop()
+        xruns = recording.last_recording.xruns if recording.last_recording else None
         surface.removeEventFilter(paint_filter)
-        fc = window.pipeline.model.feature_config
+        fc = state.pipeline.model.feature_config
         window.close()
-        _delete(app, window)
+        delete_now(app, window)
     return {
         "paint_times": paint_times,
         "paint_started": paint_started,
@@ -120,7 +115,7 @@ def _paint_starts(times: list[float]) -> Any:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m lipsync_studio.ui.live_probe")
+    p = argparse.ArgumentParser(prog="python -m lipsync_studio.bench.live_probe")
     p.add_argument("--model")
     p.add_argument("--seconds", type=float, required=True)
     p.add_argument("--wav", help="keep the recording here")

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 from scipy.optimize import minimize
 
+from lipsync_studio.bench.stopwatch import best_of
 from lipsync_studio.config import SolverConfig
 from lipsync_studio.core.blendshape_solver import (
     REST_THETA,
@@ -28,7 +29,6 @@ from lipsync_studio.core.blendshape_solver import (
     solve_box_qp,
 )
 from lipsync_studio.core.lbfgs import B_MIN, KKT_TOLERANCE, PaperLBFGS
-from lipsync_studio.core.stopwatch import best_of
 
 SCIPY_FRAMES = 100
 """Frames solved by scipy as well (it is slow enough that a whole clip would dominate the bench)."""

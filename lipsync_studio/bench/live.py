@@ -6,8 +6,8 @@ sink, records it from the sink's monitor with the app's recorder, converts it ca
 pipeline's streaming session, streams VMC to a python-osc server on loopback, and times each
 onset from the moment its first sample left the player (PortAudio's DAC time for it) to the first
 packet in which jawOpen rises. The same onsets are timed to the app's paint of the head
-(``mic_to_pixel_ms``) by ``lipsync_studio.ui.live_probe`` in a child process, since the CLI never
-imports the UI. The delay is broken down per onset: sound the conversion needs after the onset
+(``mic_to_pixel_ms``) by ``bench.live_probe``, the app's window in a child process with a display
+of its own. The delay is broken down per onset: sound the conversion needs after the onset
 (window and response, rounded up to a block), capture (device and queues), compute, and send.
 
 The reference is the time the null sink is due to play the onset. Its monitor hands the sound on
@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from lipsync_studio.commands.live_rig import (
+from lipsync_studio.bench.live_rig import (
     RISE,
     SPEECH_SECONDS,
     OnsetSignal,
@@ -39,11 +39,11 @@ from lipsync_studio.commands.live_rig import (
     first_rise,
     lag_of,
     local_onset,
-    null_sink,
     onset_signal,
     start_microphone,
     warm_up,
 )
+from lipsync_studio.bench.rigs import null_sink, private_display
 from lipsync_studio.errors import LipsyncError
 
 logger = logging.getLogger(__name__)
@@ -222,7 +222,7 @@ PIXEL_STAGES = ("needed_sound", "capture", "compute", "to_gui", "wait_for_paint"
 
 
 def pixel_bench(pipeline: Any, signal: OnsetSignal, *, block_ms: int | None = None) -> dict[str, Any]:
-    """``mic_to_pixel_ms``: the app (``ui.live_probe``, in a child) records the null sink's monitor
+    """``mic_to_pixel_ms``: the app (``bench.live_probe``, in a child) records the null sink's monitor
     with the Block control at ``block_ms`` (its default when None) and paints the live head; each
     onset is timed to the buffer swap after the first paint whose jawOpen rises.
 
@@ -236,43 +236,30 @@ def pixel_bench(pipeline: Any, signal: OnsetSignal, *, block_ms: int | None = No
     """
     import soundfile as sf
 
-    from lipsync_studio.commands.virtual_display import start_xvfb
-
-    env = dict(os.environ, QT_QPA_PLATFORM="xcb")
-    xvfb = None
-    if sys.platform.startswith("linux") and not env.get("DISPLAY"):
-        xvfb, env["DISPLAY"] = start_xvfb()
     seconds = len(signal.samples) / signal.rate
-    with tempfile.TemporaryDirectory() as tmp:
+    with tempfile.TemporaryDirectory() as tmp, private_display(dict(os.environ)) as env:
         wav = Path(tmp) / "probe.wav"
-        command = [sys.executable, "-m", "lipsync_studio.ui.live_probe", "--seconds", str(seconds + 1.0)]
+        command = [sys.executable, "-m", "lipsync_studio.bench.live_probe", "--seconds", str(seconds + 1.0)]
         command += ["--wav", str(wav)]
         if pipeline.model_path:
             command += ["--model", str(pipeline.model_path)]
         if block_ms is not None:
             command += ["--block-ms", str(block_ms)]
-        try:
-            child = subprocess.Popen(
-                command, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        child = subprocess.Popen(command, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        assert child.stdout is not None
+        ready = child.stdout.readline().strip()
+        if ready != "recording":
+            child.kill()
+            _, err = child.communicate(timeout=30)
+            raise LipsyncError(
+                "the app's live probe did not start: " + " | ".join(err.strip().splitlines()[-3:])
             )
-            assert child.stdout is not None
-            ready = child.stdout.readline().strip()
-            if ready != "recording":
-                child.kill()
-                _, err = child.communicate(timeout=30)
-                raise LipsyncError(
-                    "the app's live probe did not start: " + " | ".join(err.strip().splitlines()[-3:])
-                )
-            time.sleep(0.5)
-            player = TimedPlayback(signal.samples, signal.rate)
-            player.start()
-            player.done.wait(seconds + 10)
-            player.stop()
-            stdout, err = child.communicate(timeout=120)
-        finally:
-            if xvfb is not None:
-                xvfb.terminate()
-                xvfb.wait(5)
+        time.sleep(0.5)
+        player = TimedPlayback(signal.samples, signal.rate)
+        player.start()
+        player.done.wait(seconds + 10)
+        player.stop()
+        stdout, err = child.communicate(timeout=120)
         if child.returncode != 0:
             raise LipsyncError("the app's live probe failed: " + " | ".join(err.strip().splitlines()[-3:]))
         recorded, _ = sf.read(str(wav), dtype="float32")

@@ -15,10 +15,19 @@ from lipsync_studio.errors import ParameterError
 from lipsync_studio.render.offscreen import OffscreenRenderer, save_png, weights_for
 
 
-def contact_sheet(head: Head, names: Sequence[str] | None = None, path: str | Path | None = None,
-                  *, tile: tuple[int, int] = (240, 240), columns: int | None = None,
-                  view: str = "front", weight: float = 1.0, include_neutral: bool = True,
-                  samples: int = 4, ctx: moderngl.Context | None = None) -> np.ndarray:
+def contact_sheet(
+    head: Head,
+    names: Sequence[str] | None = None,
+    path: str | Path | None = None,
+    *,
+    tile: tuple[int, int] = (240, 240),
+    columns: int | None = None,
+    view: str = "front",
+    weight: float = 1.0,
+    include_neutral: bool = True,
+    samples: int = 4,
+    ctx: moderngl.Context | None = None,
+) -> np.ndarray:
     """Render every blendshape (or ``names``) at ``weight``, one labelled tile each, in a grid.
 
     Parameters
@@ -57,7 +66,7 @@ def contact_sheet(head: Head, names: Sequence[str] | None = None, path: str | Pa
         for k, (label, named) in enumerate(entries):
             image = renderer.render([weights_for(head, named)], [label])
             r, c = divmod(k, cols)
-            sheet[r * th:(r + 1) * th, c * tw:(c + 1) * tw] = image
+            sheet[r * th : (r + 1) * th, c * tw : (c + 1) * tw] = image
     if path is not None:
         save_png(path, sheet)
     return sheet

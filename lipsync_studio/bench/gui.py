@@ -1,7 +1,8 @@
-"""`lipsync bench --gui`: the GUI's worst event-loop stall, measured in a child process.
+"""`lipsync bench --gui`: the GUI's worst event-loop stall, measured on the real window.
 
-The CLI layer never imports the UI, so the probe (``lipsync_studio.ui.stall_probe``) runs as
-``python -m`` in a child; with no display, a private Xvfb is started for it when one exists.
+Each probe (``bench.stall_probe``, ``bench.new_speaker_probe``) builds the window in a child
+process of its own, with a fresh QApplication and, with no display, a private Xvfb
+(``rigs.private_display``): a stall measured there is the window's, not this process's.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from lipsync_studio.commands.virtual_display import start_xvfb
+from lipsync_studio.bench.rigs import private_display
 from lipsync_studio.errors import LipsyncError
 
 TIMEOUT_SECONDS = 900
@@ -43,13 +44,8 @@ def gui_bench(
     worst stall while File > New speaker makes a model from ``new_speaker_videos`` videos
     (default ``NEW_SPEAKER_VIDEOS``; 0 leaves it out; see ``new_speaker_bench``).
     """
-    env = dict(os.environ)
-    xvfb = None
-    if sys.platform.startswith("linux") and not (env.get("DISPLAY") or env.get("WAYLAND_DISPLAY")):
-        xvfb, env["DISPLAY"] = start_xvfb()
-    env.setdefault("QT_QPA_PLATFORM", "xcb")
     command = [
-        sys.executable, "-m", "lipsync_studio.ui.stall_probe",
+        sys.executable, "-m", "lipsync_studio.bench.stall_probe",
         "--seconds", str(seconds), "--retrain-cap", str(retrain_cap),
     ]  # fmt: skip
     if model:
@@ -61,20 +57,28 @@ def gui_bench(
         utterance = candidate if candidate.is_file() else None
     if utterance is not None:
         command += ["--utterance", str(utterance)]
-    try:
-        done = subprocess.run(command, env=env, capture_output=True, text=True, timeout=TIMEOUT_SECONDS)
-        count = NEW_SPEAKER_VIDEOS if new_speaker_videos is None else new_speaker_videos
-        speaker = new_speaker_bench(env, count) if done.returncode == 0 and count > 0 else {}
-    finally:
-        if xvfb is not None:
-            xvfb.terminate()
-            xvfb.wait(5)
+    count = NEW_SPEAKER_VIDEOS if new_speaker_videos is None else new_speaker_videos
+    with private_display(dict(os.environ)) as env:
+        result = run_probe(command, env, "the GUI benchmark")
+        if count > 0:
+            result.update(new_speaker_bench(env, count))
+    return result
+
+
+def run_probe(command: list[str], env: dict[str, str], what: str) -> dict[str, Any]:
+    """Run a probe's ``command`` in a child process with ``env``; the JSON object it prints last.
+
+    Raises
+    ------
+    LipsyncError
+        naming ``what`` and the last lines the probe wrote to stderr, when it exits with an error.
+    """
+    done = subprocess.run(command, env=env, capture_output=True, text=True, timeout=TIMEOUT_SECONDS)
     if done.returncode != 0:
         tail = done.stderr.strip().splitlines()[-5:]
-        raise LipsyncError("the GUI benchmark failed: " + " | ".join(tail))
-    result: dict[str, Any] = json.loads(done.stdout.strip().splitlines()[-1])
-    result.update(speaker)
-    return result
+        raise LipsyncError(f"{what} failed: " + " | ".join(tail))
+    figures: dict[str, Any] = json.loads(done.stdout.strip().splitlines()[-1])
+    return figures
 
 
 NEW_SPEAKER_VIDEOS = 6
@@ -84,16 +88,12 @@ NEW_SPEAKER_VIDEOS = 6
 def new_speaker_bench(env: dict[str, str], count: int = 6) -> dict[str, Any]:
     """The window's worst stall while File > New speaker tracks and trains ``count`` GRID
     videos and loads the model (``new_speaker_stall_ms``, kept under 50 ms; the work is in a
-    child process), run as ``python -m lipsync_studio.ui.new_speaker`` on the display in ``env``."""
+    child process), run as ``python -m lipsync_studio.bench.new_speaker_probe`` on the display in
+    ``env``."""
     from lipsync_studio.resources import shared_data_dir
 
     videos = sorted((shared_data_dir() / "grid_s1" / "video").glob("*.mpg"))[:count]
     if not videos:
         return {"new_speaker_note": f"no videos in {shared_data_dir() / 'grid_s1' / 'video'}; not measured"}
-    command = [sys.executable, "-m", "lipsync_studio.ui.new_speaker", *map(str, videos)]
-    done = subprocess.run(command, env=env, capture_output=True, text=True, timeout=TIMEOUT_SECONDS)
-    if done.returncode != 0:
-        tail = done.stderr.strip().splitlines()[-5:]
-        raise LipsyncError("the New speaker benchmark failed: " + " | ".join(tail))
-    figures: dict[str, Any] = json.loads(done.stdout.strip().splitlines()[-1])
-    return figures
+    command = [sys.executable, "-m", "lipsync_studio.bench.new_speaker_probe", *map(str, videos)]
+    return run_probe(command, env, "the New speaker benchmark")

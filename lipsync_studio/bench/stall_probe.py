@@ -1,8 +1,8 @@
 """Measure the worst event-loop stall of the real window while a 60 s file converts and L retrains.
 
 A ``QTimer`` fires every ``PROBE_MS``; a stall is how much later than that a tick arrives.
-Run as ``python -m lipsync_studio.ui.stall_probe [--model M]``: prints one JSON object.
-``lipsync_studio.commands.gui_bench`` runs it in a child process (the CLI never imports the UI).
+Run as ``python -m lipsync_studio.bench.stall_probe [--model M]``: prints one JSON object.
+``bench.gui`` runs it in a child process with a display of its own (``rigs.private_display``).
 """
 
 from __future__ import annotations
@@ -54,7 +54,8 @@ class StallProbe:
         self.ticks += 1
 
 
-def _wait(app: Any, done: Any, seconds: float) -> bool:
+def run_until(app: Any, done: Any, seconds: float) -> bool:
+    """Run the event loop until ``done()`` or ``seconds`` have passed; whether it is done."""
     deadline = time.perf_counter() + seconds
     while not done() and time.perf_counter() < deadline:
         app.processEvents()
@@ -65,7 +66,7 @@ def _wait(app: Any, done: Any, seconds: float) -> bool:
 def _play(app: Any, window: Any, seconds: float) -> dict[str, float]:
     """Move the playhead as playback would for ``seconds`` (a wall clock standing in for the audio
     clock, which needs a sound device) and time what each step costs the event loop."""
-    from lipsync_studio.ui.main_window import CLOCK_MS
+    from lipsync_studio.ui.playback import CLOCK_MS
 
     probe = StallProbe()
     view = window.head_view.surface
@@ -73,7 +74,8 @@ def _play(app: Any, window: Any, seconds: float) -> dict[str, float]:
     probe.start()
     start = time.perf_counter()
     t0 = window.state.position
-    duration = window.audio.seconds if window.audio is not None else seconds
+    audio = window.state.audio
+    duration = audio.seconds if audio is not None else seconds
     next_step = start
     while time.perf_counter() - start < seconds:
         now = time.perf_counter()
@@ -139,7 +141,7 @@ def host_cost(app: Any) -> dict[str, dict[str, float]]:
         window.setCentralWidget(central)
         window.resize(1400, 900)
         window.show()
-        _wait(app, lambda: False, 1.0)
+        run_until(app, lambda: False, 1.0)
         costs = []
         for k in range(HOST_UPDATES):
             start = time.perf_counter()
@@ -151,7 +153,7 @@ def host_cost(app: Any) -> dict[str, dict[str, float]]:
             time.sleep(0.02)
         out[kind] = {"median_ms": round(float(np.median(costs)), 2), "max_ms": round(max(costs), 2)}
         window.close()
-        _delete(app, window)
+        delete_now(app, window)
     return out
 
 
@@ -177,13 +179,11 @@ def measure(
     in Compare mode over how often one head is, on the same clip in the same run.
     """
     import soundfile as sf
-    from PySide6.QtCore import QSettings
 
     from lipsync_studio.config import SHIPPED_HISTORIES
     from lipsync_studio.io.audio import load_audio
     from lipsync_studio.resources import demo_audio_path
     from lipsync_studio.ui.app import application
-    from lipsync_studio.ui.main_window import MainWindow
 
     app = application()
     out: dict[str, Any] = {"probe_interval_ms": PROBE_MS, "clip_seconds": seconds}
@@ -195,70 +195,85 @@ def measure(
         clip = np.tile(demo.samples, reps)[: int(seconds * demo.sample_rate)]
         wav = Path(tmp) / "long.wav"
         sf.write(str(wav), clip, demo.sample_rate)
-        settings = QSettings(str(Path(tmp) / "bench.ini"), QSettings.Format.IniFormat)
-        window = MainWindow(
-            model=model, settings=settings, retrain_options={"cache_dir": Path(tmp) / "cache"}
-        )
-        window.resize(1400, 900)
+        window = probe_window(model, Path(tmp))
         probe = StallProbe()
         probe.start()
         start = time.perf_counter()
         window.show()
         # Start-up (first paint, the worker's warm-up conversion) is reported on its own: the
         # 50 ms budget is for the window while a file converts or L retrains.
-        _wait(app, lambda: window.worker.warm_ups_done > 0, 120)
-        _wait(app, lambda: False, 1.0)
+        run_until(app, lambda: window.worker.warm_ups_done > 0, 120)
+        run_until(app, lambda: False, 1.0)
         out["startup_seconds"] = round(time.perf_counter() - start, 2)
         out["startup_stall_ms"] = round(probe.stop(), 1)
         drawn: list[bool] = []
-        window.resultsDrawn.connect(lambda: drawn.append(True))
+        window.display.resultsDrawn.connect(lambda: drawn.append(True))
         probe.start()
         start = time.perf_counter()
-        window.open_audio(wav)
-        ok = _wait(app, lambda: bool(drawn), 600)
+        window.loading.open_audio(wav)
+        ok = run_until(app, lambda: bool(drawn), 600)
         out["convert_seconds"] = round(time.perf_counter() - start, 2)
         out["convert_stall_ms"] = round(probe.stop(), 1)
         out["convert_ok"] = ok
         out["playback"] = _play(app, window, PLAY_SECONDS)
         if utterance:
             drawn.clear()
-            window.open_audio(utterance)
-            _wait(app, lambda: bool(drawn), 120)
-            _wait(app, lambda: False, 0.5)
+            window.loading.open_audio(utterance)
+            run_until(app, lambda: bool(drawn), 120)
+            run_until(app, lambda: False, 0.5)
             out["playback_utterance"] = _play(app, window, PLAY_SECONDS)
         window.state.set_compare(True)
-        _wait(app, lambda: False, 0.5)
+        run_until(app, lambda: False, 0.5)
         out["compare"] = _play(app, window, PLAY_SECONDS)
         one_head = out.get("playback_utterance", out["playback"])["updates_per_s_per_head"]
         out["compare_vs_one_head"] = round(out["compare"]["updates_per_s_per_head"] / max(one_head, 1e-9), 2)
         window.state.set_compare(False)
-        histories = window.pipeline.model.histories if window.pipeline else ()
+        histories = window.state.histories
         new = next(h for h in range(2, 100) if h not in histories and h not in SHIPPED_HISTORIES)
         done: list[int] = []
-        window.trainingDone.connect(done.append)
+        training = window.training
+        training.trainingDone.connect(done.append)
         probe.start()
         start = time.perf_counter()
-        window.choose_history(str(new))
-        trained = _wait(app, lambda: bool(done) or window.retrain is None, retrain_cap)
+        training.choose(str(new))
+        trained = run_until(app, lambda: bool(done) or training.retrain is None, retrain_cap)
         out["retrain_seconds"] = round(time.perf_counter() - start, 2)
-        if not done and window.retrain is not None:
-            window.cancel_training()
-            _wait(app, lambda: window.retrain is None, 60)
+        if not done and training.retrain is not None:
+            training.cancel()
+            run_until(app, lambda: training.retrain is None, 60)
         out["retrain_stall_ms"] = round(probe.stop(), 1)
         out["retrain_completed"] = bool(done)
         out["retrain_history"] = new
+        errors = window.feedback.errors
         if not trained or not done:
             out["retrain_note"] = (
-                window.errors[-1] if window.errors else (f"cancelled after {retrain_cap:.0f} s of training")
+                errors[-1] if errors else (f"cancelled after {retrain_cap:.0f} s of training")
             )
         window.close()
-        _delete(app, window)
+        delete_now(app, window)
     out["gui_max_stall_ms"] = max(out["convert_stall_ms"], out["retrain_stall_ms"])
     out["load_average"] = [load_start, _load_average()]
     return out
 
 
-def _delete(app: Any, window: Any) -> None:
+PROBE_WINDOW = (1400, 900)
+"""The size of the window the probes measure."""
+
+
+def probe_window(model: str | None, folder: Path) -> Any:
+    """A main window on ``model`` (the bundled one by default) of ``PROBE_WINDOW``, not shown
+    yet, its settings and L cache in ``folder`` (a fresh temporary one: nothing remembered)."""
+    from PySide6.QtCore import QSettings
+
+    from lipsync_studio.ui.main_window import MainWindow
+
+    settings = QSettings(str(folder / "probe.ini"), QSettings.Format.IniFormat)
+    window = MainWindow(model=model, settings=settings, retrain_options={"cache_dir": folder / "cache"})
+    window.resize(*PROBE_WINDOW)
+    return window
+
+
+def delete_now(app: Any, window: Any) -> None:
     """Delete a window now, while the QApplication exists (deleteLater alone waits for an event
     loop; a GL widget freed after the application is gone crashed the probe on exit)."""
     from PySide6.QtCore import QEvent
@@ -276,7 +291,7 @@ def _load_average() -> float | None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m lipsync_studio.ui.stall_probe")
+    p = argparse.ArgumentParser(prog="python -m lipsync_studio.bench.stall_probe")
     p.add_argument("--model")
     p.add_argument("--seconds", type=float, default=60.0)
     p.add_argument("--retrain-cap", type=float, default=RETRAIN_CAP_SECONDS)

@@ -35,9 +35,18 @@ def varying_weights(head: Head, frames: int, *, active: int = 12, seed: int = 0)
     return w
 
 
-def render_bench(head: Head, *, size: tuple[int, int] = (800, 600), frames: int = 120,
-                 heads: int = 1, blend: str = "cpu", samples: int = 0, edge_filter: bool = True,
-                 read_back: bool = True, warmup: int = 5) -> dict[str, float | int | str]:
+def render_bench(
+    head: Head,
+    *,
+    size: tuple[int, int] = (800, 600),
+    frames: int = 120,
+    heads: int = 1,
+    blend: str = "cpu",
+    samples: int = 0,
+    edge_filter: bool = True,
+    read_back: bool = True,
+    warmup: int = 5,
+) -> dict[str, float | int | str]:
     """Frames per second of off-screen rendering of ``head``.
 
     Parameters
@@ -64,6 +73,7 @@ def render_bench(head: Head, *, size: tuple[int, int] = (800, 600), frames: int 
     config = RenderConfig(width=size[0], height=size[1], samples=samples)
     weights = varying_weights(head, frames + warmup)
     with OffscreenRenderer(head, config, heads=heads, blend=blend, edge_filter=edge_filter) as r:
+
         def frame(i: int) -> None:
             r.draw([weights[(i + k * 7) % weights.shape[0]] for k in range(heads)])
             if read_back:

@@ -14,9 +14,7 @@ from lipsync_studio.core.track import WeightTrack
 from lipsync_studio.io.export import write_exports
 
 
-def synthetic_track(
-    head: Head, *, minutes: float, fps: float = 100.0, seed: int = 0
-) -> WeightTrack:
+def synthetic_track(head: Head, *, minutes: float, fps: float = 100.0, seed: int = 0) -> WeightTrack:
     """A track on ``head``'s channels: sinusoids of random rate and phase, ``minutes`` long."""
     rng = np.random.default_rng(seed)
     n = int(round(minutes * 60.0 * fps))

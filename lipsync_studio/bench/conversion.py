@@ -23,9 +23,9 @@ from typing import Any
 
 import numpy as np
 
+from lipsync_studio.bench.solver import LbfgsStream, solver_bench
+from lipsync_studio.bench.stopwatch import best_of
 from lipsync_studio.config import ConvertConfig
-from lipsync_studio.core.solver_bench import LbfgsStream, solver_bench
-from lipsync_studio.core.stopwatch import best_of
 from lipsync_studio.io.audio import load_audio
 from lipsync_studio.pipeline.pipeline import Pipeline, one_blas_thread
 

@@ -1,19 +1,13 @@
-"""The rig of ``lipsync bench --live`` and ``--soak``: a signal of speech onsets, a private
-PulseAudio null sink, a player that logs when each sample reaches the sink, a VMC receiver on
-loopback, a sender wrapper that logs when compute handed each frame over, and the live path
-(``pipeline.live.MicrophoneStream``) started on a thread. ``live_bench`` uses them."""
+"""The rig of ``lipsync bench --live`` and ``--soak``: a signal of speech onsets, a player that
+logs when each sample reaches the (null) sink, a VMC receiver on loopback, a sender wrapper that
+logs when compute handed each frame over, and the live path (``pipeline.live.MicrophoneStream``)
+started on a thread. ``bench.live`` uses them; the null sink itself is ``rigs.null_sink``."""
 
 from __future__ import annotations
 
-import os
-import shutil
 import socket
-import subprocess
-import tempfile
 import threading
 import time
-from collections.abc import Iterator
-from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -34,7 +28,6 @@ SPEECH_SECONDS = 0.6
 RISE = 0.05
 """jawOpen "rises" when it exceeds the median of the 200 ms before the onset by this much."""
 BASELINE_SECONDS = 0.2
-NULL_SINK = "lipsync_bench"
 RECEIVE_BUFFER_BYTES = 4 << 20
 """The loopback receiver's socket buffer: it shares this process with the live path, and the
 default (about 200 kB, some 60 VMC frames of 1.9 kB) overflows if its thread is held up for
@@ -89,85 +82,6 @@ def onset_signal(*, count: int = ONSETS, rate: int = 16000) -> OnsetSignal:
         at += len(silence) + len(cut)
     parts.append(np.zeros(quiet, np.float32))
     return OnsetSignal(np.concatenate(parts), rate, np.asarray(onsets))
-
-
-# -- the sound server --------------------------------------------------------------------------
-def start_pulseaudio(folder: Path, *, program: str, sink: str) -> tuple[subprocess.Popen[bytes], Path, Path]:
-    """Start a private PulseAudio in ``folder`` whose default sink is the null sink ``sink`` and
-    default source its monitor; PortAudio's ALSA ``pulse`` device then plays into the sink and
-    records from its monitor. Returns the process, its socket (for ``PULSE_SERVER=unix:...``;
-    it appears once the server is up) and its log file. The caller waits and stops it."""
-    folder.mkdir(parents=True, exist_ok=True)
-    socket = folder / "native"
-    config = folder / "lipsync.pa"
-    config.write_text(
-        f"load-module module-native-protocol-unix auth-anonymous=1 socket={socket}\n"
-        f"load-module module-null-sink sink_name={sink} rate=48000\n"
-        f"set-default-sink {sink}\n"
-        f"set-default-source {sink}.monitor\n"
-    )
-    env = dict(
-        os.environ,
-        HOME=str(folder),
-        XDG_RUNTIME_DIR=str(folder),
-        PULSE_RUNTIME_PATH=str(folder / "rt"),
-        XDG_CONFIG_HOME=str(folder / "config"),
-    )
-    log = folder / "pulseaudio.log"
-    with open(log, "wb") as out:
-        # -n: no system default.pa; -F: only our modules. Works as root without --system.
-        proc = subprocess.Popen(
-            [
-                program,
-                "-n",
-                "-F",
-                str(config),
-                "--exit-idle-time=-1",
-                "--daemonize=no",
-                "--disallow-exit",
-                "--disable-shm=yes",
-                "--log-target=stderr",
-            ],
-            stdout=out,
-            stderr=subprocess.STDOUT,
-            env=env,
-        )
-    return proc, socket, log
-
-
-@contextmanager
-def null_sink() -> Iterator[str]:
-    """A private PulseAudio whose default sink is a null sink and default source its monitor;
-    PULSE_SERVER points at it while the block runs. Raises a one-line LipsyncError when
-    PulseAudio is not installed or does not start."""
-    program = shutil.which("pulseaudio")
-    if program is None:
-        raise LipsyncError(
-            "the live benchmark needs PulseAudio for its null sink (Debian: apt-get install pulseaudio)"
-        )
-    with tempfile.TemporaryDirectory(prefix="lipsync-pulse-") as tmp:
-        folder = Path(tmp)
-        proc, socket, log = start_pulseaudio(folder, program=program, sink=NULL_SINK)
-        deadline = time.monotonic() + 15
-        while not socket.exists() and proc.poll() is None and time.monotonic() < deadline:
-            time.sleep(0.05)
-        old = os.environ.get("PULSE_SERVER")
-        try:
-            if not socket.exists():
-                tail = log.read_text(errors="replace").strip().splitlines()[-1:] or ["no output"]
-                raise LipsyncError(f"PulseAudio did not start for the live benchmark: {tail[0]}")
-            os.environ["PULSE_SERVER"] = f"unix:{socket}"
-            yield os.environ["PULSE_SERVER"]
-        finally:
-            if old is None:
-                os.environ.pop("PULSE_SERVER", None)
-            else:
-                os.environ["PULSE_SERVER"] = old
-            proc.terminate()
-            try:
-                proc.wait(5)
-            except subprocess.TimeoutExpired:
-                proc.kill()
 
 
 # -- playing with timestamps -------------------------------------------------------------------
