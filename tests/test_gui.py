@@ -340,3 +340,44 @@ def test_without_a_display_it_says_how_to_get_one(tmp_path: Path) -> None:
     assert len(lines) == 1
     assert "DISPLAY" in lines[0] and "lipsync convert" in lines[0]
 
+
+@pytest.mark.parametrize("compare", [True, False])
+def test_command_line_flags_win_over_remembered_settings(
+    qtbot, make_window, model_file: Path, tmp_path: Path, compare: bool
+) -> None:  # type: ignore[no-untyped-def]
+    """A returning user: the settings remember Compare (the opposite of the flag) and a size."""
+    from PySide6.QtCore import QSettings
+
+    from lipsync_studio.ui.app import open_window, parse_args
+
+    first = make_window(model_file, tmp_path)
+    first.state.set_compare(not compare)
+    first.resize(1200, 800)
+    first.close()
+    settings = QSettings(str(tmp_path / "settings.ini"), QSettings.Format.IniFormat)
+    assert bool(int(settings.value("parameters/compare"))) is not compare
+    flag = "--compare" if compare else "--no-compare"
+
+    def opened(argv: list[str]):  # type: ignore[no-untyped-def]
+        w = open_window(parse_args(["--model", str(model_file), *argv]), settings)
+        w.show()
+        # The model loads on a thread; the remembered method and L are applied then.
+        qtbot.waitUntil(lambda: w.state.pipeline is not None, timeout=60000)
+        qtbot.wait(50)
+        return w
+
+    w = opened([flag, "--size", "1000x700"])
+    try:
+        assert w.state.compare is compare and w.controls.conversion.compare.isChecked() is compare
+        assert (w.width(), w.height()) == (1000, 700)
+    finally:
+        w.close()
+        w.deleteLater()
+    # Without the flags, the settings decide (and the window just closed saved the flag's Compare).
+    again = opened([])
+    try:
+        assert again.state.compare is compare
+        assert (again.width(), again.height()) == (1000, 700)
+    finally:
+        again.close()
+        again.deleteLater()
