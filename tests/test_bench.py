@@ -1,7 +1,8 @@
 """`lipsync bench` runs and reports every figure it promises.
 
 The figures are timings of this machine at this moment: the bench is where they are read. Here
-only their presence, their type, the counts and the relations between figures are checked.
+their presence, the counts, and the relations that hold whatever the machine are checked: a
+ratio equals its parts, a stall is positive and no longer than the phase it was watched over.
 """
 
 from __future__ import annotations
@@ -52,6 +53,14 @@ def test_bench_reports_conversion_and_batch_figures() -> None:
     assert figures["conventional_vs_sklearn_predict_proba"] == pytest.approx(
         figures["conventional_frames_per_s"] / figures["sklearn_predict_proba_frames_per_s"]
     )
+    # The streaming figures: a 10 ms hop, and the ratios are their parts'.
+    assert figures["frame_period_ms"] == pytest.approx(10.0)
+    assert figures["stream_frame_fraction_of_period"] == pytest.approx(
+        figures["stream_frame_ms"] / figures["frame_period_ms"]
+    )
+    assert figures["stream_solve_lbfgs_vs_newton"] == pytest.approx(
+        figures["stream_frame_ms_with_lbfgs_solve"] / figures["stream_frame_ms_with_solve"]
+    )
     solver = figures["solver"]
     _finite_positive(solver["solve_frames_per_s"], "qp", "paper")
     assert solver["frames"] == 3000  # the first 30 s of the 60 s clip, at 100 fps
@@ -83,13 +92,24 @@ def test_bench_reports_conversion_and_batch_figures() -> None:
         )
 
 
+def _stall_within(figures: dict[str, Any], stall: str, seconds: str) -> None:
+    """A stall is a delay the probe saw: positive, and no longer than the phase it watched."""
+    assert 0.0 < figures[stall] <= 1000.0 * figures[seconds], (
+        stall,
+        figures[stall],
+        seconds,
+        figures[seconds],
+    )
+
+
 def test_gui_bench_measures_the_real_window_and_exits_cleanly() -> None:
-    """The probe runs the real window in a child on a private Xvfb and reports every phase."""
+    """The probes run the real window in children on a private Xvfb and report every phase."""
     import os
 
     from shared_data import require_shared
 
     from lipsync_studio.bench.gui import COMPARE_UTTERANCE, gui_bench
+    from lipsync_studio.bench.stall_probe import PLAY_SECONDS, PROBE_MS
 
     require_shared(*COMPARE_UTTERANCE.split("/"))  # Compare mode with ground truth: three heads
     env = {k: os.environ.pop(k) for k in ("DISPLAY", "WAYLAND_DISPLAY") if k in os.environ}
@@ -97,24 +117,33 @@ def test_gui_bench_measures_the_real_window_and_exits_cleanly() -> None:
         figures = gui_bench(seconds=5.0, retrain_cap=5.0, new_speaker_videos=3)
     finally:
         os.environ.update(env)
-    assert figures["convert_ok"]
-    assert figures["clip_seconds"] == 5.0
-    phases = ("convert_stall_ms", "retrain_stall_ms", "startup_stall_ms", "gui_max_stall_ms")
-    for phase in phases:
-        assert isinstance(figures[phase], int | float) and math.isfinite(figures[phase]), phase
+    assert figures["convert_ok"] and figures["clip_seconds"] == 5.0
+    assert figures["probe_interval_ms"] == PROBE_MS
+    for phase in ("startup", "convert", "retrain"):
+        _stall_within(figures, f"{phase}_stall_ms", f"{phase}_seconds")
     assert figures["gui_max_stall_ms"] == max(figures["convert_stall_ms"], figures["retrain_stall_ms"])
-    # File > New speaker ran on three videos (its table and model are checked in test_gui_new_speaker).
-    speaker = ("new_speaker_work_stall_ms", "new_speaker_load_stall_ms", "new_speaker_stall_ms")
-    _finite_positive(figures, *speaker)
-    assert figures["new_speaker_stall_ms"] == max(figures[k] for k in speaker[:2])
-    _finite_positive(figures, "startup_seconds", "convert_seconds")
+    # Capped at 5 s, the retrain is cancelled (or has failed): either way it says why.
     assert isinstance(figures["retrain_completed"], bool)
-    assert len(figures["load_average"]) == 2
+    assert figures["retrain_completed"] or figures["retrain_note"]
+    # File > New speaker ran on three videos (its table and model are checked in test_gui_new_speaker).
+    assert figures["new_speaker_ok"] is True and figures["new_speaker_videos"] == 3
+    for part in ("work", "load"):
+        _stall_within(figures, f"new_speaker_{part}_stall_ms", "new_speaker_seconds")
+    assert figures["new_speaker_stall_ms"] == max(
+        figures["new_speaker_work_stall_ms"], figures["new_speaker_load_stall_ms"]
+    )
+    start, end = figures["load_average"]
+    assert start >= 0.0 and end >= 0.0
+    # Switching Compare on and off is watched on its own, outside the budget of the phases above.
+    assert set(figures["compare_toggle_stall_ms"]) == {"on", "off"}
+    assert all(stall > 0.0 for stall in figures["compare_toggle_stall_ms"].values())
     assert figures["playback"]["heads"] == 1 and figures["compare"]["heads"] == 3
     assert figures["playback_utterance"]["heads"] == 1
     for mode in ("playback", "playback_utterance", "compare"):
-        # Heads drew while the playhead moved: a count over time, not a speed bound.
+        # Heads drew while the playhead moved (a count over time, not a speed bound), and the
+        # worst stall is shorter than the playback it was watched over.
         _finite_positive(figures[mode], "updates_per_s_per_head", "frames_per_s")
+        assert 0.0 < figures[mode]["stall_ms"] < 1000.0 * PLAY_SECONDS
     one_head, compare = (figures[m]["updates_per_s_per_head"] for m in ("playback_utterance", "compare"))
     assert figures["compare_vs_one_head"] == pytest.approx(compare / one_head, abs=0.006)
     cost = figures["playhead_update_cost"]

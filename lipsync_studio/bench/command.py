@@ -37,6 +37,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         help="with --gui: seconds the new-L training may take before it is cancelled (default 60)",
     )
     p.add_argument(
+        "--trace",
+        action="store_true",
+        help="with --gui: also say what the GUI thread was doing in each phase's worst stall",
+    )
+    p.add_argument(
         "--robustness",
         action="store_true",
         help="also run the perturbed held-out benchmark (every condition and method, 40 utterances "
@@ -80,7 +85,7 @@ def run(args: argparse.Namespace) -> int:
     if args.gui:
         from lipsync_studio.bench.gui import gui_bench
 
-        figures.update(gui_bench(model=args.model, retrain_cap=args.retrain_cap))
+        figures.update(gui_bench(model=args.model, retrain_cap=args.retrain_cap, trace=args.trace))
     if args.batch:
         from lipsync_studio.bench.batch import batch_figures
 

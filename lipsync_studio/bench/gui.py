@@ -30,6 +30,8 @@ def gui_bench(
     utterance: str | Path | None = None,
     retrain_cap: float = 60.0,
     new_speaker_videos: int | None = None,
+    *,
+    trace: bool = False,
 ) -> dict[str, Any]:
     """Worst event-loop stall of the window while a ``seconds`` clip converts and a new L trains,
     and while the playhead moves with one head and in Compare mode (``utterance``, default
@@ -39,10 +41,12 @@ def gui_bench(
     -------
     dict with ``gui_max_stall_ms`` (the figure the app keeps under 50 ms: the worst of
     ``convert_stall_ms`` and ``retrain_stall_ms``), ``startup_stall_ms`` (window shown and the
-    worker's warm-up, outside that budget), ``convert_seconds``, ``retrain_seconds``,
+    worker's warm-up, outside that budget), ``compare_toggle_stall_ms`` (Compare switched on and
+    off, also outside it), ``convert_seconds``, ``retrain_seconds``,
     ``load_average`` (1-minute load at start and end) and notes; and ``new_speaker_stall_ms``, the
     worst stall while File > New speaker makes a model from ``new_speaker_videos`` videos
-    (default ``NEW_SPEAKER_VIDEOS``; 0 leaves it out; see ``new_speaker_bench``).
+    (default ``NEW_SPEAKER_VIDEOS``; 0 leaves it out; see ``new_speaker_bench``). With ``trace``,
+    ``stall_traces`` says what the GUI thread was doing in each phase's worst stall.
     """
     command = [
         sys.executable, "-m", "lipsync_studio.bench.stall_probe",
@@ -57,6 +61,8 @@ def gui_bench(
         utterance = candidate if candidate.is_file() else None
     if utterance is not None:
         command += ["--utterance", str(utterance)]
+    if trace:
+        command.append("--trace")
     count = NEW_SPEAKER_VIDEOS if new_speaker_videos is None else new_speaker_videos
     with private_display(dict(os.environ)) as env:
         result = run_probe(command, env, "the GUI benchmark")

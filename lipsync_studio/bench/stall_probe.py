@@ -18,6 +18,8 @@ from typing import Any
 
 import numpy as np
 
+from lipsync_studio.bench.stall_trace import StackSampler
+
 PROBE_MS = 5
 PLAY_SECONDS = 4.0
 """How long playback is measured for, with one head and in Compare mode."""
@@ -26,21 +28,27 @@ RETRAIN_CAP_SECONDS = 60.0
 
 
 class StallProbe:
-    """Records the largest gap between timer ticks beyond the interval, in ms."""
+    """Records the largest gap between timer ticks beyond the interval, in ms.
 
-    def __init__(self) -> None:
+    With a ``sampler`` (``stall_trace.StackSampler``), ``worst_trace`` says what the GUI thread
+    was doing during the worst gap.
+    """
+
+    def __init__(self, sampler: StackSampler | None = None) -> None:
         from PySide6.QtCore import QTimer
 
         self.timer = QTimer()
         self.timer.setInterval(PROBE_MS)
         self.timer.timeout.connect(self._tick)
+        self.sampler = sampler
         self.worst_ms = 0.0
+        self.worst_trace: dict[str, object] = {}
         self.ticks = 0
-        self._last = 0.0
+        self._started = self._last = 0.0
 
     def start(self) -> None:
-        self.worst_ms, self.ticks = 0.0, 0
-        self._last = time.perf_counter()
+        self.worst_ms, self.worst_trace, self.ticks = 0.0, {}, 0
+        self._started = self._last = time.perf_counter()
         self.timer.start()
 
     def stop(self) -> float:
@@ -49,9 +57,24 @@ class StallProbe:
 
     def _tick(self) -> None:
         now = time.perf_counter()
-        self.worst_ms = max(self.worst_ms, 1000.0 * (now - self._last) - PROBE_MS)
+        late = 1000.0 * (now - self._last) - PROBE_MS
+        if late > self.worst_ms:
+            self.worst_ms = late
+            if self.sampler is not None:
+                self.worst_trace = {"at_seconds": round(self._last - self._started, 3)}
+                self.worst_trace.update(self.sampler.during(self._last, now))
         self._last = now
         self.ticks += 1
+
+
+SETTLE_SECONDS = 0.5
+"""How long the window is left alone after its redraws are done, before a phase is watched."""
+
+
+def _settle(app: Any, window: Any) -> None:
+    """Run the event loop until the window's queued redraws have run, then ``SETTLE_SECONDS``."""
+    run_until(app, lambda: not window.pacer.pending(), 30)
+    run_until(app, lambda: False, SETTLE_SECONDS)
 
 
 def run_until(app: Any, done: Any, seconds: float) -> bool:
@@ -162,12 +185,20 @@ def measure(
     seconds: float = 60.0,
     utterance: str | None = None,
     retrain_cap: float = RETRAIN_CAP_SECONDS,
+    *,
+    trace: bool = False,
 ) -> dict[str, Any]:
     """Open the window, convert a ``seconds``-long clip, then train a new L; report the stalls.
+
+    With ``trace``, ``stall_traces`` says what the GUI thread was doing during each phase's
+    worst stall (``stall_trace``).
 
     ``gui_max_stall_ms`` is the worst of the conversion and the training phases; the start-up
     phase (window shown, warm-up conversion) is ``startup_stall_ms``, and ``load_average`` the
     machine's 1-minute load at the start and end, to judge figures from a shared machine.
+
+    ``compare_toggle_stall_ms`` is the worst stall while Compare is switched on (and off), until
+    the window has redrawn every head: the one paint that draws all the heads at once.
 
     ``playhead_update_cost`` is ``host_cost``: why the head view is a GL window, not a widget.
     Playback is measured too, with one head (``playback``) and in Compare mode (``compare``) on
@@ -196,7 +227,11 @@ def measure(
         wav = Path(tmp) / "long.wav"
         sf.write(str(wav), clip, demo.sample_rate)
         window = probe_window(model, Path(tmp))
-        probe = StallProbe()
+        sampler = StackSampler() if trace else None
+        if sampler is not None:
+            sampler.start()
+        probe = StallProbe(sampler)
+        traces: dict[str, object] = {}
         probe.start()
         start = time.perf_counter()
         window.show()
@@ -206,6 +241,7 @@ def measure(
         run_until(app, lambda: False, 1.0)
         out["startup_seconds"] = round(time.perf_counter() - start, 2)
         out["startup_stall_ms"] = round(probe.stop(), 1)
+        traces["startup"] = probe.worst_trace
         drawn: list[bool] = []
         window.display.resultsDrawn.connect(lambda: drawn.append(True))
         probe.start()
@@ -214,6 +250,7 @@ def measure(
         ok = run_until(app, lambda: bool(drawn), 600)
         out["convert_seconds"] = round(time.perf_counter() - start, 2)
         out["convert_stall_ms"] = round(probe.stop(), 1)
+        traces["convert"] = probe.worst_trace
         out["convert_ok"] = ok
         out["playback"] = _play(app, window, PLAY_SECONDS)
         if utterance:
@@ -222,12 +259,23 @@ def measure(
             run_until(app, lambda: bool(drawn), 120)
             run_until(app, lambda: False, 0.5)
             out["playback_utterance"] = _play(app, window, PLAY_SECONDS)
+        toggles = {}
+        probe.start()
         window.state.set_compare(True)
-        run_until(app, lambda: False, 0.5)
+        _settle(app, window)
+        toggles["on"] = round(probe.stop(), 1)
+        traces["compare_on"] = probe.worst_trace
         out["compare"] = _play(app, window, PLAY_SECONDS)
         one_head = out.get("playback_utterance", out["playback"])["updates_per_s_per_head"]
         out["compare_vs_one_head"] = round(out["compare"]["updates_per_s_per_head"] / max(one_head, 1e-9), 2)
+        # Back to one head, drawn whole, before the training is watched: the toggle's redraw is
+        # its own figure, not the training's.
+        probe.start()
         window.state.set_compare(False)
+        _settle(app, window)
+        toggles["off"] = round(probe.stop(), 1)
+        traces["compare_off"] = probe.worst_trace
+        out["compare_toggle_stall_ms"] = toggles
         histories = window.state.histories
         new = next(h for h in range(2, 100) if h not in histories and h not in SHIPPED_HISTORIES)
         done: list[int] = []
@@ -237,11 +285,13 @@ def measure(
         start = time.perf_counter()
         training.choose(str(new))
         trained = run_until(app, lambda: bool(done) or training.retrain is None, retrain_cap)
-        out["retrain_seconds"] = round(time.perf_counter() - start, 2)
         if not done and training.retrain is not None:
             training.cancel()
             run_until(app, lambda: training.retrain is None, 60)
+        # The phase the stall is watched over: the training, and its cancelling when capped.
+        out["retrain_seconds"] = round(time.perf_counter() - start, 2)
         out["retrain_stall_ms"] = round(probe.stop(), 1)
+        traces["retrain"] = probe.worst_trace
         out["retrain_completed"] = bool(done)
         out["retrain_history"] = new
         errors = window.feedback.errors
@@ -251,6 +301,9 @@ def measure(
             )
         window.close()
         delete_now(app, window)
+        if sampler is not None:
+            sampler.stop()
+            out["stall_traces"] = traces
     out["gui_max_stall_ms"] = max(out["convert_stall_ms"], out["retrain_stall_ms"])
     out["load_average"] = [load_start, _load_average()]
     return out
@@ -296,8 +349,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seconds", type=float, default=60.0)
     p.add_argument("--retrain-cap", type=float, default=RETRAIN_CAP_SECONDS)
     p.add_argument("--utterance", help="a corpus clip with its landmark track, for Compare mode")
+    p.add_argument("--trace", action="store_true", help="say what the GUI thread did in each worst stall")
     args = p.parse_args(argv)
-    print(json.dumps(measure(args.model, args.seconds, args.utterance, args.retrain_cap)))
+    print(json.dumps(measure(args.model, args.seconds, args.utterance, args.retrain_cap, trace=args.trace)))
     return 0
 
 
