@@ -150,3 +150,33 @@ def test_gui_bench_measures_the_real_window_and_exits_cleanly() -> None:
     for host in ("qopenglwidget", "qopenglwindow"):
         _finite_positive(cost[host], "median_ms", "max_ms")
         assert cost[host]["max_ms"] >= cost[host]["median_ms"]
+
+
+def test_the_stall_trace_names_what_the_thread_was_doing() -> None:
+    """The sampler of ``--trace`` sees the function the sampled thread is busy in, and only in
+    the time it was busy there."""
+    import time
+
+    from lipsync_studio.bench.stall_trace import StackSampler
+
+    def busy_in_a_slot(seconds: float) -> None:
+        end = time.perf_counter() + seconds
+        while time.perf_counter() < end:
+            sum(range(1000))
+
+    sampler = StackSampler()
+    sampler.start()
+    try:
+        time.sleep(0.05)
+        start = time.perf_counter()
+        busy_in_a_slot(0.3)
+        end = time.perf_counter()
+        time.sleep(0.05)
+    finally:
+        sampler.stop()
+    during = sampler.during(start + 0.01, end - 0.01)
+    assert during["samples"] > 0
+    stacks = dict(during["gui_thread"])  # type: ignore[arg-type]
+    busy = sum(n for stack, n in stacks.items() if stack.startswith("tests/test_bench.py:busy_in_a_slot:"))
+    assert busy == during["samples"], stacks
+    assert sampler.during(end + 1.0, end + 2.0)["samples"] == 0

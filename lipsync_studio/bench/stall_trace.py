@@ -1,20 +1,27 @@
 """What the GUI thread was doing during its worst stall: a sampler of its Python stack.
 
 ``lipsync bench --gui --trace`` starts a ``StackSampler`` beside the stall probe: a thread that
-records the GUI thread's innermost frames every ``SAMPLE_MS`` (and which other thread was last
-seen running Python). When the probe finds a new worst stall, it keeps the samples taken during
-it. A stall spent in one slot shows that slot's frames; one spent inside Qt (painting, say)
-shows the Python call that entered Qt; one spent waiting for the interpreter lock shows few
-samples, since the sampler needs the lock too, and the frames the other threads were in.
+records the GUI thread's innermost frames every ``SAMPLE_MS`` (and the frames of the other
+threads that were running Python). When the probe finds a new worst stall, it keeps the samples
+taken during it. A stall spent in one slot shows that slot's frames; one spent inside Qt
+(painting, say) shows the Python call that entered Qt; one spent waiting for the interpreter
+lock shows few samples, since the sampler needs the lock too.
+
+The stacks are read with ``faulthandler.dump_traceback``, which writes them out without taking
+a reference to any frame: a frame held by the sampler (as ``sys._current_frames`` gives them)
+can outlive its call, and its locals, Qt objects among them, would then be freed on the
+sampler's thread, which deadlocked the window when it was deleted.
 """
 
 from __future__ import annotations
 
 import collections
-import sys
+import faulthandler
+import os
+import re
+import tempfile
 import threading
 import time
-from types import FrameType
 
 SAMPLE_MS = 2.0
 """How often the GUI thread's stack is sampled."""
@@ -23,16 +30,27 @@ FRAMES = 6
 KEEP_SECONDS = 2.0
 """How long the samples are kept (the stalls looked for are far shorter)."""
 
+_THREAD = re.compile(r"^(?:Current thread|Thread) 0x([0-9a-f]+)")
+_FRAME = re.compile(r'^\s+File "(.*)", line (\d+) in (.*)$')
+IDLE = ("wait", "_worker", "select", "poll", "get", "sleep", "run_forever")
+"""Innermost functions of a thread that is waiting, not running Python."""
 
-def _frames(frame: FrameType | None, depth: int = FRAMES) -> tuple[str, ...]:
-    """The innermost ``depth`` frames of a stack as ``module:function:line``, innermost first."""
-    out: list[str] = []
-    while frame is not None and len(out) < depth:
-        code = frame.f_code
-        name = code.co_filename.rsplit("/", 2)
-        out.append(f"{'/'.join(name[-2:])}:{code.co_name}:{frame.f_lineno}")
-        frame = frame.f_back
-    return tuple(out)
+
+def parse_dump(text: str) -> dict[int, tuple[str, ...]]:
+    """Each thread's innermost ``FRAMES`` frames from a ``faulthandler`` dump, by thread ident,
+    as ``folder/file.py:function:line``, innermost first."""
+    stacks: dict[int, list[str]] = {}
+    current: list[str] | None = None
+    for line in text.splitlines():
+        thread = _THREAD.match(line)
+        if thread:
+            current = stacks.setdefault(int(thread.group(1), 16), [])
+            continue
+        frame = _FRAME.match(line)
+        if frame and current is not None and len(current) < FRAMES:
+            path, number, name = frame.groups()
+            current.append(f"{'/'.join(path.rsplit('/', 2)[-2:])}:{name}:{number}")
+    return {ident: tuple(frames) for ident, frames in stacks.items()}
 
 
 class StackSampler:
@@ -53,17 +71,24 @@ class StackSampler:
 
     def _run(self) -> None:
         me = threading.get_ident()
-        while not self._stop.wait(SAMPLE_MS / 1000.0):
-            frames = sys._current_frames()
-            now = time.perf_counter()
-            others = [
-                _frames(f, 2)
-                for ident, f in frames.items()
-                if ident not in (me, self._target) and "wait" not in f.f_code.co_name
-            ]
-            self._samples.append((now, _frames(frames.get(self._target)), others[0] if others else ()))
-            while self._samples and self._samples[0][0] < now - KEEP_SECONDS:
-                self._samples.popleft()
+        with tempfile.TemporaryFile() as dump:
+            fd = dump.fileno()
+            while not self._stop.wait(SAMPLE_MS / 1000.0):
+                now = time.perf_counter()  # when the stacks were read
+                os.ftruncate(fd, 0)
+                os.lseek(fd, 0, os.SEEK_SET)
+                faulthandler.dump_traceback(dump, all_threads=True)
+                size = os.lseek(fd, 0, os.SEEK_CUR)
+                os.lseek(fd, 0, os.SEEK_SET)
+                stacks = parse_dump(os.read(fd, size).decode(errors="replace"))
+                others = [
+                    frames[:2]
+                    for ident, frames in stacks.items()
+                    if ident not in (me, self._target) and frames and frames[0].split(":")[1] not in IDLE
+                ]
+                self._samples.append((now, stacks.get(self._target, ()), others[0] if others else ()))
+                while self._samples and self._samples[0][0] < now - KEEP_SECONDS:
+                    self._samples.popleft()
 
     def during(self, start: float, end: float) -> dict[str, object]:
         """The samples between ``start`` and ``end`` (``time.perf_counter``): how many, and
