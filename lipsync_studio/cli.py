@@ -30,6 +30,7 @@ _COMMANDS = (
     "live",
     "render",
     "export",
+    "blender-addon",
 )
 
 
