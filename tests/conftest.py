@@ -82,6 +82,14 @@ def desktop(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, str]
 
 
 @pytest.fixture(scope="session")
+def qapp_args(desktop: dict[str, str], pytestconfig: pytest.Config) -> list[str]:
+    """pytest-qt's QApplication arguments (its own default), asking for the desktop first: the
+    display, the sound server and the GL format are then in place before any QApplication is
+    made, whichever fixture asks for ``qtbot`` first."""
+    return [str(pytestconfig.getini("qt_qapp_name"))]
+
+
+@pytest.fixture(scope="session")
 def model_file(small_model, grid_utts: Path, grid_names: list[str], tmp_path_factory) -> Path:  # type: ignore[no-untyped-def]
     """The small real-data model (L in {3, 5}) saved with its corpus and training names."""
     from lipsync_studio.io.model_file import save_model

@@ -29,7 +29,7 @@ def utterance(grid_utts: Path, grid_names: list[str]) -> Path:
 
 
 @pytest.fixture
-def clip(qtbot: QtBot, window: MainWindow, utterance: Path) -> Path:
+def clip(window: MainWindow, qtbot: QtBot, utterance: Path) -> Path:
     """The utterance, opened and converted in the window (every test here starts from it)."""
     open_and_wait(qtbot, window, utterance)
     return utterance

@@ -56,7 +56,7 @@ def utterance(grid_utts: Path, grid_names: list[str]) -> Path:
 
 
 @pytest.fixture
-def clip(qtbot, window, utterance: Path) -> Path:  # type: ignore[no-untyped-def]
+def clip(window, qtbot, utterance: Path) -> Path:  # type: ignore[no-untyped-def]
     """The utterance converted in the window, which plays and records on the null sink."""
     open_and_wait(qtbot, window, utterance, timeout_ms=TIMEOUT_MS)
     window.state.set_input_device("pulse")

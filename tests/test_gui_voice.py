@@ -50,7 +50,7 @@ def other_voice(grid_utts: Path, grid_names: list[str], voice_files: list[Path],
 
 
 @pytest.fixture
-def clip(qtbot, window, utterance: Path) -> Path:  # type: ignore[no-untyped-def]
+def clip(window, qtbot, utterance: Path) -> Path:  # type: ignore[no-untyped-def]
     """The utterance converted in the window (on the small real-data model, which has
     articulation scales): every test here starts from it."""
     open_and_wait(qtbot, window, utterance, timeout_ms=CONVERT_TIMEOUT_MS)
