@@ -8,7 +8,7 @@
   stream_frame_ms_with_lbfgs_solve: the same frames with the L-BFGS the paper solver was before,
   the two sessions fed block by block in turn (stream_solve_lbfgs_vs_newton is their ratio).
 - <method>_frames_per_s beside sklearn_predict_proba_frames_per_s on the same GMM.
-- solver: the blendshape solvers on 30 s of proposed shapes (core/solver_bench.py): batch box-QP
+- solver: the blendshape solvers on 30 s of proposed shapes (bench/solver.py): batch box-QP
   and per-frame paper solver rates, the streaming step, the gap to the exact minimiser, and the
   paper solver beside scipy's L-BFGS-B on the same frames.
 """
@@ -23,9 +23,9 @@ from typing import Any
 
 import numpy as np
 
+from lipsync_studio.bench.solver import LbfgsStream, solver_bench
+from lipsync_studio.bench.stopwatch import best_of
 from lipsync_studio.config import ConvertConfig
-from lipsync_studio.core.solver_bench import LbfgsStream, solver_bench
-from lipsync_studio.core.stopwatch import best_of
 from lipsync_studio.io.audio import load_audio
 from lipsync_studio.pipeline.pipeline import Pipeline, one_blas_thread
 
