@@ -3,6 +3,7 @@ GRID speech), and the benchmark's clean row is plain `lipsync evaluate` on the s
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import subprocess
@@ -15,7 +16,7 @@ import pytest
 import scipy.signal
 
 from lipsync_studio.config import METHODS
-from lipsync_studio.core.evaluation import rmse
+from lipsync_studio.core.evaluation import TRAINING_MEAN, rmse
 from lipsync_studio.core.perturb import (
     CLEAN,
     CONDITIONS,
@@ -26,6 +27,7 @@ from lipsync_studio.core.perturb import (
 )
 from lipsync_studio.core.timing import mfcc_frame_times
 from lipsync_studio.core.training import make_segments
+from lipsync_studio.core.vtln import own_warp_mfcc
 from lipsync_studio.data.corpus import read_corpus
 from lipsync_studio.io.audio import load_audio
 from lipsync_studio.io.model_file import load_model
@@ -216,7 +218,7 @@ def test_clean_is_plain_lipsync_evaluate_on_the_same_utterances(grid_utts: Path)
     for method in METHODS:
         for key, value in plain["methods"][method].items():
             assert clean["methods"][method][key] == value, (method, key)
-    assert clean["baseline"] == plain["baseline"]
+    assert clean["baseline"]["rmse"] == plain["baselines"][TRAINING_MEAN]["rmse"]
 
 
 def test_late_rmse_and_outliers_match_a_direct_computation(
@@ -224,7 +226,10 @@ def test_late_rmse_and_outliers_match_a_direct_computation(
 ) -> None:
     corpus = read_corpus(grid_utts, names=result["names"], feature_config=bundled.feature_config)
     preds, truths, late = [], [], []
-    for u in corpus.utterances:
+    for heard in corpus.utterances:
+        # heard as the benchmark hears it: through the voice's own vocal-tract warp
+        samples = load_audio(heard.audio_path, bundled.feature_config.sample_rate).samples
+        u = dataclasses.replace(heard, mfcc=own_warp_mfcc(bundled, samples)[0])
         times = mfcc_frame_times(len(u.mfcc), bundled.feature_config)
         for s in make_segments([u], bundled.visual_model, bundled.feature_config):
             start = next(k for k in range(len(u.mfcc)) if np.array_equal(u.mfcc[k : k + len(s.x)], s.x))

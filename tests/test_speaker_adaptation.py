@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import hashlib
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -200,7 +201,8 @@ def test_audio_alone_calibrates_the_voice_to_another_speaker(
     s4_folders: tuple[Path, Path], default_pipeline: Pipeline
 ) -> None:
     """Her speech without video: a warp below 1 (her formants lie higher than his) and a gain on
-    clips of hers the calibration never heard."""
+    clips of hers the calibration never heard, over hearing them unwarped and over each clip's
+    own warp (what a voice with no calibration gets)."""
     from lipsync_studio.data.corpus import read_corpus
     from lipsync_studio.io.audio import load_audio
     from lipsync_studio.pipeline.evaluate import evaluate_corpus
@@ -211,9 +213,18 @@ def test_audio_alone_calibrates_the_voice_to_another_speaker(
     calibrated = pipeline.calibrate(speech)
     assert calibrated.feature_config.vtln_warp < 0.95
     assert calibrated.meta["voice"]["kind"] == "audio" and calibrated.meta["voice"]["seconds"] > 25
-    plain = evaluate_corpus(pipeline.model, scored, ["proposed"])["methods"]["proposed"]["lip_gap_r"]
-    heard = evaluate_corpus(calibrated, scored, ["proposed"])["methods"]["proposed"]["lip_gap_r"]
-    assert heard > plain + 0.015
+
+    def lip_gap_r(model: Any, vtln: str = "auto") -> float:
+        return float(
+            evaluate_corpus(model, scored, ["proposed"], vtln=vtln)["methods"]["proposed"]["lip_gap_r"]
+        )
+
+    heard, unwarped, own_warp = (
+        lip_gap_r(calibrated),
+        lip_gap_r(pipeline.model, "off"),
+        lip_gap_r(pipeline.model),
+    )
+    assert heard > unwarped + 0.015 and heard > own_warp, (heard, unwarped, own_warp)
     # The training speaker's own voice keeps its warp.
     s1 = read_corpus(require_shared("grid_s1", "utts"), names=pipeline.model.meta["held_out"][:8])
     own = pipeline.calibrate([load_audio(u.audio_path) for u in s1.utterances])

@@ -190,7 +190,7 @@ def _run_perturbed(
     with progress_bar("conditions", "condition") as update:
         result = evaluate_perturbed(
             model, args.corpus, names, conditions, methods=methods, history=args.history,
-            skip_seconds=skip, n_jobs=args.jobs, progress=update,
+            skip_seconds=skip, vtln=args.vtln, n_jobs=args.jobs, progress=update,
         )  # fmt: skip
     if args.json:
         print(json.dumps(result))

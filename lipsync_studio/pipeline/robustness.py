@@ -20,6 +20,7 @@ from lipsync_studio.core.features import MFCCExtractor
 from lipsync_studio.core.model import AudioVisualModel
 from lipsync_studio.core.perturb import BABBLE, CLEAN, Condition, benchmark_conditions, utterance_rng
 from lipsync_studio.core.timing import mfcc_frame_times
+from lipsync_studio.core.vtln import own_warp_mfcc
 from lipsync_studio.core.training import Segment, make_segments
 from lipsync_studio.data.corpus import Utterance, read_corpus
 from lipsync_studio.errors import CorpusError, ParameterError
@@ -92,14 +93,17 @@ def _evaluate_condition(
     methods: Sequence[str],
     history: int | None,
     skip_seconds: float,
+    vtln: str,
 ) -> dict[str, Any]:
     """One condition's rows: ``evaluate_model`` metrics, RMSE after ``skip_seconds``, outlier share."""
     cfg = model.feature_config
     extractor = MFCCExtractor(cfg)
+    own_warp = vtln == "auto" and not model.meta.get("voice")
     changed = []
     for u, samples in zip(utterances, audio, strict=True):
         rng = utterance_rng(condition, u.name)
-        mfcc = extractor(condition.apply(samples, sample_rate=cfg.sample_rate, rng=rng))
+        heard = condition.apply(samples, sample_rate=cfg.sample_rate, rng=rng)
+        mfcc = own_warp_mfcc(model, heard)[0] if own_warp else extractor(heard)
         if mfcc.shape != u.mfcc.shape:
             raise ParameterError(f"{condition.name} changed the frame count of {u.name}")
         changed.append(dataclasses.replace(u, mfcc=mfcc))
@@ -140,10 +144,13 @@ def evaluate_perturbed(
     methods: Sequence[str],
     history: int | None = None,
     skip_seconds: float = 0.0,
+    vtln: str = "auto",
     n_jobs: int = 1,
     progress: Callable[[int, int], None] | None = None,
 ) -> dict[str, Any]:
-    """Every method's accuracy on copies of held-out utterances with changed audio.
+    """Every method's accuracy on copies of held-out utterances with changed audio, each copy
+    heard as ``lipsync convert`` hears a file (with ``vtln`` "auto" and no calibration, through
+    its own vocal-tract warp, ``core.vtln.own_warp_mfcc``).
 
     Parameters
     ----------
@@ -155,6 +162,7 @@ def evaluate_perturbed(
     history : L for the proposed method (default: the model's)
     skip_seconds : also give the RMSE over the frames from this time on in each utterance
         (a normalising front end needs time to find the level), as ``rmse_after_skip``
+    vtln : "auto" or "off" (``config.ConvertConfig.vtln``)
     n_jobs : conditions evaluated at once (joblib processes)
     progress : progress(done, total) as conditions finish
 
@@ -193,7 +201,7 @@ def evaluate_perturbed(
         with threadpool_limits(limits=1, user_api="blas"):
             for k, condition in enumerate(chosen):
                 results[condition.name] = _evaluate_condition(
-                    model, *args, condition, methods, history, skip_seconds
+                    model, *args, condition, methods, history, skip_seconds, vtln
                 )
                 if progress:
                     progress(k + 1, len(chosen))
@@ -201,7 +209,10 @@ def evaluate_perturbed(
         from joblib import Parallel, delayed
 
         pool = Parallel(n_jobs=n_jobs, return_as="generator")
-        jobs = (delayed(_evaluate_condition)(model, *args, c, methods, history, skip_seconds) for c in chosen)
+        jobs = (
+            delayed(_evaluate_condition)(model, *args, c, methods, history, skip_seconds, vtln)
+            for c in chosen
+        )
         for k, (condition, result) in enumerate(zip(chosen, pool(jobs), strict=True)):
             results[condition.name] = result
             if progress:
