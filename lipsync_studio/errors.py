@@ -64,6 +64,10 @@ class SpeakerCancelled(Cancelled):
     """Making a new speaker was cancelled by the user."""
 
 
+class AdaptCancelled(Cancelled):
+    """Adapting the model to a speaker's video was cancelled by the user."""
+
+
 def error_class(name: str) -> type[LipsyncError]:
     """The class of this tree called ``name`` (as a child process reports it), else LipsyncError."""
     found = globals().get(name)

@@ -119,3 +119,29 @@ def test_auto_calibration_uses_the_file_itself_when_long_enough(
     mfcc = pipeline.mfcc(load_audio(short))
     before, after = pipeline.model.convert(mfcc, "proposed"), calibrated.model.convert(mfcc, "proposed")
     assert not np.allclose(before, after)
+
+
+@pytest.mark.parametrize(
+    ("voice", "vtln", "said"),
+    [
+        ({}, "auto", "no calibration: each voice is heard through its own vocal-tract warp"),
+        ({}, "off", "no calibration: every voice is heard through the model's own filterbank"),
+        ({"kind": "audio", "seconds": 61.7, "warp": 0.86}, "auto",
+         "calibrated from 62 s of speech, warp 0.86"),
+        ({"seconds": 24.3, "warp": 1.0}, "off", "calibrated from 24 s of speech, warp 1.00"),  # version 1
+        (
+            {"kind": "video", "seconds": 30.2, "warp": 0.9, "videos": 10, "utterances": 9, "speaker": "Alex"},
+            "auto",
+            "calibrated from 10 videos of Alex, 30 s: voice and face",
+        ),
+        (
+            {"kind": "video", "seconds": 3.0, "utterances": 1, "path": "/v/Sam.npz"},
+            "auto",
+            "calibrated from 1 video of Sam, 3 s: voice and face",
+        ),
+    ],
+)
+def test_a_calibration_is_described_by_what_it_came_from(voice: dict, vtln: str, said: str) -> None:
+    from lipsync_studio.io.voice_file import describe_voice
+
+    assert describe_voice(voice, vtln=vtln) == said

@@ -11,6 +11,7 @@ from desktop_env import open_and_wait
 pytestmark = pytest.mark.usefixtures("desktop", "clip")
 
 CONVERT_TIMEOUT_MS = 60000
+UNCALIBRATED = "No calibration: each voice is heard through its own vocal-tract warp"
 
 
 @pytest.fixture(scope="module")
@@ -81,7 +82,7 @@ def test_calibrating_from_files_converts_again_and_clearing_restores_the_numbers
     qtbot, window, voice_files: list[Path], model_file: Path
 ) -> None:  # type: ignore[no-untyped-def]
     label = window.controls.voice.label
-    assert label.text() == "Voice: as trained"
+    assert label.text() == UNCALIBRATED
     trained = window.state.pipeline
     before = converted(window)
 
@@ -89,7 +90,10 @@ def test_calibrating_from_files_converts_again_and_clearing_restores_the_numbers
     assert window.state.calibrated and window.state.pipeline is not trained
     seconds = window.state.pipeline.voice["seconds"]
     assert 20.0 < seconds < 30.0  # eight GRID utterances of about 3 s
-    assert label.text() == f"Voice: calibrated from {seconds:.1f} s ({voice_files[0].name} + 7 more)"
+    warp = window.state.pipeline.model.feature_config.vtln_warp
+    assert label.text() == (
+        f"Calibrated from {seconds:.0f} s of speech, warp {warp:.2f} ({voice_files[0].name} + 7 more)"
+    )
     after = converted(window)
     for method in ("conventional", "proposed"):
         # The same clip through the voice's GMMs: another trajectory, of the same length.
@@ -101,14 +105,14 @@ def test_calibrating_from_files_converts_again_and_clearing_restores_the_numbers
     with qtbot.waitSignal(window.display.resultsDrawn, timeout=CONVERT_TIMEOUT_MS):
         window.voice.clear()
     assert window.state.pipeline is trained and not window.state.calibrated
-    assert label.text() == "Voice: as trained"
+    assert label.text() == UNCALIBRATED
     assert_same(converted(window), before)
 
     # Another model loaded while calibrated: the label goes back to "as trained".
     calibrate(qtbot, window, voice_files)
     with qtbot.waitSignal(window.state.pipelineChanged, timeout=CONVERT_TIMEOUT_MS):
         window.loading.load_pipeline(str(model_file))
-    assert label.text() == "Voice: as trained"
+    assert label.text() == UNCALIBRATED
     assert not window.state.calibrated and window.state.pipeline.voice == {}
 
 
@@ -123,7 +127,7 @@ def test_a_saved_voice_loads_to_the_same_numbers(
     assert blocker.args == [tmp_path / "voice.npz"] and (tmp_path / "voice.npz").is_file()
     with qtbot.waitSignal(window.display.resultsDrawn, timeout=CONVERT_TIMEOUT_MS):
         window.voice.clear()
-    assert window.controls.voice.label.text() == "Voice: as trained"
+    assert window.controls.voice.label.text() == UNCALIBRATED
 
     with qtbot.waitSignal(window.display.resultsDrawn, timeout=CONVERT_TIMEOUT_MS):
         assert window.voice.load(tmp_path / "voice.npz")
@@ -150,7 +154,7 @@ def test_a_voice_for_another_model_is_refused_and_changes_nothing(qtbot, window,
     assert window.feedback.errors[-1] == message == window.statusBar().currentMessage()
     qtbot.waitUntil(lambda: window.voice.job is None, timeout=5000)
     assert window.state.pipeline is pipeline and window.conversion.generation == generation
-    assert window.controls.voice.label.text() == "Voice: as trained"
+    assert window.controls.voice.label.text() == UNCALIBRATED
     assert_same(converted(window), before)
 
 
@@ -163,7 +167,7 @@ def test_under_five_seconds_of_speech_says_so_and_changes_nothing(
     assert "too little to calibrate" in blocker.args[0] and "at least 5 s" in blocker.args[0]
     qtbot.waitUntil(lambda: window.voice.job is None, timeout=5000)
     assert window.state.pipeline is pipeline and window.conversion.generation == generation
-    assert window.controls.voice.label.text() == "Voice: as trained"
+    assert window.controls.voice.label.text() == UNCALIBRATED
     assert not window.controls.voice.progress_row.isVisibleTo(window.controls)
 
 
@@ -185,7 +189,7 @@ def test_calibrating_from_the_microphone_counts_down_and_calibrates(qtbot, windo
     window.playback.stop()
     seconds = window.state.pipeline.voice["seconds"]
     assert 5.9 <= seconds <= 6.5
-    assert window.controls.voice.label.text().startswith(f"Voice: calibrated from {seconds:.1f} s (")
+    assert window.controls.voice.label.text().startswith(f"Calibrated from {seconds:.0f} s of speech, warp ")
     assert window.voice.recorder is None
 
 

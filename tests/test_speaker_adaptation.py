@@ -194,7 +194,8 @@ def test_a_minute_of_video_adapts_the_bundled_model_to_another_speaker(
     # ... and `lipsync live` streams with it.
     proc = cli("live", "--file", clip, "--voice", str(voice), "--output", "none", "--seconds", "1")
     assert proc.returncode == 0, proc.stderr
-    assert f"with the calibration {voice}" in proc.stderr and "done" in proc.stdout
+    assert f"with the calibration {voice}, calibrated from 10 videos of s4, " in proc.stderr
+    assert ": voice and face" in proc.stderr and "done" in proc.stdout
 
 
 def test_audio_alone_calibrates_the_voice_to_another_speaker(

@@ -4,9 +4,12 @@ calibrate a model to a speaker, from recordings of their voice or from video of 
 from __future__ import annotations
 
 import argparse
-import hashlib
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from lipsync_studio.pipeline.tracking import TrackSummary
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -48,59 +51,38 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(run=run)
 
 
-def tracked_dir(videos: list[Path]) -> Path:
-    """Where a set of videos given one by one is tracked: the user cache, keyed by their paths."""
-    import platformdirs
-
-    key = hashlib.sha1("\n".join(sorted(str(v.resolve()) for v in videos)).encode()).hexdigest()[:10]
-    return Path(platformdirs.user_cache_dir("lipsync-studio", appauthor=False)) / "tracked" / f"adapt-{key}"
-
-
-def speaker_corpus(inputs: list[Path], *, cache: Path | None, jobs: int) -> Path:
-    """The tracked corpus of ``inputs``: a corpus folder as it is, one folder of videos tracked
-    into its cache as `lipsync train` does, or videos (and folders) tracked together."""
-    from lipsync_studio.commands.track import corpus_from_videos, track_videos
-    from lipsync_studio.errors import ParameterError, TrackingError
-    from lipsync_studio.io.video import find_videos
-    from lipsync_studio.pipeline.tracking.corpus import is_video_folder
-
-    if len(inputs) == 1 and inputs[0].is_dir():
-        if is_video_folder(inputs[0]) or any(inputs[0].glob("*.npz")):
-            return corpus_from_videos(inputs[0], cache=cache, jobs=jobs, command="adapt")
-    videos = find_videos(inputs)
-    if not videos:
-        raise ParameterError(f"no videos in {', '.join(map(str, inputs))}")
-    out = cache if cache is not None else tracked_dir(videos)
-    print(f"lipsync adapt: tracking {len(videos)} video(s) into {out}", file=sys.stderr)
-    done, _ = track_videos(videos, out, jobs=jobs, command="adapt")
-    if done == 0:
-        raise TrackingError("none of the videos could be tracked (reasons above)")
-    return out
-
-
 def run(args: argparse.Namespace) -> int:
-    from lipsync_studio.commands.common import progress_bar
+    from lipsync_studio.commands.common import stage_bars
     from lipsync_studio.commands.convert import expand_inputs
+    from lipsync_studio.commands.track import command_tracker
     from lipsync_studio.core.adapt import REGRESSION_RELEVANCE, RELEVANCE
-    from lipsync_studio.data.corpus import read_corpus
     from lipsync_studio.errors import ParameterError
     from lipsync_studio.io.audio import load_audio
     from lipsync_studio.io.voice_file import save_voice
     from lipsync_studio.pipeline import Pipeline
-    from lipsync_studio.pipeline.calibration import calibrate_from_corpus
+    from lipsync_studio.pipeline.adapt_speaker import adapt_from_videos
 
     if bool(args.speech) == bool(args.video):
         raise ParameterError("give recordings of the voice, or --video VIDEO_OR_FOLDER..., not both")
     pipeline = Pipeline.load(args.model)
     model = pipeline.model
     if args.video:
-        corpus_dir = speaker_corpus(list(args.video), cache=args.tracked, jobs=args.jobs)
-        with progress_bar("reading corpus", "utt") as update:
-            corpus = read_corpus(corpus_dir, feature_config=model.feature_config, progress=update)
-        relevance = REGRESSION_RELEVANCE if args.relevance is None else args.relevance
-        with progress_bar("adapting", "step") as update:
-            info = {"videos": len(corpus.utterances), "source": ", ".join(str(v) for v in args.video)}
-            adapted = calibrate_from_corpus(model, corpus, relevance=relevance, info=info, progress=update)
+        tracker = command_tracker(jobs=args.jobs, command="adapt")
+
+        def track(videos: list[Path], out: Path) -> list[TrackSummary]:
+            print(f"lipsync adapt: tracking {len(videos)} video(s) into {out}", file=sys.stderr)
+            return tracker(videos, out)
+
+        with stage_bars({"reading corpus": "utt", "adapting": "step"}) as progress:
+            adapted = adapt_from_videos(
+                model,
+                list(args.video),
+                cache=args.tracked,
+                track=track,
+                speaker=Path(args.output).stem,
+                relevance=REGRESSION_RELEVANCE if args.relevance is None else args.relevance,
+                progress=progress,
+            )
         what = f"the voice and face of {adapted.meta['voice']['utterances']} utterance(s)"
     else:
         rate = model.feature_config.sample_rate

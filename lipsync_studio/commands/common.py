@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from typing import TYPE_CHECKING, Any
 
@@ -65,6 +65,28 @@ def progress_bar(desc: str, unit: str = "it") -> Iterator[Callable[..., None]]:
         yield update
     finally:
         close()
+
+
+@contextmanager
+def stage_bars(units: Mapping[str, str]) -> Iterator[Callable[[str, int, int], None]]:
+    """A ``progress(stage, done, total)`` drawing one bar per stage of ``units`` (stage -> unit),
+    each closed as the next one starts; other stages draw nothing (they draw their own)."""
+    bars: dict[str, tuple[Callable[..., None], Callable[[], None]]] = {}
+
+    def progress(stage: str, done: int, total: int) -> None:
+        if stage not in units:
+            return
+        if stage not in bars:
+            for _, close in bars.values():
+                close()
+            bars[stage] = tqdm_progress(stage, units[stage])
+        bars[stage][0](done, total)
+
+    try:
+        yield progress
+    finally:
+        for _, close in bars.values():
+            close()
 
 
 def positive_float(text: str) -> float:

@@ -114,6 +114,7 @@ def targets_of(args: argparse.Namespace) -> list[StreamTarget]:
 def run(args: argparse.Namespace) -> int:
     from lipsync_studio.errors import ParameterError
     from lipsync_studio.io.live_out.target import resolve
+    from lipsync_studio.io.voice_file import describe_voice
     from lipsync_studio.pipeline import Pipeline
     from lipsync_studio.pipeline.live import (
         FileStream,
@@ -151,9 +152,11 @@ def run(args: argparse.Namespace) -> int:
             stream = MicrophoneStream(
                 pipeline, senders, config=config, device=_device(args.input), blocksize=blocksize
             )
-        heard = "with the calibration " + str(args.voice) if args.voice else "uncalibrated"
+        heard = describe_voice(pipeline.voice, vtln=config.vtln)
+        if args.voice:
+            heard = f"with the calibration {args.voice}, {heard}"
         print(
-            f"streaming {stream.source} ({heard}) to {', '.join(t.text for t in targets)}; Ctrl-C stops",
+            f"streaming {stream.source} to {', '.join(t.text for t in targets)} ({heard}); Ctrl-C stops",
             file=sys.stderr,
             flush=True,
         )

@@ -5,9 +5,14 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from lipsync_studio.config import REDETECT, TRACK_JOBS
 from lipsync_studio.errors import ParameterError
+
+if TYPE_CHECKING:
+    from lipsync_studio.pipeline.tracking import TrackSummary
+    from lipsync_studio.pipeline.tracking.corpus import TrackVideos
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -45,14 +50,14 @@ def track_videos(
     report: bool = False,
     force: bool = False,
     command: str = "track",
-) -> tuple[int, int]:
+) -> list[TrackSummary]:
     """Track ``videos`` into ``output`` with a progress bar and a per-file summary on stderr.
 
     A single video that fails raises its error; in a batch it is reported and skipped.
 
     Returns
     -------
-    (done, failed) : videos tracked or up to date, and videos skipped for a reason
+    list of TrackSummary, one per video: tracked, up to date, or failed and why
     """
     from lipsync_studio.commands.common import progress_bar
     from lipsync_studio.pipeline.tracking import FaceTracker, track_many
@@ -80,7 +85,7 @@ def track_videos(
         f"{output.resolve()}{note}",
         file=sys.stderr,
     )
-    return len(summaries) - failed, failed
+    return summaries
 
 
 def corpus_from_videos(
@@ -94,19 +99,27 @@ def corpus_from_videos(
         out = cache if cache is not None else tracked_corpus_dir(path)
         print(f"lipsync {command}: {path} holds videos; tracking them into {out}", file=sys.stderr)
 
-    def track(videos: list[Path], out: Path) -> int:
-        return track_videos(videos, out, jobs=jobs, command=command)[0]
+    return from_videos(path, cache=cache, track=command_tracker(jobs=jobs, command=command))
 
-    return from_videos(path, cache=cache, track=track)
+
+def command_tracker(*, jobs: int, command: str) -> TrackVideos:
+    """``track_videos`` as a ``pipeline.tracking.corpus.TrackVideos``: a bar and a line per video."""
+
+    def track(videos: list[Path], out: Path) -> list[TrackSummary]:
+        return track_videos(videos, out, jobs=jobs, command=command)
+
+    return track
 
 
 def run(args: argparse.Namespace) -> int:
     from lipsync_studio.io.video import find_videos
 
     videos = find_videos(list(args.videos))
-    done, failed = track_videos(
+    summaries = track_videos(
         videos, args.output, jobs=args.jobs, redetect=args.redetect, report=args.report, force=args.force
     )
+    failed = sum(s.status == "failed" for s in summaries)
+    done = len(summaries) - failed
     if failed:
         return 2 if done == 0 else 1
     return 0

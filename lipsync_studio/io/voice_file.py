@@ -5,7 +5,9 @@ for: it applies to that model only, and any other is refused with a message. Pla
 a JSON header, no pickle:
 
 - the header's ``voice``: what the calibration is (``kind`` "audio" or "video", seconds of
-  speech, ``warp``, the vocal-tract-length warp of the filterbank, and where it came from);
+  speech, ``warp``, the vocal-tract-length warp of the filterbank, and where it came from: for
+  video ``videos``, ``utterances``, ``speaker``, ``source`` and ``corpus``); ``describe_voice``
+  says it in words;
 - ``source_transform``: the feature-space transform [A b] of the standardised source features;
 - ``face/mean`` and ``face/neutral`` (from video): the speaker's face and neutral, aligned frame;
 - ``gmm/<name>/means`` for every GMM, and ``gmm/<name>/covariances`` for those whose visual side
@@ -16,6 +18,7 @@ Version 1 files (audio means only, ``means/<name>``) are still read.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -32,6 +35,36 @@ from lipsync_studio.io.npz_file import read_npz, write_npz
 VOICE_FORMAT = "lipsync-studio.voice"
 VOICE_VERSION = 2
 READS_VERSIONS = (1, 2)
+
+
+def describe_voice(voice: Mapping[str, Any], *, vtln: str = "auto") -> str:
+    """What a model's ``meta["voice"]`` says in words: which calibration is active and from what.
+
+    Parameters
+    ----------
+    voice : the calibration's description ({} for none; see the module's ``voice``)
+    vtln : how a voice with no calibration is heard (``ConvertConfig.vtln``)
+
+    Returns
+    -------
+    str, e.g. "calibrated from 62 s of speech, warp 0.86", "calibrated from 10 videos of Alex,
+    30 s: voice and face", "no calibration: each voice is heard through its own vocal-tract warp"
+    """
+    if not voice:
+        if vtln == "auto":
+            return "no calibration: each voice is heard through its own vocal-tract warp"
+        return "no calibration: every voice is heard through the model's own filterbank"
+    seconds = voice.get("seconds")
+    heard = f"{seconds:.0f} s" if isinstance(seconds, int | float) else "unknown length"
+    if voice.get("kind") == "video":
+        count = voice.get("videos", voice.get("utterances", 0))
+        path = voice.get("path")
+        who = voice.get("speaker") or (Path(str(path)).stem if path else "the speaker")
+        videos = f"{count} video{'' if count == 1 else 's'}"
+        return f"calibrated from {videos} of {who}, {heard}: voice and face"
+    warp = voice.get("warp")
+    said = f"calibrated from {heard} of speech"
+    return f"{said}, warp {warp:.2f}" if isinstance(warp, int | float) else said
 
 
 def save_voice(path: str | Path, adapted: AudioVisualModel, *, base: AudioVisualModel) -> Path:

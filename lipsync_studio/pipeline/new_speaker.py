@@ -33,12 +33,7 @@ from pathlib import Path
 from typing import Any
 
 from lipsync_studio.config import REDETECT, TrainConfig
-from lipsync_studio.errors import (
-    CorpusError,
-    ParameterError,
-    SpeakerCancelled,
-    TrackingError,
-)
+from lipsync_studio.errors import CorpusError, ParameterError, SpeakerCancelled
 from lipsync_studio.pipeline.child_job import raise_child_error, run_in_child
 
 logger = logging.getLogger(__name__)
@@ -99,8 +94,8 @@ def user_models(data_dir: Path | None = None) -> list[Path]:
     return sorted(folder.glob("*.npz"), key=lambda p: p.stat().st_mtime, reverse=True)
 
 
-def check_name(name: str, *, data_dir: Path | None = None) -> str:
-    """``name`` stripped, if it can name a new speaker (a file name, not taken yet).
+def clean_name(name: str) -> str:
+    """``name`` stripped, if it can name a speaker's file.
 
     Raises
     ------
@@ -115,6 +110,18 @@ def check_name(name: str, *, data_dir: Path | None = None) -> str:
             f"{name!r} cannot name a speaker: use letters, digits, spaces, '_', '-' or '.', "
             "starting with a letter or digit, at most 64 characters"
         )
+    return name
+
+
+def check_name(name: str, *, data_dir: Path | None = None) -> str:
+    """``name`` stripped, if it can name a new speaker (``clean_name``) not taken yet.
+
+    Raises
+    ------
+    ParameterError
+        naming what is wrong with it.
+    """
+    name = clean_name(name)
     model = models_dir(data_dir) / f"{name}.npz"
     if model.exists() or _corpus_dir(name, data_dir).exists():
         raise ParameterError(f"a speaker named {name!r} exists already ({model}); choose another name")
@@ -230,26 +237,13 @@ def _track(
     should_stop: Callable[[], bool] | None,
 ) -> tuple[list[str], list[str]]:
     """Track each video into ``out``; (utterances tracked, a line per video skipped)."""
-    from lipsync_studio.pipeline.tracking import track_many
+    from lipsync_studio.pipeline.tracking.corpus import require_tracked, track_one_by_one
 
-    tracked: list[str] = []
-    skipped: list[str] = []
-    if progress:
-        progress("tracking", 0, len(videos))
-    for i, video in enumerate(videos):
-        _stop_check(should_stop)
-        # One at a time: a video is the unit of progress and of cancelling.
-        (summary,) = track_many([video], out, jobs=1, redetect=redetect)
-        if summary.status == "failed":
-            skipped.append(str(summary.error))
-            logger.warning("new speaker: %s", summary.error)
-        else:
-            tracked.append(summary.name)
-        if progress:
-            progress("tracking", i + 1, len(videos))
-    if not tracked:
-        raise TrackingError("none of the videos could be tracked: " + "; ".join(skipped))
-    return tracked, skipped
+    summaries = track_one_by_one(
+        videos, out, progress=progress, should_stop=lambda: _stop_check(should_stop), redetect=redetect
+    )
+    require_tracked(summaries, "making the new speaker")
+    return [s.name for s in summaries if s.error is None], [str(s.error) for s in summaries if s.error]
 
 
 def _train_and_keep(

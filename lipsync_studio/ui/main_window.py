@@ -15,7 +15,7 @@ never the window:
 - ``export.ExportController``: the export job and its dialog
 - ``voice.VoiceController``: calibrating the model to a voice, and its voice files
 - ``stream.StreamController``: the Stream panel's sender, fed live and playback frames
-- ``new_speaker.NewSpeakerController``: File > New speaker from videos
+- ``new_speaker.NewSpeakerController``: File > New speaker from videos (adapt or train)
 
 Where one job's result starts another's (a take recorded is streamed, a speaker made is
 loaded), the window connects the two; no controller knows another.
@@ -149,7 +149,7 @@ class MainWindow(QMainWindow):
         )
         self.exporter = ExportController(s, feedback, self, self)
         self.voice = VoiceController(s, c.voice, feedback, self, self)
-        self.new_speaker = NewSpeakerController(feedback, self.folders, self, self)
+        self.new_speaker = NewSpeakerController(s, feedback, self.folders, self, self)
 
     def _connect(self) -> None:
         """What one job starts in another, and the widgets outside the control panel."""

@@ -21,7 +21,7 @@ from lipsync_studio.core.model import AudioVisualModel
 from lipsync_studio.errors import LipsyncError
 from lipsync_studio.io.audio import load_audio
 from lipsync_studio.io.audio_device import Recorder, recording_path
-from lipsync_studio.io.voice_file import load_voice, save_voice
+from lipsync_studio.io.voice_file import describe_voice, load_voice, save_voice
 from lipsync_studio.pipeline.pipeline import Pipeline
 from lipsync_studio.ui.feedback import Feedback
 from lipsync_studio.ui.loading import AUDIO_FILTER
@@ -38,19 +38,20 @@ COUNTDOWN_MS = 100
 VOICE_FILTER = "Voice calibrations (*.npz);;All files (*)"
 
 
-def voice_text(voice: dict[str, Any]) -> str:
-    """The Voice box's line for a pipeline's ``voice``: calibrated from how much of what, or not."""
+def voice_text(voice: dict[str, Any], *, vtln: str = "auto") -> str:
+    """The Voice box's line for a pipeline's ``voice``: which calibration is active and from
+    what (``io.voice_file.describe_voice``), and the file or recordings it came from."""
+    said = describe_voice(voice, vtln=vtln)
+    said = said[:1].upper() + said[1:]
     if not voice:
-        return "Voice: as trained"
+        return said
     files = voice.get("files")
     path = voice.get("path")
     if isinstance(files, list) and len(files) > 1:
         source = f"{Path(str(files[0])).name} + {len(files) - 1} more"
     else:
-        source = Path(str(path)).name if path else "unnamed"
-    seconds = voice.get("seconds")
-    heard = f"{seconds:.1f} s" if isinstance(seconds, int | float) else "speech"
-    return f"Voice: calibrated from {heard} ({source})"
+        source = Path(str(path)).name if path else "not saved"
+    return f"{said} ({source})"
 
 
 class VoiceSection(QGroupBox):
@@ -70,11 +71,12 @@ class VoiceSection(QGroupBox):
     def __init__(self, state: AppState, parent: QWidget | None = None) -> None:
         super().__init__("Voice", parent)
         self.state = state
-        self.label = QLabel(voice_text({}))
+        self.label = QLabel(voice_text({}, vtln=state.convert_config.vtln))
         self.label.setWordWrap(True)
         self.label.setToolTip(
-            "A calibration moves where each GMM mixture listens to this voice (MAP adaptation "
-            "of the audio means); the mapping to faces stays as trained"
+            "A calibration from speech moves where each GMM mixture listens to this voice (its "
+            "vocal-tract warp and MAP adaptation of the audio means); one from video (File > New "
+            "speaker > Adapt) adapts the mapping to the speaker's own face too"
         )
         self.calibrate_button = QPushButton("Calibrate…")
         self.calibrate_button.setToolTip("Calibrate to the voice in one or more audio files (5 s or more)")
@@ -93,11 +95,12 @@ class VoiceSection(QGroupBox):
         self.cancel_button.clicked.connect(self.cancelRequested)
         state.pipelineChanged.connect(self.show_calibration)
         state.calibrationChanged.connect(lambda _: self.show_calibration())
+        state.conversionChanged.connect(self.show_calibration)
 
     def show_calibration(self) -> None:
         """Say which calibration is active and from what; Clear works when one is."""
         voice = self.state.calibration
-        self.label.setText(voice_text(voice))
+        self.label.setText(voice_text(voice, vtln=self.state.convert_config.vtln))
         self.clear_button.setEnabled(bool(voice))
 
     def show_progress(self, text: str, done: int, total: int) -> None:

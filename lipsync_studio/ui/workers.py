@@ -1,4 +1,5 @@
-"""Work off the GUI thread: conversion and re-solving, live conversion, training a new L.
+"""Work off the GUI thread: conversion and re-solving, live conversion, training a new L, and
+the jobs a child process does (a new speaker trained or adapted).
 
 Each worker is a ``QThread`` whose ``run`` only calls the pipeline and emits results; the
 signals are queued to slots on the main thread, which alone touches widgets and GL. Requests to
@@ -13,15 +14,17 @@ import logging
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 from PySide6.QtCore import QObject, QThread, Signal
 
 from lipsync_studio.config import ConvertConfig, SolverConfig
-from lipsync_studio.errors import LipsyncError
+from lipsync_studio.errors import Cancelled, LipsyncError
 from lipsync_studio.io.audio import Audio, load_audio
 from lipsync_studio.io.audio_device import Recorder
+from lipsync_studio.pipeline.child_job import Progress
 from lipsync_studio.pipeline.compare import convert_clip
 from lipsync_studio.pipeline.pipeline import Pipeline, StreamingSession
 from lipsync_studio.pipeline.retrain import RetrainCancelled, ensure_history_in_child
@@ -305,3 +308,48 @@ class RetrainWorker(QThread):
         except Exception as exc:  # noqa: BLE001 - shown to the user, logged with traceback
             logger.exception("training L=%d failed", self.history)
             self.failed.emit(f"training L={self.history} failed: {exc!r} (see the log file)")
+
+
+ChildJob = Callable[[Progress, Callable[[], bool]], object]
+"""job(progress, should_stop) -> result: a ``pipeline`` function whose work a child process does
+(``pipeline.child_job.run_in_child``), such as ``build_speaker_in_child``."""
+
+
+class ChildJobWorker(QThread):
+    """Runs one ``ChildJob`` and reports; the work is in the child, so this thread only waits on
+    its pipe and neither holds the GIL nor competes with the event loop.
+
+    Signals
+    -------
+    progress(str, int, int) : stage, done, total
+    done(object) : what the job returned
+    failed(str) : a message naming the file and the reason
+    cancelled() : ``cancel`` stopped it (the child is gone, and what it made with it)
+    """
+
+    progress = Signal(str, int, int)
+    done = Signal(object)
+    failed = Signal(str)
+    cancelled = Signal()
+
+    def __init__(self, job: ChildJob, what: str, parent: QObject | None = None) -> None:
+        super().__init__(parent)
+        self.setObjectName("lipsync-child-job-worker")
+        self.job, self.what = job, what
+        self._stop = threading.Event()
+
+    def cancel(self) -> None:
+        self._stop.set()
+
+    def run(self) -> None:
+        try:
+            result = self.job(self.progress.emit, self._stop.is_set)
+        except Cancelled:
+            self.cancelled.emit()
+        except LipsyncError as exc:
+            self.failed.emit(str(exc))
+        except Exception as exc:  # noqa: BLE001 - shown to the user, logged with traceback
+            logger.exception("%s failed", self.what)
+            self.failed.emit(f"{self.what} failed: {exc!r} (see the log file)")
+        else:
+            self.done.emit(result)
