@@ -165,7 +165,7 @@ class TrainConfig:
     draws of the ``augment_copies`` multi-condition copies of each training utterance
     (``core.augment``; read by ``data.corpus.read_corpus``). ``feature_scaling`` is how a
     features corpus's channels are scaled before PCA (``core.shape_model.FeatureModel``), and
-    ``feature_channels`` which channels its PCA spans (``core.training.mouth_channels``).
+    ``feature_channels`` which channels its PCA spans (``core.shape_model.mouth_channels``).
     """
 
     mixtures: int = 32

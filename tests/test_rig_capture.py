@@ -14,9 +14,8 @@ import soundfile as sf
 from shared_data import require_shared
 
 from lipsync_studio.cli import main as cli_main
-from lipsync_studio.core.shape_model import FeatureModel, inner_lip_gap
+from lipsync_studio.core.shape_model import FeatureModel, inner_lip_gap, mouth_channels
 from lipsync_studio.core.timing import frame_times, resample
-from lipsync_studio.core.training import mouth_channels
 from lipsync_studio.errors import ParameterError
 from lipsync_studio.io.export.csv_arkit import read_take
 from lipsync_studio.io.export.name_map import ARKIT_52

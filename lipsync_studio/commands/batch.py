@@ -11,7 +11,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from lipsync_studio.commands.common import add_vtln_option, name_list, progress_bar
+from lipsync_studio.commands.common import add_vtln_option, convert_config, name_list, progress_bar
 from lipsync_studio.config import (
     EXPORT_FPS,
     METHODS,
@@ -100,14 +100,7 @@ def run(args: argparse.Namespace) -> int:
     from lipsync_studio.pipeline.cluster import check_scheduler
 
     check_scheduler(args.scheduler)
-    config = ConvertConfig(
-        method=args.method,
-        history=args.history,
-        articulation=args.articulation,
-        fps=args.fps,
-        vtln=args.vtln,
-        solver=SolverConfig(beta=args.beta, max_iter=args.max_iter, solver=args.solver, shapes=args.shapes),
-    )
+    config = convert_config(args)
     settings = LineSettings(
         config=config,
         formats=tuple(args.formats),

@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING, Any
 from lipsync_studio.errors import ParameterError
 
 if TYPE_CHECKING:
-    from lipsync_studio.config import FeatureConfig
+    from lipsync_studio.config import ConvertConfig, FeatureConfig
 
 
 def int_list(text: str) -> tuple[int, ...]:
@@ -143,4 +143,24 @@ def front_end_config(args: argparse.Namespace) -> FeatureConfig:
         return FeatureConfig(**PAPER_FRONT_END)  # type: ignore[arg-type]
     return FeatureConfig(
         context_past=args.context_past, context_ahead=args.context_ahead, context_dims=args.context_dims
+    )
+
+
+def convert_config(args: argparse.Namespace) -> ConvertConfig:
+    """The conversion settings of `lipsync convert` and `lipsync batch` from their options (a
+    command without ``--r`` keeps the solver's default r)."""
+    from dataclasses import replace
+
+    from lipsync_studio.config import ConvertConfig, SolverConfig
+
+    solver = SolverConfig(beta=args.beta, max_iter=args.max_iter, solver=args.solver, shapes=args.shapes)
+    if getattr(args, "r", None) is not None:
+        solver = replace(solver, r=args.r)
+    return ConvertConfig(
+        method=args.method,
+        history=args.history,
+        articulation=args.articulation,
+        fps=args.fps,
+        vtln=args.vtln,
+        solver=solver,
     )

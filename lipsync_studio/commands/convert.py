@@ -8,7 +8,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from lipsync_studio.commands.common import add_vtln_option
+from lipsync_studio.commands.common import add_vtln_option, convert_config
 from lipsync_studio.config import EXPORT_FPS, METHODS, SHAPE_SETS, SOLVERS, ConvertConfig, SolverConfig
 
 if TYPE_CHECKING:
@@ -94,16 +94,7 @@ def run(args: argparse.Namespace) -> int:
         raise ParameterError(
             f"--fps must be one of {', '.join(f'{f:g}' for f in EXPORT_FPS)}, got {args.fps:g}"
         )
-    config = ConvertConfig(
-        method=args.method,
-        history=args.history,
-        articulation=args.articulation,
-        fps=args.fps,
-        vtln=args.vtln,
-        solver=SolverConfig(
-            beta=args.beta, r=args.r, max_iter=args.max_iter, solver=args.solver, shapes=args.shapes
-        ),
-    )
+    config = convert_config(args)
     voice = None if args.voice in (None, "auto") else args.voice
     pipeline = Pipeline.load(args.model, args.head, voice=voice)
     if (

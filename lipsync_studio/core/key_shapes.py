@@ -130,9 +130,7 @@ def fit_similarity(source: np.ndarray, target: np.ndarray) -> SimilarityTransfor
     b = dst - mu_dst
     var_src = float(np.sum(a * a)) / src.shape[0]
     if var_src <= 0.0:
-        raise ParameterError(
-            "fit_similarity: the source points all coincide; no scale can be fitted"
-        )
+        raise ParameterError("fit_similarity: the source points all coincide; no scale can be fitted")
     cov = (b.T @ a) / src.shape[0]
     u, sing, vt = np.linalg.svd(cov)
     # The sign fix keeps a proper rotation when the best orthogonal map would be a reflection.
@@ -142,16 +140,12 @@ def fit_similarity(source: np.ndarray, target: np.ndarray) -> SimilarityTransfor
     rotation = (u * sign) @ vt
     scale = float(np.sum(sing * sign)) / var_src
     if scale <= 0.0:
-        raise ParameterError(
-            "fit_similarity: the point sets do not correspond (non-positive scale)"
-        )
+        raise ParameterError("fit_similarity: the point sets do not correspond (non-positive scale)")
     translation = mu_dst - scale * (rotation @ mu_src)
     return SimilarityTransform(scale=scale, rotation=rotation, translation=translation)
 
 
-def active_key_shapes(
-    K: np.ndarray, *, relative_threshold: float = ACTIVE_RELATIVE_THRESHOLD
-) -> np.ndarray:
+def active_key_shapes(K: np.ndarray, *, relative_threshold: float = ACTIVE_RELATIVE_THRESHOLD) -> np.ndarray:
     """Mask (J,) of key shapes whose norm exceeds ``relative_threshold`` times the largest.
 
     Parameters
@@ -198,17 +192,11 @@ def key_shapes(
     if deltas.ndim != 3 or deltas.shape[1:] != (N_LANDMARKS, 3):
         raise ParameterError(f"head_deltas must be (J, 68, 3), got {deltas.shape}")
     if speaker.shape != (N_LANDMARKS, 2):
-        raise ParameterError(
-            f"speaker_neutral must be (68, 2) in the aligned frame, got {speaker.shape}"
-        )
+        raise ParameterError(f"speaker_neutral must be (68, 2) in the aligned frame, got {speaker.shape}")
     if not (np.all(np.isfinite(neutral)) and np.all(np.isfinite(deltas))):
-        raise ParameterError(
-            "the head's landmark vertices or deltas are not finite; check the head file"
-        )
+        raise ParameterError("the head's landmark vertices or deltas are not finite; check the head file")
     if not np.all(np.isfinite(speaker)):
-        raise ParameterError(
-            "speaker_neutral has NaN or infinite points; check the model's neutral shape"
-        )
+        raise ParameterError("speaker_neutral has NaN or infinite points; check the model's neutral shape")
     if not 0.0 <= relative_threshold < 1.0:
         raise ParameterError(f"relative_threshold must be in [0, 1), got {relative_threshold}")
 

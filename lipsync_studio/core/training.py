@@ -26,7 +26,7 @@ from lipsync_studio.core.conversion import (
 from lipsync_studio.core.features import RunningCMVN
 from lipsync_studio.core.gmm import IterationCallback, JointGMM
 from lipsync_studio.core.model import AudioVisualModel, Standardiser, variance_scale_key
-from lipsync_studio.core.shape_model import FeatureModel, ShapeModel, inner_lip_gap
+from lipsync_studio.core.shape_model import FeatureModel, ShapeModel, inner_lip_gap, mouth_channels
 from lipsync_studio.core.timing import contiguous_runs, interpolate_track, mfcc_frame_times
 from lipsync_studio.errors import ParameterError
 
@@ -80,36 +80,6 @@ class Segment:
     shapes: np.ndarray | None
     silent: np.ndarray
     speaker: str = ""
-
-
-FACE_REGION_PREFIXES: tuple[str, ...] = ("eye", "brow", "cheek", "nose", "tongue", "tooth", "teeth")
-"""Name prefixes (any case) of a face rig's channels outside the mouth and jaw."""
-
-
-def mouth_channels(names: Sequence[str], choice: str = "auto") -> np.ndarray | None:
-    """The channels a features model's PCA spans, as a (D,) mask, or None for all of them.
-
-    "mouth": the jaw and mouth channels (names starting with ``config.MOUTH_PREFIXES``);
-    "all": every channel; "auto": the mouth when the names are a whole face rig's (mouth or
-    jaw channels beside eye, brow, cheek, nose or tongue ones: ARKit, FACEGOOD), else all,
-    so a corpus of a few speech features keeps them all.
-    """
-    from lipsync_studio.config import MOUTH_PREFIXES
-
-    if choice not in ("auto", "all", "mouth"):
-        raise ParameterError(f"unknown feature channels {choice!r}; choose from auto, all, mouth")
-    folded = [n.lower() for n in names]
-    mouth = np.array([n.startswith(MOUTH_PREFIXES) for n in folded], dtype=bool)
-    other_face = any(n.startswith(FACE_REGION_PREFIXES) for n in folded)
-    if choice == "all":
-        return None
-    if not mouth.any():
-        if choice == "mouth":
-            raise ParameterError("no channel is named for the jaw or mouth (jaw*, mouth*); use all channels")
-        return None
-    if choice == "mouth" or other_face:
-        return mouth
-    return None
 
 
 def speakers_of(utterances: Sequence[UtteranceLike]) -> list[str]:

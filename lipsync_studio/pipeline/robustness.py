@@ -20,8 +20,8 @@ from lipsync_studio.core.features import MFCCExtractor
 from lipsync_studio.core.model import AudioVisualModel
 from lipsync_studio.core.perturb import BABBLE, CLEAN, Condition, benchmark_conditions, utterance_rng
 from lipsync_studio.core.timing import mfcc_frame_times
-from lipsync_studio.core.vtln import own_warp_mfcc
 from lipsync_studio.core.training import Segment, make_segments
+from lipsync_studio.core.vtln import own_warp_mfcc
 from lipsync_studio.data.corpus import Utterance, read_corpus
 from lipsync_studio.errors import CorpusError, ParameterError
 from lipsync_studio.io.audio import load_audio
