@@ -25,7 +25,6 @@ Writes ``speaker_curve.json``, ``speaker_curve.md`` and ``speaker_curve.png``.
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import sys
 import tempfile
@@ -42,9 +41,9 @@ from lipsync_studio.data.corpus import read_corpus
 from lipsync_studio.io.audio import load_audio
 from lipsync_studio.io.model_file import load_model
 from lipsync_studio.pipeline.calibration import calibrate_from_corpus, calibrate_voice
+from lipsync_studio.pipeline.evaluate import hashed_split
 from lipsync_studio.resources import shared_data_dir
 
-SPLIT_KEY = "s4-split-"
 TUNING = 10
 FOLDS = 3
 AMOUNTS = (5, 10, 20)
@@ -52,7 +51,8 @@ CONDITIONS = ("nothing", "audio only", "adapted from video", "trained from scrat
 
 
 def hashed(names: list[str]) -> list[str]:
-    return sorted(names, key=lambda n: hashlib.sha1((SPLIT_KEY + n).encode()).hexdigest())
+    scored, rest = hashed_split(names)
+    return scored + rest
 
 
 def link(utts: Path, names: list[str], folder: Path) -> Path:

@@ -15,6 +15,7 @@ import sys
 from typing import Any
 
 import pytest
+from shared_data import require_shared
 
 
 def _finite_positive(figures: dict[str, Any], *keys: str) -> None:
@@ -181,3 +182,25 @@ def test_the_stall_trace_names_what_the_thread_was_doing() -> None:
     busy = sum(n for stack, n in stacks.items() if stack.startswith("tests/test_bench.py:busy_in_a_slot:"))
     assert busy == samples, stacks
     assert sampler.during(end + 1.0, end + 2.0)["samples"] == 0
+
+
+def test_the_cross_speaker_bench_scores_clips_it_did_not_adapt_on(default_pipeline: Any) -> None:
+    """`lipsync bench --cross-speaker` on GRID s4: the adapted model is scored on the ten clips
+    it never adapted on, and gains there; the figures are related as they claim."""
+    from lipsync_studio.bench.cross_speaker import cross_speaker_bench
+    from lipsync_studio.pipeline.evaluate import hashed_split
+
+    require_shared("grid_s4", "utts")
+    out = cross_speaker_bench(default_pipeline)["cross_speaker"]
+    assert out["clips"] == 25 and 10 <= out["unseen_clips"] <= 25
+    adapted = out["adapted"]
+    assert adapted["before"]["utterances"] == adapted["after"]["utterances"] == 10
+    assert adapted["clips_adapted_on"] == len(hashed_split([f"c{i}" for i in range(25)])[1]) == 15
+    for method in default_pipeline.model.methods:
+        before, after = adapted["before"]["lip_gap_r"][method], adapted["after"]["lip_gap_r"][method]
+        assert after > before, (method, before, after)
+    # Her formants lie higher than his: the warps chosen for her clips shrink the frequency axis.
+    assert out["vtln_median_warp"] < 1.0
+    ratio = out["stream_frame_ms_with_solve_vtln_auto"] / out["stream_frame_ms_with_solve_vtln_off"]
+    assert out["stream_vtln_auto_vs_off"] == pytest.approx(ratio)
+    assert 0.0 < out["stream_frame_ms_with_solve_vtln_auto"] <= out["stream_vtln_max_frame_ms"]

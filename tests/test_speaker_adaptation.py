@@ -3,7 +3,6 @@ clips, adapted on some and scored on others."""
 
 from __future__ import annotations
 
-import hashlib
 from pathlib import Path
 from typing import Any
 
@@ -128,15 +127,13 @@ def test_each_speaker_is_taken_about_their_own_face(rng: np.random.Generator) ->
 
 # -- GRID s4: a speaker the bundled model was not trained on ----------------------------------
 
-S4_SPLIT_KEY = "s4-split-"
-
-
 def s4_split() -> tuple[list[str], list[str]]:
-    """GRID s4's 25 clips in a fixed order of a hash of their names: the first ten and the rest."""
+    """GRID s4's 25 clips in the fixed hashed order (``pipeline.evaluate.hashed_split``): the ten
+    scored clips and the rest."""
+    from lipsync_studio.pipeline.evaluate import hashed_split
+
     utts = require_shared("grid_s4", "utts")
-    names = sorted(p.stem for p in utts.glob("*.wav"))
-    order = sorted(names, key=lambda n: hashlib.sha1((S4_SPLIT_KEY + n).encode()).hexdigest())
-    return order[:10], order[10:]
+    return hashed_split(sorted(p.stem for p in utts.glob("*.wav")))
 
 
 def _link(names: list[str], folder: Path) -> Path:

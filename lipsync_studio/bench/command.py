@@ -1,6 +1,6 @@
 """`lipsync bench [--json] [--render] [--export] [--gui] [--batch] [--robustness] [--live] [--soak M]
-[--track]`: speed figures measured in one run, and with `--robustness` the perturbed held-out
-benchmark."""
+[--track] [--cross-speaker [CORPUS]]`: speed figures measured in one run, with `--robustness` the
+perturbed held-out benchmark, and with `--cross-speaker` the model on another speaker's clips."""
 
 from __future__ import annotations
 
@@ -60,6 +60,16 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         help="also run live conversion and streaming for MINUTES, reporting xruns, drops and RSS growth",
     )
     p.add_argument("--track", action="store_true", help="also measure 68-point tracking speed (track_fps)")
+    p.add_argument(
+        "--cross-speaker",
+        nargs="?",
+        const="",
+        default=None,
+        metavar="CORPUS",
+        help="also measure the model on another speaker's tracked corpus (default: the shared GRID s4 "
+        "clips): uncalibrated lip-gap r beside the volume-driven mouth, adapted from video, and the "
+        "running warp's streaming cost",
+    )
     p.set_defaults(run=run)
 
 
@@ -106,6 +116,10 @@ def run(args: argparse.Namespace) -> int:
         from lipsync_studio.bench.track import track_bench
 
         figures.update(track_bench())
+    if args.cross_speaker is not None:
+        from lipsync_studio.bench.cross_speaker import cross_speaker_bench
+
+        figures.update(cross_speaker_bench(pipeline, args.cross_speaker or None))
     if args.json:
         print(json.dumps(figures, indent=1))
     else:

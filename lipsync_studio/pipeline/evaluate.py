@@ -11,6 +11,7 @@ training mean.
 
 from __future__ import annotations
 
+import hashlib
 from collections.abc import Callable, Sequence
 from dataclasses import replace
 from pathlib import Path
@@ -31,6 +32,18 @@ SHAPE_FREE = ("lip_gap_r", "lip_gap_r_median", "motion_error_iod_pct")
 """The measures that do not depend on the face's shape (landmarks models)."""
 OWN_SPEAKER = ("rmse", "mouth_rmse_iod_pct", "smoothness_ratio", "corr")
 """The measures that compare PCA coefficients or absolute shapes: the model's own speaker only."""
+
+
+SPLIT_KEY = "s4-split-"
+SCORED_CLIPS = 10
+"""A new speaker's clips are put in a fixed order by a hash of ``SPLIT_KEY`` and their names;
+the first ``SCORED_CLIPS`` are scored and never adapted on, trained on or tuned on."""
+
+
+def hashed_split(names: Sequence[str], first: int = SCORED_CLIPS) -> tuple[list[str], list[str]]:
+    """``names`` in the fixed hashed order, cut after ``first``: (scored, the rest)."""
+    order = sorted(names, key=lambda n: hashlib.sha1((SPLIT_KEY + n).encode()).hexdigest())
+    return order[:first], order[first:]
 
 
 SAME_FACE_IOD_PCT = 2.0
