@@ -160,13 +160,16 @@ def test_two_speakers_train_one_model_of_their_motion(
     train1 = _link_corpus(grid_utts, grid_names[:40], tmp_path / "grid_s1")
     train4 = tmp_path / "grid_s4"
     train4.mkdir()
-    for n in s4_names[:12]:
+    for n in s4_names:
         for ext in (".wav", ".npz"):
             (train4 / f"{n}{ext}").symlink_to(s4 / f"{n}{ext}")
+    keep_out = tmp_path / "keep_out.txt"
+    keep_out.write_text("\n".join(s4_names[12:]) + "\n")
     model_path = tmp_path / "two.npz"
     proc = _cli(
-        "train", str(train1), str(train4), "-o", str(model_path), "--speaker-copies", "1", *SMALL_TRAINING
-    )
+        "train", str(train1), str(train4), "-o", str(model_path), "--speaker-copies", "1",
+        "--keep-out", str(keep_out), "--hold-out", "0.1", *SMALL_TRAINING,
+    )  # fmt: skip
     assert proc.returncode == 0, proc.stderr
     assert "model of 2 speaker(s)" in proc.stdout
     from lipsync_studio.io.model_file import load_model
@@ -175,7 +178,12 @@ def test_two_speakers_train_one_model_of_their_motion(
     speakers = model.meta["speakers"]
     assert [s["name"] for s in speakers] == ["grid_s1", "grid_s4"]
     assert speakers[0]["warp"] == 1.0 and speakers[1]["warp"] < 0.95
-    assert speakers[1]["copies"] == 1 and len(speakers[1]["train_utterances"]) == 12
+    assert speakers[1]["copies"] == 1 and speakers[1]["train_utterances"] == s4_names[:12]
+    # The kept-out clips are listed with their speaker; the model's held-out list is its own
+    # speaker's, one in ten of the first corpus.
+    assert speakers[1]["held_out"] == s4_names[12:]
+    assert model.meta["held_out"] == speakers[0]["held_out"] and len(model.meta["held_out"]) == 4
+    assert not set(model.meta["held_out"]) & set(model.meta["train_utterances"])
     shape_model = model.visual_model
     assert isinstance(shape_model, ShapeModel)
     faces = shape_model.faces_

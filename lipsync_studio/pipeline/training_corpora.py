@@ -64,7 +64,9 @@ class TrainingCorpora:
 
     @property
     def held_out(self) -> list[str]:
-        return sorted(n for s in self.speakers for n in s.held_out)
+        """The model's own speaker's held-out utterances (``meta["held_out"]``, where RMSE of
+        eq. 15 means something); every speaker's are in ``meta["speakers"]`` (``record``)."""
+        return sorted(self.speakers[0].held_out)
 
     def record(self, model: AudioVisualModel) -> None:
         """Write into ``model.meta`` where each speaker came from and how it was read."""
