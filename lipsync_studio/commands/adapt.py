@@ -43,7 +43,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         type=float,
         default=None,
         help=f"MAP relevance: of the audio means (default {RELEVANCE:g} frames), or with --video of each "
-        f"mixture's regression (default {REGRESSION_RELEVANCE:g})",
+        f"mixture's regression in the principal GMMs (default {REGRESSION_RELEVANCE:g}; the conventional "
+        "GMM's is half of it, the trajectory GMM's a quarter)",
     )
     p.set_defaults(run=run)
 

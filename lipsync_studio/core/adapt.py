@@ -22,7 +22,8 @@ The visual side needs the speaker's tracked face beside the speech (``adapt_to_v
 5. Each mixture's regression E_m[y | x] = A_m x + b_m (eq. 5, 8) is re-estimated from the
    speaker's frames by MAP with the trained regression as the prior mean
    (``map_regression``): the least-squares fit of eq. 3's mixture of regressions to their
-   visual track, with a ridge of weight ``relevance`` towards the trained A_m and b_m. The
+   visual track, with a ridge of weight ``relevance`` towards the trained A_m and b_m (each
+   method's share of it, ``RELEVANCE_SHARE``: the trajectory GMM's moves furthest). The
    conventional GMM, every principal GMM (on [x'; y^p], y^p from the auxiliary GMM's own
    estimates, eq. 11) and the trajectory GMM (on [x'; dx'] to [y; dy], with the mixture MLPG
    picks) are adapted so. The auxiliary GMM's visual side stays as trained: y^p is the
@@ -57,6 +58,10 @@ RELEVANCE = 16.0
 REGRESSION_RELEVANCE = 200.0
 """The ridge weight of each regression's MAP (on standardised x and y): how many frames of the
 speaker's track, at full posterior, weigh as much as the trained regression."""
+RELEVANCE_SHARE = {"conventional": 0.5, "proposed": 1.0, "trajectory": 0.25}
+"""Each method's share of ``REGRESSION_RELEVANCE`` (``adapt_to_video``): how far its GMMs are
+let move towards the speaker's own frames (chosen on tuning clips of a second speaker, never on
+the clips the learning curve scores; docs/speaker_curve.md)."""
 MIN_SECONDS = 5.0
 """Less speech than this adapts too little to be worth a calibration."""
 TRANSFORM_ITERATIONS = 4
@@ -384,7 +389,8 @@ def adapt_to_video(
         frame with ``mfcc_utterances`` (``core.training.make_segments``)
     face : their mean aligned shape [shape=(68, 2)]
     neutral : their neutral, aligned frame [shape=(68, 2)]
-    relevance : the ridge weight of each regression's MAP
+    relevance : the ridge weight of the principal GMMs' regressions' MAP; the conventional and
+        trajectory GMMs' are its ``RELEVANCE_SHARE``
     info : what the calibration says of itself (``meta["voice"]``: seconds, videos, source)
 
     Returns
@@ -407,18 +413,21 @@ def adapt_to_video(
     y_all = np.vstack(ys)
     conventional = proposed = trajectory = None
     if model.conventional is not None:
-        conventional = map_regression(model.conventional, np.vstack(xs), y_all, relevance=relevance)
+        tau = relevance * RELEVANCE_SHARE["conventional"]
+        conventional = map_regression(model.conventional, np.vstack(xs), y_all, relevance=tau)
     if model.proposed is not None:
         auxiliary = model.proposed.auxiliary_gmm
         principal = {}
         for history, gmm in model.proposed.principal_gmms.items():
             source = np.vstack([principal_inputs(x, auxiliary, history) for x in xs])
-            principal[history] = map_regression(gmm, source, y_all, relevance=relevance)
+            tau = relevance * RELEVANCE_SHARE["proposed"]
+            principal[history] = map_regression(gmm, source, y_all, relevance=tau)
         proposed = ProposedConverter(auxiliary, principal)
     if model.trajectory is not None:
         source = np.vstack([with_deltas(x) for x in xs])
         target = np.vstack([with_deltas(y) for y in ys])
-        gmm = map_regression(model.trajectory.gmm, source, target, relevance=relevance, hard=True)
+        tau = relevance * RELEVANCE_SHARE["trajectory"]
+        gmm = map_regression(model.trajectory.gmm, source, target, relevance=tau, hard=True)
         trajectory = TrajectoryConverter(gmm)
     return replace(
         adapted,
