@@ -17,8 +17,7 @@ pooled over the 15 scored clips of the three folds.
 
     python packaging/speaker_curve.py --model MODEL -o docs/speaker_curve
 
-The model must not have been trained on GRID s4 (the bundled model before s4 joined it is
-trained by ``SPEAKERS=grid_s1 bash packaging/train_default_model.sh 16 OUT``).
+The model must not have been trained on GRID s4 (the bundled model is not).
 Writes ``speaker_curve.json``, ``speaker_curve.md`` and ``speaker_curve.png``.
 """
 
