@@ -151,7 +151,9 @@ def main(argv: list[str] | None = None) -> int:
     args.output.mkdir(parents=True, exist_ok=True)
     result = {"model": str(args.model), "tuning_clips": tuning, "folds": folds, "rows": rows, "pooled": curve}
     (args.output / "speaker_curve.json").write_text(json.dumps(result, indent=1))
-    write_table(curve, args.output / "speaker_curve.md")
+    write_table(
+        curve, args.output / "speaker_curve.md", model=Path(args.model).name, scratch=args.scratch_mixtures
+    )
     plot(curve, args.output / "speaker_curve.png")
     print(f"wrote {args.output}", file=sys.stderr)
     return 0
@@ -176,11 +178,17 @@ def summarise(pooled: dict) -> dict[str, dict[str, dict[str, float]]]:
     return out
 
 
-def write_table(curve: dict, path: Path) -> None:
+def write_table(curve: dict, path: Path, *, model: str, scratch: int) -> None:
     lines = [
         "# A new speaker's learning curve",
         "",
-        "GRID s4; lip-gap r pooled over her 15 clips that were never adapted, trained or tuned on.",
+        "GRID s4; lip-gap r pooled over her 15 clips that were never adapted, trained or tuned on",
+        "(three folds of five; each fold adapts or trains on the first 5, 10 or 20 of the other",
+        "clips, in a fixed hashed order). The ten clips the adaptation's settings were chosen on are",
+        f"never scored. The model: `{model}`, never trained on her; nothing means it hears her",
+        "through her own vocal-tract warp (`--vtln auto`); audio only is `lipsync adapt SPEECH`;",
+        "adapted from video is `lipsync adapt --video`; trained from scratch is `lipsync train` on",
+        f"the same clips with M = {scratch} (2M auxiliary mixtures, the model's L, EM on every frame).",
         "",
         "`python packaging/speaker_curve.py --model MODEL -o docs/speaker_curve`",
         "",
