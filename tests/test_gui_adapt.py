@@ -127,11 +127,12 @@ def test_cancel_ends_the_child_and_keeps_nothing(
     (child,) = [p for p in multiprocessing.active_children() if p.name == "lipsync-adapt"]
     pid = child.pid
     assert pid is not None
-    with qtbot.waitSignal(adapter.worker.finished, timeout=WAIT_MS):  # type: ignore[attr-defined]
-        dialog.cancel_button.click()
+    dialog.cancel_button.click()
+    qtbot.waitUntil(lambda: adapter.worker is None, timeout=WAIT_MS)  # type: ignore[attr-defined]
     with pytest.raises(ProcessLookupError):
         os.kill(pid, 0)  # gone, and reaped
-    assert "cancelled" in dialog.status.text() and dialog.adapt_button.isEnabled()
+    assert "cancelled" in dialog.status.text(), dialog.status.text()
+    assert dialog.adapt_button.isEnabled()
     assert voices(tmp_path) == []
     assert not w.state.calibrated  # type: ignore[attr-defined]
 
