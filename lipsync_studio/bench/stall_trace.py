@@ -5,7 +5,9 @@ records the GUI thread's innermost frames every ``SAMPLE_MS`` (and the frames of
 threads that were running Python). When the probe finds a new worst stall, it keeps the samples
 taken during it. A stall spent in one slot shows that slot's frames; one spent inside Qt
 (painting, say) shows the Python call that entered Qt; one spent waiting for the interpreter
-lock shows few samples, since the sampler needs the lock too.
+lock shows few samples, since the sampler needs the lock too. The sampler also records every
+pass of the cyclic garbage collector (``gc.callbacks``), which holds the lock on whichever
+thread allocated: a stall with no samples and a long generation-2 pass in it was the collector.
 
 The stacks are read with ``faulthandler.dump_traceback``, which writes them out without taking
 a reference to any frame: a frame held by the sampler (as ``sys._current_frames`` gives them)
@@ -17,6 +19,7 @@ from __future__ import annotations
 
 import collections
 import faulthandler
+import gc
 import os
 import re
 import tempfile
@@ -61,13 +64,26 @@ class StackSampler:
         self._samples: collections.deque[tuple[float, tuple[str, ...], tuple[str, ...]]] = collections.deque()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="lipsync-bench-sampler", daemon=True)
+        self._collections: collections.deque[tuple[float, float, int]] = collections.deque(maxlen=4096)
+        self._collecting = 0.0
 
     def start(self) -> None:
+        gc.callbacks.append(self._collected)
         self._thread.start()
 
     def stop(self) -> None:
         self._stop.set()
         self._thread.join(5)
+        if self._collected in gc.callbacks:
+            gc.callbacks.remove(self._collected)
+
+    def _collected(self, phase: str, info: dict[str, int]) -> None:
+        """``gc.callbacks``: each collector pass as (start, end, generation)."""
+        now = time.perf_counter()
+        if phase == "start":
+            self._collecting = now
+        else:
+            self._collections.append((self._collecting, now, int(info["generation"])))
 
     def _run(self) -> None:
         me = threading.get_ident()
@@ -92,12 +108,17 @@ class StackSampler:
 
     def during(self, start: float, end: float) -> dict[str, object]:
         """The samples between ``start`` and ``end`` (``time.perf_counter``): how many, and
-        the GUI thread's stacks and another thread's running frames, most frequent first."""
+        the GUI thread's stacks and another thread's running frames, most frequent first; and the
+        garbage collector's passes that overlapped it, longest first, as (generation, ms)."""
         taken = [s for s in list(self._samples) if start <= s[0] <= end]
         gui = collections.Counter(" < ".join(s[1]) for s in taken)
         other = collections.Counter(" < ".join(s[2]) for s in taken if s[2])
+        passes = [
+            (g, round(1000.0 * (b - a), 1)) for a, b, g in list(self._collections) if b >= start and a <= end
+        ]
         return {
             "samples": len(taken),
             "gui_thread": gui.most_common(4),
             "other_threads": other.most_common(3),
+            "gc_passes": sorted(passes, key=lambda p: -p[1])[:3],
         }
