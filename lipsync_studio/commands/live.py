@@ -8,9 +8,12 @@ no output device). One status line a second: level, latency, xruns, frames and p
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
+import signal
 import sys
 import threading
+from collections.abc import Iterator
 
 from lipsync_studio.commands.common import add_vtln_option
 from lipsync_studio.config import METHODS, SAMPLE_RATE, SHAPE_SETS, ConvertConfig, SolverConfig
@@ -161,7 +164,8 @@ def run(args: argparse.Namespace) -> int:
             flush=True,
         )
         try:
-            final = stream.run(stop=stop, on_status=show, seconds=args.seconds)
+            with _ctrl_c_sets(stop):
+                final = stream.run(stop=stop, on_status=show, seconds=args.seconds)
         except KeyboardInterrupt:
             final = stream.status()
     finally:
@@ -176,6 +180,24 @@ def run(args: argparse.Namespace) -> int:
     )
     print(f"done ({stream.clock} clock): {done.line()}", flush=True)
     return 0
+
+
+@contextlib.contextmanager
+def _ctrl_c_sets(stop: threading.Event) -> Iterator[None]:
+    """Ctrl-C sets ``stop``, so the stream ends between two blocks and closes its recorder and
+    senders in order (an interrupt raised wherever the main thread happened to be could land in
+    the recorder's own stopping and leave it open); a second Ctrl-C interrupts at once."""
+
+    def stop_or_interrupt(signum: int, frame: object) -> None:
+        if stop.is_set():
+            raise KeyboardInterrupt
+        stop.set()
+
+    previous = signal.signal(signal.SIGINT, stop_or_interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def _device(text: str | None) -> str | int | None:
