@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import tempfile
 import time
+from collections.abc import Mapping
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -79,6 +80,19 @@ def conversion_bench(pipeline: Pipeline, audio_path: str | Path, *, seconds: flo
     return out
 
 
+def push_side_by_side(sessions: Mapping[str, Any], y: np.ndarray, hop: int) -> dict[str, list[float]]:
+    """Seconds each streaming session (``Pipeline.stream``) takes for each hop of ``y``
+    [shape=(n,)], the sessions fed the same hop one after another."""
+    timings: dict[str, list[float]] = {key: [] for key in sessions}
+    for start in range(0, len(y) - hop, hop):
+        block = y[start : start + hop]
+        for key, session in sessions.items():
+            t0 = time.perf_counter()
+            session.push(block)
+            timings[key].append(time.perf_counter() - t0)
+    return timings
+
+
 def stream_bench(pipeline: Pipeline, y: np.ndarray) -> dict[str, float]:
     """Median per-frame cost of the streaming path, fed one 10 ms hop at a time."""
     hop = pipeline.model.feature_config.hop_length
@@ -100,13 +114,7 @@ def stream_bench(pipeline: Pipeline, y: np.ndarray) -> dict[str, float]:
         # The same session with the previous solver in place of the paper solver's stream.
         before._solver = LbfgsStream(pipeline.solver_for(config.solver), config.solver)  # type: ignore[assignment]
         sessions["stream_frame_ms_with_lbfgs_solve"] = before
-        timings: dict[str, list[float]] = {key: [] for key in sessions}
-        for start in range(0, len(y) - hop, hop):
-            block = y[start : start + hop]
-            for key, session in sessions.items():
-                t0 = time.perf_counter()
-                session.push(block)
-                timings[key].append(time.perf_counter() - t0)
+        timings = push_side_by_side(sessions, y, hop)
         for key, values in timings.items():
             result[key] = float(np.median(values[5:]) * 1000.0)
         result["stream_solve_lbfgs_vs_newton"] = result["stream_frame_ms_with_lbfgs_solve"] / max(

@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from lipsync_studio.bench.conversion import push_side_by_side
 from lipsync_studio.config import ConvertConfig
 from lipsync_studio.data.corpus import list_utterances, read_corpus
 from lipsync_studio.io.audio import load_audio
@@ -49,13 +50,7 @@ def _stream_ms(pipeline: Pipeline, samples: np.ndarray) -> dict[str, float]:
     sessions = {
         mode: pipeline.stream(ConvertConfig(method="proposed", vtln=mode)) for mode in ("auto", "off")
     }
-    timings: dict[str, list[float]] = {mode: [] for mode in sessions}
-    for start in range(0, len(samples) - hop, hop):
-        block = samples[start : start + hop]
-        for mode, session in sessions.items():
-            t0 = time.perf_counter()
-            session.push(block)
-            timings[mode].append(time.perf_counter() - t0)
+    timings = push_side_by_side(sessions, samples, hop)
     out = {
         f"stream_frame_ms_with_solve_vtln_{m}": float(np.median(v[5:]) * 1000.0) for m, v in timings.items()
     }
