@@ -4,7 +4,10 @@ the main window."""
 
 from __future__ import annotations
 
+import faulthandler
 import os
+import sys
+import threading
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -18,6 +21,35 @@ if TYPE_CHECKING:
 
     from lipsync_studio.core.head import Head
     from lipsync_studio.pipeline import Pipeline
+
+_exit_status = pytest.StashKey[int]()
+EXIT_GRACE_SECONDS = 120.0
+"""How long the interpreter may take to exit after the run; longer is a hang (a thread left running)."""
+
+
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    session.config.stash[_exit_status] = int(exitstatus)
+
+
+def pytest_unconfigure(config: pytest.Config) -> None:
+    """Fail the run instead of hanging when a test leaves a thread that keeps the interpreter alive.
+
+    A watchdog (daemon, so it dies with a clean exit) prints every thread's stack and ends the
+    process with a failing status if it is still alive ``EXIT_GRACE_SECONDS`` after the run.
+    """
+    status = config.stash.get(_exit_status, 1) or 1
+
+    def watchdog() -> None:
+        threading.Event().wait(EXIT_GRACE_SECONDS)
+        sys.stderr.write(
+            f"\ntests: the interpreter has not exited {EXIT_GRACE_SECONDS:.0f} s after the run; "
+            "a thread a test started is still running. Every thread's stack:\n"
+        )
+        faulthandler.dump_traceback(file=sys.stderr, all_threads=True)
+        sys.stderr.flush()
+        os._exit(status)
+
+    threading.Thread(target=watchdog, name="tests-exit-watchdog", daemon=True).start()
 
 
 @pytest.fixture

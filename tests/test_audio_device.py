@@ -144,21 +144,25 @@ def test_recording_hears_the_played_tone_and_the_file_is_complete_while_recordin
     recorder.start()
     received: list[np.ndarray] = []
     consumer = threading.Thread(
-        target=lambda: received.extend(b for b in recorder.live_blocks() if b is not None)
+        target=lambda: received.extend(b for b in recorder.live_blocks() if b is not None), daemon=True
     )
     consumer.start()
     player = Player(sine(440, 2.5), device="pulse")
-    player.start()
-    assert wait_until(lambda: recorder.level > 0.1), "the played tone never reached the recorder"
-    time.sleep(0.5)
-    # Mid-recording the WAV header already describes what is on disk: a crash would lose nothing.
-    mid = sf.info(str(path))
-    assert mid.frames > 0.4 * RATE
-    assert mid.frames * 2 + 44 <= path.stat().st_size
-    time.sleep(0.8)
-    player.stop()
-    stats = recorder.stop()
-    consumer.join(5)
+    try:
+        player.start()
+        assert wait_until(lambda: recorder.level > 0.1), "the played tone never reached the recorder"
+        assert wait_until(lambda: recorder.frames_written > 0.4 * RATE), "the recorder stopped writing"
+        # Mid-recording the WAV header already describes what is on disk: a crash would lose nothing.
+        written = recorder.frames_written
+        mid = sf.info(str(path))
+        assert mid.frames >= written
+        assert mid.frames * 2 + 44 <= path.stat().st_size
+        time.sleep(0.8)
+    finally:
+        player.stop()
+        stats = recorder.stop()
+        consumer.join(5)
+    assert not consumer.is_alive(), "live_blocks() did not end after stop()"
     data, rate = sf.read(str(path), dtype="float32")
     assert rate == RATE
     assert len(data) == stats.frames == sum(len(b) for b in received)

@@ -530,19 +530,22 @@ def test_file_on_the_audio_clock_and_microphone_from_the_monitor(
         )
         stop = threading.Event()
         statuses: list[Any] = []
-        mic_thread = threading.Thread(target=lambda: statuses.append(mic.run(stop=stop)))
+        mic_thread = threading.Thread(target=lambda: statuses.append(mic.run(stop=stop)), daemon=True)
         mic_thread.start()
-        time.sleep(0.3)
-        played = FileStream(
-            default_pipeline, [file_sender], speech, config=ConvertConfig(), output_device="pulse"
-        )
-        file_status = played.run()
-        # Let the conversion catch up with the recording (it can fall behind on a loaded machine).
-        deadline = time.monotonic() + 20
-        while mic.frames_made < 100 * (0.3 + played.audio.seconds) and time.monotonic() < deadline:
-            time.sleep(0.05)
-        stop.set()
-        mic_thread.join(10)
+        try:
+            time.sleep(0.3)
+            played = FileStream(
+                default_pipeline, [file_sender], speech, config=ConvertConfig(), output_device="pulse"
+            )
+            file_status = played.run()
+            # Let the conversion catch up with the recording (it can fall behind on a loaded machine).
+            deadline = time.monotonic() + 20
+            while mic.frames_made < 100 * (0.3 + played.audio.seconds) and time.monotonic() < deadline:
+                time.sleep(0.05)
+        finally:
+            stop.set()
+            mic_thread.join(10)
+        assert not mic_thread.is_alive(), "the microphone stream did not stop"
         file_sender.close()
         mic_sender.close()
         assert file_status.clock == "audio"

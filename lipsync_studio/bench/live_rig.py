@@ -242,12 +242,16 @@ def start_microphone(
         pipeline, senders, config=ConvertConfig(), device="pulse", blocksize=blocksize, wav_path=wav
     )
     stop = threading.Event()
-    thread = threading.Thread(target=stream.run, kwargs={"stop": stop}, name="lipsync-bench-live")
+    thread = threading.Thread(
+        target=stream.run, kwargs={"stop": stop}, name="lipsync-bench-live", daemon=True
+    )
     thread.start()
     deadline = time.monotonic() + 10
     while stream.recorder is None and thread.is_alive() and time.monotonic() < deadline:
         time.sleep(0.01)
     if stream.recorder is None:
+        stop.set()
+        thread.join(5)
         raise LipsyncError("the live path could not record from the null sink's monitor")
     return stream, stop, thread
 
