@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import platform
 import subprocess
 import sys
@@ -182,6 +183,13 @@ def test_the_stall_trace_names_what_the_thread_was_doing() -> None:
     busy = sum(n for stack, n in stacks.items() if stack.startswith("tests/test_bench.py:busy_in_a_slot:"))
     assert busy == samples, stacks
     assert sampler.during(end + 1.0, end + 2.0)["samples"] == 0
+    # The machine's CPU time over the busy spell: it spans the spell, and one core at least was busy.
+    cpu = during["cpu"]
+    assert isinstance(cpu, dict)
+    cores = os.cpu_count() or 1
+    assert cpu["span_ms"] >= 1000.0 * (end - start - 0.02)
+    assert 0.0 <= cpu["steal_ms"] <= cores * cpu["span_ms"]
+    assert 0.8 / cores <= cpu["busy_share"] <= 1.0
 
 
 def test_the_cross_speaker_bench_scores_clips_it_did_not_adapt_on(default_pipeline: Any) -> None:

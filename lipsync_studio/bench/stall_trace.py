@@ -8,6 +8,9 @@ taken during it. A stall spent in one slot shows that slot's frames; one spent i
 lock shows few samples, since the sampler needs the lock too. The sampler also records every
 pass of the cyclic garbage collector (``gc.callbacks``), which holds the lock on whichever
 thread allocated: a stall with no samples and a long generation-2 pass in it was the collector.
+On Linux it also reads the machine's CPU time (``/proc/stat``) every ``CPU_EVERY`` samples: a
+stall with no samples and steal time in it was the virtual machine waiting for its host, which
+nothing in the process can prevent; one with the cores busy and no steal was a wait for a core.
 
 The stacks are read with ``faulthandler.dump_traceback``, which writes them out without taking
 a reference to any frame: a frame held by the sampler (as ``sys._current_frames`` gives them)
@@ -30,6 +33,8 @@ SAMPLE_MS = 2.0
 """How often the GUI thread's stack is sampled."""
 FRAMES = 6
 """Innermost frames kept from each sample."""
+CPU_EVERY = 5
+"""Every how many samples the machine's CPU time is read."""
 KEEP_SECONDS = 2.0
 """How long the samples are kept (the stalls looked for are far shorter)."""
 
@@ -37,6 +42,19 @@ _THREAD = re.compile(r"^(?:Current thread|Thread) 0x([0-9a-f]+)")
 _FRAME = re.compile(r'^\s+File "(.*)", line (\d+) in (.*)$')
 IDLE = ("wait", "_worker", "select", "poll", "get", "sleep", "run_forever")
 """Innermost functions of a thread that is waiting, not running Python."""
+
+
+def cpu_ticks() -> tuple[int, int, int] | None:
+    """The machine's CPU time so far, all cores summed, in clock ticks: (steal, idle, total);
+    None where ``/proc/stat`` does not exist."""
+    try:
+        with open("/proc/stat", "rb") as stat:
+            fields = [int(v) for v in stat.readline().split()[1:]]
+    except (OSError, ValueError):
+        return None
+    idle = fields[3] + (fields[4] if len(fields) > 4 else 0)
+    steal = fields[7] if len(fields) > 7 else 0
+    return steal, idle, sum(fields[:8])
 
 
 def parse_dump(text: str) -> dict[int, tuple[str, ...]]:
@@ -66,6 +84,7 @@ class StackSampler:
         self._thread = threading.Thread(target=self._run, name="lipsync-bench-sampler", daemon=True)
         self._collections: collections.deque[tuple[float, float, int]] = collections.deque(maxlen=4096)
         self._collecting = 0.0
+        self._cpu: collections.deque[tuple[float, tuple[int, int, int]]] = collections.deque()
 
     def start(self) -> None:
         gc.callbacks.append(self._collected)
@@ -89,8 +108,13 @@ class StackSampler:
         me = threading.get_ident()
         with tempfile.TemporaryFile() as dump:
             fd = dump.fileno()
+            taken = 0
             while not self._stop.wait(SAMPLE_MS / 1000.0):
                 now = time.perf_counter()  # when the stacks were read
+                ticks = cpu_ticks() if taken % CPU_EVERY == 0 else None
+                taken += 1
+                if ticks is not None:
+                    self._cpu.append((now, ticks))
                 os.ftruncate(fd, 0)
                 os.lseek(fd, 0, os.SEEK_SET)
                 faulthandler.dump_traceback(dump, all_threads=True)
@@ -105,11 +129,15 @@ class StackSampler:
                 self._samples.append((now, stacks.get(self._target, ()), others[0] if others else ()))
                 while self._samples and self._samples[0][0] < now - KEEP_SECONDS:
                     self._samples.popleft()
+                while len(self._cpu) > 1 and self._cpu[1][0] < now - KEEP_SECONDS:
+                    self._cpu.popleft()
 
     def during(self, start: float, end: float) -> dict[str, object]:
         """The samples between ``start`` and ``end`` (``time.perf_counter``): how many, and
         the GUI thread's stacks and another thread's running frames, most frequent first; and the
-        garbage collector's passes that overlapped it, longest first, as (generation, ms)."""
+        garbage collector's passes that overlapped it, longest first, as (generation, ms); and the
+        machine's CPU time from the last reading before ``start`` to the first after ``end``
+        (``cpu``: the span read, the steal time and the busy share of all cores)."""
         taken = [s for s in list(self._samples) if start <= s[0] <= end]
         gui = collections.Counter(" < ".join(s[1]) for s in taken)
         other = collections.Counter(" < ".join(s[2]) for s in taken if s[2])
@@ -121,4 +149,20 @@ class StackSampler:
             "gui_thread": gui.most_common(4),
             "other_threads": other.most_common(3),
             "gc_passes": sorted(passes, key=lambda p: -p[1])[:3],
+            "cpu": self._cpu_between(start, end),
+        }
+
+    def _cpu_between(self, start: float, end: float) -> dict[str, float]:
+        readings = list(self._cpu)
+        before = [r for r in readings if r[0] <= start]
+        after = [r for r in readings if r[0] >= end]
+        if not before or not after:
+            return {}
+        (t0, (steal0, idle0, total0)), (t1, (steal1, idle1, total1)) = before[-1], after[0]
+        tick_ms = 1000.0 / os.sysconf("SC_CLK_TCK")
+        total = max(total1 - total0, 1)
+        return {
+            "span_ms": round(1000.0 * (t1 - t0), 1),
+            "steal_ms": round(tick_ms * (steal1 - steal0), 1),
+            "busy_share": round(1.0 - (idle1 - idle0) / total, 2),
         }

@@ -25,6 +25,8 @@ logger = logging.getLogger(__name__)
 
 CHILD_NICE = 10
 """How much lower the child's CPU priority is (POSIX nice), so the app stays smooth."""
+CHILD_THREADS = 1
+"""Threads of each of the child's thread pools (BLAS, OpenMP)."""
 POLL_SECONDS = 0.1
 """How often the parent checks ``should_stop`` while the child works."""
 
@@ -112,7 +114,10 @@ def raise_child_error(outcome: Mapping[str, Any]) -> None:
 
 
 def _child_main(work: Work, spec: dict[str, Any], sender: Any, what: str) -> None:
-    """The child: lower its priority, run the job, and send back its outcome or its error."""
+    """The child: lower its priority, keep its thread pools (BLAS, OpenMP) to one thread so a
+    core stays free for the app's window, run the job, and send back its outcome or its error."""
+    from threadpoolctl import threadpool_limits
+
     logging.basicConfig(level=logging.WARNING)
     if hasattr(os, "nice"):
         try:
@@ -124,7 +129,8 @@ def _child_main(work: Work, spec: dict[str, Any], sender: Any, what: str) -> Non
         sender.send({"stage": stage, "done": done, "total": total})
 
     try:
-        outcome = work(spec, report)
+        with threadpool_limits(limits=CHILD_THREADS):
+            outcome = work(spec, report)
     except LipsyncError as exc:
         sender.send({"error": str(exc), "kind": type(exc).__name__})
         return

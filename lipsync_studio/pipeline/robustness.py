@@ -193,12 +193,10 @@ def evaluate_perturbed(
     args = (corpus.utterances, audio)
     results: dict[str, dict[str, Any]] = {}
     if n_jobs == 1:
-        from threadpoolctl import threadpool_limits
+        from lipsync_studio.pipeline.pipeline import one_blas_thread
 
-        # The GMM and MLPG matrices are small: on a busy machine BLAS threads only wait on each
-        # other, and slowed the trajectory method many times over (docs/measurements.md);
-        # joblib's workers get one thread each too.
-        with threadpool_limits(limits=1, user_api="blas"):
+        # joblib's workers get one BLAS thread each too.
+        with one_blas_thread():
             for k, condition in enumerate(chosen):
                 results[condition.name] = _evaluate_condition(
                     model, *args, condition, methods, history, skip_seconds, vtln
