@@ -1,26 +1,33 @@
-"""L retraining: switching to an L the model has, or training its principal GMM on a
-``RetrainWorker`` with progress and Cancel, then putting it into the state on the main thread."""
+"""L retraining: switching to an L the model has, or training its principal GMM in a child
+process (``pipeline.retrain.ensure_history_in_child`` on a ``ChildJobWorker``) with progress and
+Cancel, then putting it into the state on the main thread."""
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING, Any, cast
 
 from PySide6.QtCore import QObject, Signal
 
-from lipsync_studio.core.gmm import JointGMM
 from lipsync_studio.errors import LipsyncError
+from lipsync_studio.pipeline.retrain import ensure_history_in_child
 from lipsync_studio.ui.controls import ConversionSection
 from lipsync_studio.ui.feedback import Feedback
 from lipsync_studio.ui.state import AppState
-from lipsync_studio.ui.workers import RetrainWorker
+from lipsync_studio.ui.workers import ChildJobWorker
+
+if TYPE_CHECKING:
+    from lipsync_studio.core.gmm import JointGMM
+    from lipsync_studio.pipeline import Pipeline
 
 
 class TrainingController(QObject):
-    """Owns at most one ``RetrainWorker`` at a time.
+    """Owns at most one retraining worker at a time (``retrain``, for the pipeline and L in
+    ``training``).
 
-    The worker only trains (or reads the cache) and emits the GMM; this main-thread object puts
-    it into the state (``AppState.add_principal``), which installs it in the model it was trained
-    for, so a conversion running meanwhile is unaffected.
+    The worker only waits for the child, which trains (or reads the cache) and returns the GMM;
+    this main-thread object puts it into the state (``AppState.add_principal``), which installs
+    it in the model it was trained for, so a conversion running meanwhile is unaffected.
 
     Parameters
     ----------
@@ -28,7 +35,7 @@ class TrainingController(QObject):
     section : the Conversion section (its L box and the training bar)
     feedback : where errors and news go
     cache_dir : where new L values are cached (None: the user data folder)
-    retrain_options : other keyword arguments for ``ensure_history``
+    retrain_options : other keyword arguments for ``ensure_history_in_child``
 
     Signals
     -------
@@ -50,7 +57,8 @@ class TrainingController(QObject):
         super().__init__(parent)
         self.state, self.section, self.feedback = state, section, feedback
         self.retrain_options = {**(retrain_options or {}), "cache_dir": cache_dir}
-        self.retrain: RetrainWorker | None = None
+        self.retrain: ChildJobWorker | None = None
+        self.training: tuple[Pipeline, int] | None = None
         section.historyChosen.connect(self.choose)
         section.cancelTrainingRequested.connect(self.cancel)
 
@@ -76,14 +84,27 @@ class TrainingController(QObject):
         if history in state.histories:
             state.set_history(history)
             return
-        if self.retrain is not None:
-            feedback.error(f"already training L={self.retrain.history}; wait or cancel it first")
+        if self.training is not None:
+            feedback.error(f"already training L={self.training[1]}; wait or cancel it first")
             return
         # Trained for the model as trained, not a voice calibration of it (its cache is that
         # model's); a calibration gets the new L too (AppState.add_principal).
-        self.retrain = RetrainWorker(pipeline, history, self, **self.retrain_options)
+        options = self.retrain_options
+
+        def job(progress: Any, should_stop: Any) -> object:
+            return ensure_history_in_child(
+                pipeline.model_path,
+                pipeline.model,
+                history,
+                progress=progress,
+                should_stop=should_stop,
+                **options,  # type: ignore[arg-type]
+            )
+
+        self.training = (pipeline, history)
+        self.retrain = ChildJobWorker(job, f"training L={history}", self)
         self.retrain.progress.connect(self.section.show_training)
-        self.retrain.trained.connect(self._trained)
+        self.retrain.done.connect(self._trained)
         self.retrain.failed.connect(self._failed)
         self.retrain.cancelled.connect(self._cancelled)
         self.retrain.finished.connect(self._finished)
@@ -95,12 +116,14 @@ class TrainingController(QObject):
         if self.retrain is not None:
             self.retrain.cancel()
 
-    def _trained(self, history: int, gmm: JointGMM, trained: bool) -> None:
-        worker = self.retrain
-        if worker is None:
+    def _trained(self, result: object) -> None:
+        """``result``: (the principal GMM, whether EM ran now rather than the cache answering)."""
+        if self.training is None:
             return
+        pipeline, history = self.training
+        gmm, trained = cast("tuple[JointGMM, bool]", result)
         try:
-            current = self.state.add_principal(worker.pipeline, history, gmm)
+            current = self.state.add_principal(pipeline, history, gmm)
         except LipsyncError as exc:
             self._failed(str(exc))
             return
@@ -114,12 +137,13 @@ class TrainingController(QObject):
         self.feedback.error(text)
         self.section.sync()
 
-    def _cancelled(self, history: int) -> None:
-        self.feedback.status(f"training L={history} cancelled", 8000)
+    def _cancelled(self) -> None:
+        if self.training is not None:
+            self.feedback.status(f"training L={self.training[1]} cancelled", 8000)
         self.section.sync()
 
     def _finished(self) -> None:
-        worker, self.retrain = self.retrain, None
+        worker, self.retrain, self.training = self.retrain, None, None
         self.section.hide_training()
         if worker is not None:
             worker.deleteLater()

@@ -1,5 +1,5 @@
-"""Work off the GUI thread: conversion and re-solving, live conversion, training a new L, and
-the jobs a child process does (a new speaker trained or adapted).
+"""Work off the GUI thread: conversion and re-solving, live conversion, and the jobs a child
+process does (a new L trained, a new speaker trained or adapted).
 
 Each worker is a ``QThread`` whose ``run`` only calls the pipeline and emits results; the
 signals are queued to slots on the main thread, which alone touches widgets and GL. Requests to
@@ -27,7 +27,6 @@ from lipsync_studio.io.audio_device import Recorder
 from lipsync_studio.pipeline.child_job import Progress
 from lipsync_studio.pipeline.compare import convert_clip
 from lipsync_studio.pipeline.pipeline import Pipeline, StreamingSession
-from lipsync_studio.pipeline.retrain import RetrainCancelled, ensure_history_in_child
 
 logger = logging.getLogger(__name__)
 
@@ -255,59 +254,6 @@ class LiveWorker(QThread):
         except Exception as exc:  # noqa: BLE001 - shown to the user, logged with traceback
             logger.exception("live conversion failed")
             self.failed.emit(f"live conversion failed: {exc!r} (see the log file)")
-
-
-class RetrainWorker(QThread):
-    """Train (or load from the cache) the principal GMM for one L.
-
-    The training itself runs in a child process (``ensure_history_in_child``); this thread only
-    waits on its pipe, so it neither holds the GIL nor competes with the event loop.
-
-    Signals
-    -------
-    progress(str, int, int) : stage, done, total
-    trained(int, object, bool) : L, its principal GMM (a JointGMM, for the main thread to
-        install with ``ProposedConverter.add_principal``), whether EM ran now (False: cached)
-    failed(str)
-    cancelled(int)
-    """
-
-    progress = Signal(str, int, int)
-    trained = Signal(int, object, bool)
-    failed = Signal(str)
-    cancelled = Signal(int)
-
-    def __init__(
-        self, pipeline: Pipeline, history: int, parent: QObject | None = None, **kwargs: object
-    ) -> None:
-        super().__init__(parent)
-        self.setObjectName("lipsync-retrain-worker")
-        self.pipeline = pipeline
-        self.history = history
-        self.kwargs = kwargs
-        self._stop = threading.Event()
-
-    def cancel(self) -> None:
-        self._stop.set()
-
-    def run(self) -> None:
-        try:
-            gmm, trained = ensure_history_in_child(
-                self.pipeline.model_path,
-                self.pipeline.model,
-                self.history,
-                progress=lambda stage, done, total: self.progress.emit(stage, done, total),
-                should_stop=self._stop.is_set,
-                **self.kwargs,  # type: ignore[arg-type]
-            )
-            self.trained.emit(self.history, gmm, trained)
-        except RetrainCancelled:
-            self.cancelled.emit(self.history)
-        except LipsyncError as exc:
-            self.failed.emit(str(exc))
-        except Exception as exc:  # noqa: BLE001 - shown to the user, logged with traceback
-            logger.exception("training L=%d failed", self.history)
-            self.failed.emit(f"training L={self.history} failed: {exc!r} (see the log file)")
 
 
 ChildJob = Callable[[Progress, Callable[[], bool]], object]
