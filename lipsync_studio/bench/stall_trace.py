@@ -153,12 +153,15 @@ class StackSampler:
         }
 
     def _cpu_between(self, start: float, end: float) -> dict[str, float]:
+        """From the last reading before ``start`` to now (or the first reading after ``end``)."""
         readings = list(self._cpu)
         before = [r for r in readings if r[0] <= start]
         after = [r for r in readings if r[0] >= end]
-        if not before or not after:
+        now = cpu_ticks()
+        if not before or (not after and now is None):
             return {}
-        (t0, (steal0, idle0, total0)), (t1, (steal1, idle1, total1)) = before[-1], after[0]
+        t0, (steal0, idle0, total0) = before[-1]
+        t1, (steal1, idle1, total1) = after[0] if after or now is None else (time.perf_counter(), now)
         tick_ms = 1000.0 / os.sysconf("SC_CLK_TCK")
         total = max(total1 - total0, 1)
         return {
