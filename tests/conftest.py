@@ -1,6 +1,6 @@
 """Shared fixtures: the seeded rng, the shared data folder, a small real-data model, the bundled
-pipeline, the ICT-FaceKit head, the desktop (Xvfb and PulseAudio) that the GUI modules use, and
-the main window."""
+pipeline, the ICT-FaceKit head, the desktop (Xvfb and PulseAudio) that the GUI modules use, the
+main window; and the live-out tests' loopback receiver and clip."""
 
 from __future__ import annotations
 
@@ -18,6 +18,7 @@ from shared_data import require_shared
 
 if TYPE_CHECKING:
     import moderngl
+    from live_out_helpers import OscReceiver
 
     from lipsync_studio.core.head import Head
     from lipsync_studio.pipeline import Pipeline
@@ -198,3 +199,27 @@ def window(make_window: Callable[..., Any], window_model: Path) -> Any:
     """The main window on ``window_model``, its settings and L cache in ``tmp_path``, shown and
     loaded (the one window fixture of the GUI tests)."""
     return make_window(window_model)
+
+
+@pytest.fixture
+def osc() -> Iterator[OscReceiver]:
+    """A python-osc server on a loopback port for the live-out tests, closed after the test."""
+    from live_out_helpers import OscReceiver
+
+    receiver = OscReceiver()
+    yield receiver
+    receiver.close()
+
+
+@pytest.fixture(scope="session")
+def short_speech(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The first 1.5 s of the live-out tests' utterance (silence, then speech) at 16 kHz."""
+    import soundfile as sf
+    from live_out_helpers import RATE, UTTERANCE
+
+    from lipsync_studio.io.audio import load_audio
+
+    speech = require_shared("grid_s1", "utts", f"{UTTERANCE}.wav")
+    path = tmp_path_factory.mktemp("speech") / "short.wav"
+    sf.write(str(path), load_audio(speech, RATE).samples[: int(1.5 * RATE)], RATE, subtype="PCM_16")
+    return path

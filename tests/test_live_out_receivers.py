@@ -1,14 +1,12 @@
 """Live out over loopback: real receivers (a python-osc server, a Live Link Face reader of our own
 and PyLiveLinkFace) get every frame of a streamed GRID utterance, with the streaming session's
-weights; `lipsync live` streams a file on the wall clock without a sound device; a bad host is
-one line and exit 2, and so is a block size out of range; an absent receiver is tolerated; a
-full queue drops its oldest frame, and the queue is bounded in time, so a sender thread
-held up for longer than 32 frames drops nothing."""
+weights; the non-causal method streams its first seconds; a stream reports its status as it
+goes; an absent receiver is tolerated; and (slow) a file played into a PulseAudio null sink
+streams on the sink's clock while the microphone streams what its monitor records."""
 
 from __future__ import annotations
 
 import os
-import socket
 import subprocess
 import sys
 import threading
@@ -19,45 +17,21 @@ from typing import Any
 
 import numpy as np
 import pytest
-import soundfile as sf
 from desktop_env import pulseaudio_null_sink
-from pythonosc.dispatcher import Dispatcher
-from pythonosc.osc_message import OscMessage
-from pythonosc.osc_server import BlockingOSCUDPServer
+from live_out_helpers import RATE, UTTERANCE, drain, udp_receiver
 from readers import livelink_face
 from shared_data import require_shared
 
-from lipsync_studio.cli import main
 from lipsync_studio.config import ConvertConfig
 from lipsync_studio.io.export.name_map import arkit_name
-from lipsync_studio.io.live_out import (
-    QUEUE_FRAMES,
-    QUEUE_SECONDS,
-    LiveSender,
-    StreamTarget,
-    VmcEncoder,
-    open_sender,
-)
+from lipsync_studio.io.live_out import StreamTarget, VmcEncoder, open_sender
 from lipsync_studio.pipeline import Pipeline
 from lipsync_studio.pipeline.live import FileStream, LiveStatus, MicrophoneStream
-
-UTTERANCE = "bbaf2n"
-RATE = 16000
 
 
 @pytest.fixture(scope="module")
 def speech() -> Path:
     return require_shared("grid_s1", "utts", f"{UTTERANCE}.wav")
-
-
-@pytest.fixture(scope="module")
-def short_speech(speech: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The first 1.5 s of the utterance (silence, then speech) at 16 kHz."""
-    from lipsync_studio.io.audio import load_audio
-
-    path = tmp_path_factory.mktemp("speech") / "short.wav"
-    sf.write(str(path), load_audio(speech, RATE).samples[: int(1.5 * RATE)], RATE, subtype="PCM_16")
-    return path
 
 
 def session_weights(default_pipeline: Pipeline, path: Path) -> np.ndarray:
@@ -84,92 +58,6 @@ def arkit_expected(names: tuple[str, ...], weights: np.ndarray) -> dict[str, np.
     return {a: weights[:, cols].mean(axis=1) for a, cols in groups.items()}
 
 
-def enlarge_receive_buffer(sock: socket.socket) -> None:
-    """4 MB for the kernel to hold datagrams while a receiver in Python is starved of the CPU
-    (the default ~200 kB holds about 50 VMC frames)."""
-    force = getattr(socket, "SO_RCVBUFFORCE", None)
-    try:
-        sock.setsockopt(socket.SOL_SOCKET, force or socket.SO_RCVBUF, 4 << 20)
-    except OSError:
-        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
-
-
-class OscReceiver:
-    """A python-osc server on a loopback port, handling datagrams one at a time, in order."""
-
-    def __init__(self) -> None:
-        self.messages: list[tuple[str, tuple[Any, ...]]] = []
-        self.arrivals: list[float] = []
-        dispatcher = Dispatcher()
-        dispatcher.set_default_handler(self._handle)
-        self.server = BlockingOSCUDPServer(("127.0.0.1", 0), dispatcher)
-        enlarge_receive_buffer(self.server.socket)
-        self.port = self.server.server_address[1]
-        self.thread = threading.Thread(target=self.server.serve_forever, args=(0.05,), daemon=True)
-        self.thread.start()
-
-    def _handle(self, address: str, *args: Any) -> None:
-        self.messages.append((address, args))
-        self.arrivals.append(time.monotonic())
-
-    def frames(self) -> list[list[tuple[str, float]]]:
-        """The (name, value) lists between Apply messages; a trailing partial frame fails."""
-        frames: list[list[tuple[str, float]]] = []
-        current: list[tuple[str, float]] = []
-        for address, args in self.messages:
-            if address == "/VMC/Ext/Blend/Val":
-                assert len(args) == 2 and isinstance(args[0], str) and isinstance(args[1], float)
-                current.append((args[0], args[1]))
-            else:
-                assert address == "/VMC/Ext/Blend/Apply" and args == ()
-                frames.append(current)
-                current = []
-        assert current == [], "values after the last Apply"
-        return frames
-
-    def wait_for(self, count: int, seconds: float = 5.0) -> None:
-        """Until ``count`` frames have arrived, or nothing more arrives for 0.3 s."""
-        deadline = time.monotonic() + seconds
-        while time.monotonic() < deadline:
-            seen = len(self.messages)
-            if sum(a.endswith("Apply") for a, _ in self.messages) >= count:
-                return
-            time.sleep(0.3)
-            if len(self.messages) == seen:
-                return
-
-    def apply_times(self) -> list[float]:
-        return [t for (a, _), t in zip(self.messages, self.arrivals, strict=True) if a.endswith("Apply")]
-
-    def close(self) -> None:
-        self.server.shutdown()
-        self.server.server_close()
-
-
-@pytest.fixture
-def osc() -> Iterator[OscReceiver]:
-    receiver = OscReceiver()
-    yield receiver
-    receiver.close()
-
-
-def udp_receiver() -> socket.socket:
-    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    sock.bind(("127.0.0.1", 0))
-    enlarge_receive_buffer(sock)
-    sock.settimeout(0.5)
-    return sock
-
-
-def drain(sock: socket.socket) -> list[bytes]:
-    packets = []
-    while True:
-        try:
-            packets.append(sock.recv(4096))
-        except TimeoutError:
-            return packets
-
-
 @pytest.mark.parametrize("bundled", [True, False], ids=["bundled", "unbundled"])
 def test_vmc_receiver_gets_every_frame_in_order(default_pipeline, short_speech, osc, bundled) -> None:
     expected_weights = session_weights(default_pipeline, short_speech)
@@ -193,46 +81,6 @@ def test_vmc_receiver_gets_every_frame_in_order(default_pipeline, short_speech, 
     assert sorted(n for n, _ in frames[0]) == sorted(expected)
     jaw = np.array([dict(f)["jawOpen"] for f in frames])
     assert jaw.max() > 0.1 and jaw.std() > 0.02, "the stream must carry the mouth's movement"
-
-
-def test_vmc_names_casing_and_vrm_presets() -> None:
-    names = (
-        "jawOpen",
-        "mouthPucker",
-        "mouthFunnel",
-        "browInnerUp_L",
-        "browInnerUp_R",
-        "eyeBlink_L",
-        "eyeBlink_R",
-    )
-    w = np.array([0.8, 0.0, 0.0, 0.2, 0.6, 0.0, 0.0])
-    pascal = VmcEncoder(names, casing="pascal", vrm_presets=False, bundled=False)
-    assert pascal.names == (
-        "EyeBlinkLeft",
-        "EyeBlinkRight",
-        "JawOpen",
-        "MouthFunnel",
-        "MouthPucker",
-        "BrowInnerUp",
-    )
-    assert dict(zip(pascal.names, pascal.values(w), strict=True))["BrowInnerUp"] == pytest.approx(0.4)
-    packets = pascal.packets(w)
-    assert len(packets) == len(pascal.names) + 1 and isinstance(packets[-1], OscMessage)
-    assert packets[-1].address == "/VMC/Ext/Blend/Apply"
-    lower = VmcEncoder(names, casing="lower", vrm_presets=False, bundled=True)
-    assert "jawopen" in lower.names and len(lower.packets(w)) == 1
-    vrm = VmcEncoder(names, casing="arkit", vrm_presets=True, bundled=True)
-    assert vrm.names == ("A", "I", "U", "E", "O", "Blink")
-
-    def presets(**arkit: float) -> dict[str, float]:
-        frame = np.array([arkit.get(n.replace("_L", "").replace("_R", ""), 0.0) for n in names])
-        return dict(zip(vrm.names, vrm.values(frame).tolist(), strict=True))
-
-    open_jaw = presets(jawOpen=1.0)
-    assert open_jaw["A"] == 1.0 and max(v for k, v in open_jaw.items() if k != "A" and k != "O") == 0.0
-    assert presets(mouthPucker=1.0)["U"] == 1.0 and presets(mouthPucker=1.0)["A"] == 0.0
-    assert presets(mouthFunnel=1.0)["O"] == 1.0
-    assert presets(eyeBlink=1.0)["Blink"] == 1.0 and presets()["Blink"] == 0.0
 
 
 @pytest.mark.parametrize("bundled", [True, False], ids=["bundled", "unbundled"])
@@ -345,63 +193,6 @@ def test_pylivelinkface_reads_our_packets(default_pipeline) -> None:
             assert face.get_blendshape(shape) == pytest.approx(ours.blendshapes[livelink_face.APPLE_ORDER[k]])
 
 
-def test_lipsync_live_file_without_sound_device_streams_on_the_wall_clock(
-    short_speech, osc, tmp_path
-) -> None:
-    env = dict(os.environ, PULSE_SERVER="unix:" + str(tmp_path / "no-such-socket"))
-    result = subprocess.run(
-        [sys.executable, "-m", "lipsync_studio.cli", "live", "--file", str(short_speech),
-         "--vmc", f"127.0.0.1:{osc.port}", "--casing", "pascal"],
-        env=env, capture_output=True, text=True, timeout=120,
-    )  # fmt: skip
-    assert result.returncode == 0, result.stderr
-    lines = result.stdout.strip().splitlines()
-    assert lines[-1].startswith("done (wall clock)"), result.stdout
-    assert any(
-        "packets" in line and "level" in line and "latency" in line and "xruns" in line for line in lines[:-1]
-    )
-    osc.wait_for(148)
-    frames, arrivals = osc.frames(), osc.apply_times()
-    assert len(frames) >= 140 and "JawOpen" in dict(frames[0])
-    # Paced by the clock: 1.5 s of frames take about 1.5 s to arrive, not a burst.
-    span = arrivals[-1] - arrivals[0]
-    assert 1.2 < span < 2.5, span
-
-
-def test_bad_host_or_port_is_one_line_and_exit_2(short_speech, capsys) -> None:
-    for flag, address in (("--vmc", "no-such-host.invalid:39539"), ("--livelink", "127.0.0.1:99999")):
-        code = main(["live", "--file", str(short_speech), flag, address])
-        err = capsys.readouterr().err
-        assert code == 2, err
-        assert err.count("\n") == 1 and err.startswith("lipsync live: error:"), err
-    assert "does not resolve" in main_err(["live", "--vmc", "no-such-host.invalid"], capsys)
-
-
-def test_block_ms_reaches_the_microphone_and_is_checked(capsys, monkeypatch) -> None:
-    from lipsync_studio.io.audio_device import BLOCK_FRAMES
-    from lipsync_studio.pipeline.live import block_frames, default_block_ms
-
-    assert block_frames(10) == 160 and block_frames(default_block_ms()) == BLOCK_FRAMES == 320
-    blocks: list[int] = []
-
-    def run(self: MicrophoneStream, **_: Any) -> Any:
-        blocks.append(self.blocksize)
-        return self.status()
-
-    monkeypatch.setattr(MicrophoneStream, "run", run)
-    assert main(["live", "--block-ms", "10", "--vmc", "127.0.0.1:39539"]) == 0
-    assert main(["live", "--vmc", "127.0.0.1:39539"]) == 0
-    assert blocks == [160, BLOCK_FRAMES]
-    capsys.readouterr()
-    err = main_err(["live", "--block-ms", "2"], capsys)
-    assert err.count("\n") == 1 and "5 to 100 ms, got 2 ms" in err, err
-
-
-def main_err(argv: list[str], capsys) -> str:
-    assert main(argv) == 2
-    return capsys.readouterr().err
-
-
 def test_absent_receiver_is_tolerated(default_pipeline) -> None:
     probe = udp_receiver()
     port = probe.getsockname()[1]
@@ -414,82 +205,6 @@ def test_absent_receiver_is_tolerated(default_pipeline) -> None:
         sender.close()
         assert sender.frames_sent + sender.frames_dropped == 30 and sender.frames_sent > 0
         assert sender.target_text == f"{'VMC' if protocol == 'vmc' else 'Live Link Face'} 127.0.0.1:{port}"
-
-
-def _held_sender(
-    *, queue_frames: int = QUEUE_FRAMES, queue_seconds: float = QUEUE_SECONDS
-) -> tuple[LiveSender, list[float], threading.Event, threading.Event]:
-    """A sender whose packets are each frame's time, and whose thread holds in its first send
-    until ``release`` is set (``entered`` says it got there): the network stalled at will."""
-    entered, release = threading.Event(), threading.Event()
-    sent: list[float] = []
-
-    def transmit(packet: float) -> None:
-        entered.set()
-        release.wait(5)
-        sent.append(packet)
-
-    sender = LiveSender(
-        encode=lambda w, t: [t], transmit=transmit, close_transport=lambda: None,
-        n_channels=2, target_text="test", queue_frames=queue_frames, queue_seconds=queue_seconds,
-    )  # fmt: skip
-    return sender, sent, entered, release
-
-
-def test_full_queue_drops_the_oldest_frame() -> None:
-    sender, sent, entered, release = _held_sender(queue_frames=3)
-    sender.send(np.zeros(2), frame_time=0.0)
-    assert entered.wait(5)
-    started = time.perf_counter()
-    for t in range(1, 11):
-        sender.send(np.zeros(2), frame_time=float(t))
-    assert time.perf_counter() - started < 0.5, "send must not wait for the network"
-    assert sender.frames_dropped == 7
-    release.set()
-    sender.close()
-    assert sent == [0.0, 8.0, 9.0, 10.0] and sender.frames_sent == 4 and sender.packets_sent == 4
-    assert sender.frames_queued == 11 == sender.frames_sent + sender.frames_dropped
-    with pytest.raises(Exception, match="closed"):
-        sender.send(np.zeros(2), frame_time=11.0)
-    with pytest.raises(Exception, match="2 weights"):
-        LiveSender(
-            encode=lambda w, t: [], transmit=lambda p: None, close_transport=lambda: None,
-            n_channels=2, target_text="t",
-        ).send(np.zeros(3), frame_time=0.0)  # fmt: skip
-
-
-def test_queue_is_bounded_in_time_so_a_stalled_sender_thread_drops_nothing() -> None:
-    """The sender thread held up while 60 frames come in a burst (0.6 s of frames, as when the
-    converter catches up after the machine starved it), more than the old bound of 32 frames:
-    none is dropped and all go out in order. A frame that has waited longer than
-    ``queue_seconds`` is dropped when the next one comes."""
-    assert QUEUE_SECONDS >= 1.0 and QUEUE_FRAMES >= 100 * QUEUE_SECONDS
-
-    sender, sent, entered, release = _held_sender(queue_seconds=QUEUE_SECONDS)
-    sender.send(np.zeros(2), frame_time=0.0)
-    assert entered.wait(5)
-    for k in range(1, 61):
-        sender.send(np.zeros(2), frame_time=k / 100)
-    release.set()
-    sender.close()
-    assert sender.frames_dropped == 0 and sent == [k / 100 for k in range(61)]
-    assert sender.most_waiting == 60 and sender.longest_wait_seconds > 0
-
-    sender, sent, entered, release = _held_sender(queue_seconds=0.2)
-    sender.send(np.zeros(2), frame_time=0.0)
-    assert entered.wait(5)
-    for k in range(1, 4):
-        sender.send(np.zeros(2), frame_time=float(k))
-    time.sleep(0.3)
-    sender.send(np.zeros(2), frame_time=4.0)
-    release.set()
-    sender.close()
-    assert sender.frames_dropped == 3 and sent == [0.0, 4.0]
-    with pytest.raises(Exception, match="positive"):
-        LiveSender(
-            encode=lambda w, t: [], transmit=lambda p: None, close_transport=lambda: None,
-            n_channels=2, target_text="t", queue_seconds=0.0,
-        )  # fmt: skip
 
 
 @pytest.fixture(scope="module")
