@@ -1,6 +1,7 @@
 """Shared fixtures: the seeded rng, the shared data folder, a small real-data model, the bundled
 pipeline, the ICT-FaceKit head, the desktop (Xvfb and PulseAudio) that the GUI modules use, the
-main window; and the live-out tests' loopback receiver and clip."""
+main window and the utterances the dialog tests open; and the live-out tests' loopback receiver
+and clip."""
 
 from __future__ import annotations
 
@@ -199,6 +200,14 @@ def window(make_window: Callable[..., Any], window_model: Path) -> Any:
     """The main window on ``window_model``, its settings and L cache in ``tmp_path``, shown and
     loaded (the one window fixture of the GUI tests)."""
     return make_window(window_model)
+
+
+@pytest.fixture(scope="session")
+def utterances(grid_utts: Path, grid_names: list[str]) -> list[Path]:
+    """Three corpus utterances the small model did not train on."""
+    paths = [grid_utts / f"{name}.wav" for name in grid_names[200:203]]
+    assert all(p.is_file() for p in paths)
+    return paths
 
 
 @pytest.fixture
