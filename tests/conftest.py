@@ -1,7 +1,8 @@
 """Shared fixtures: the seeded rng, the shared data folder, a small real-data model, the bundled
 pipeline, the ICT-FaceKit head, the desktop (Xvfb and PulseAudio) that the GUI modules use, the
-main window and the utterances the dialog tests open; and the live-out tests' loopback receiver
-and clip."""
+main window and the utterances the dialog tests open; the live-out tests' loopback receiver and
+clip; and the Blender add-on's zip, the add-on imported here and the conversion its bakes are
+checked against."""
 
 from __future__ import annotations
 
@@ -232,3 +233,51 @@ def short_speech(tmp_path_factory: pytest.TempPathFactory) -> Path:
     path = tmp_path_factory.mktemp("speech") / "short.wav"
     sf.write(str(path), load_audio(speech, RATE).samples[: int(1.5 * RATE)], RATE, subtype="PCM_16")
     return path
+
+
+@pytest.fixture(scope="session")
+def addon_zip(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The Blender add-on as `lipsync blender-addon` writes it, once a session."""
+    from lipsync_studio.cli import main as lipsync
+
+    path = tmp_path_factory.mktemp("addon") / "lipsync_studio_blender.zip"
+    assert lipsync(["blender-addon", "-o", str(path)]) == 0
+    return path
+
+
+@pytest.fixture(scope="module")
+def addon(addon_zip: Path, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
+    """The add-on package, unzipped and imported in this (non-Blender) Python: its plain parts."""
+    import zipfile
+
+    from lipsync_studio.commands.blender_addon import ADDON_PACKAGE
+
+    folder = tmp_path_factory.mktemp("unzipped")
+    with zipfile.ZipFile(addon_zip) as z:
+        z.extractall(folder)
+    sys.path.insert(0, str(folder))
+    import lipsync_studio_blender
+    import lipsync_studio_blender.channels
+    import lipsync_studio_blender.command
+    import lipsync_studio_blender.osc
+    import lipsync_studio_blender.product
+    import lipsync_studio_blender.vmc
+
+    assert Path(lipsync_studio_blender.__file__).parent.parent == folder
+    yield lipsync_studio_blender
+    sys.path.remove(str(folder))
+    for name in [m for m in sys.modules if m.split(".")[0] == ADDON_PACKAGE]:
+        del sys.modules[name]
+
+
+@pytest.fixture(scope="session")
+def first_reference(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict[str, Any], Path, Path]:
+    """`lipsync convert` of a GRID utterance at the scene's rate with the default options, and
+    the default head with its animation as GLB: (track, GLB, audio), for the add-on's bakes onto
+    the default head and its live mode."""
+    from blender_helpers import FPS, convert
+
+    folder = tmp_path_factory.mktemp("first")
+    utt = require_shared("grid_s1", "utts", "bbaf2n.wav")
+    track = convert(utt, folder / "a.json", "--fps", str(FPS), "--gltf", str(folder / "default.glb"))
+    return track, folder / "default.glb", utt
