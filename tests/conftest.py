@@ -1,8 +1,8 @@
 """Shared fixtures: the seeded rng, the shared data folder, a small real-data model, the bundled
 pipeline, the ICT-FaceKit head, the desktop (Xvfb and PulseAudio) that the GUI modules use, the
 main window and the utterances the dialog tests open; the live-out tests' loopback receiver and
-clip; and the Blender add-on's zip, the add-on imported here and the conversion its bakes are
-checked against."""
+clip; the Blender add-on's zip, the add-on imported here and the conversion its bakes are checked
+against; and the bad-input tests' CLI runner, clip and bundled model read once."""
 
 from __future__ import annotations
 
@@ -20,9 +20,11 @@ from shared_data import require_shared
 
 if TYPE_CHECKING:
     import moderngl
+    from bad_input_helpers import Run
     from live_out_helpers import OscReceiver
 
     from lipsync_studio.core.head import Head
+    from lipsync_studio.core.model import AudioVisualModel
     from lipsync_studio.pipeline import Pipeline
 
 _exit_status = pytest.StashKey[int]()
@@ -281,3 +283,63 @@ def first_reference(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict[str,
     utt = require_shared("grid_s1", "utts", "bbaf2n.wav")
     track = convert(utt, folder / "a.json", "--fps", str(FPS), "--gltf", str(folder / "default.glb"))
     return track, folder / "default.glb", utt
+
+
+@pytest.fixture
+def cli(capfd: pytest.CaptureFixture[str]) -> Callable[..., Run]:
+    """Run the CLI in-process; capfd (not capsys) so that C libraries writing to fd 2 count too."""
+    from bad_input_helpers import Run
+
+    from lipsync_studio.cli import main
+
+    def run(*args: object) -> Run:
+        capfd.readouterr()
+        try:
+            code = main([str(a) for a in args])
+        except SystemExit as exc:  # argparse exits on its own after printing its one line
+            code = int(exc.code or 0)
+        out, err = capfd.readouterr()
+        return Run(code, out, err)
+
+    return run
+
+
+@pytest.fixture
+def short_wav(tmp_path: Path, grid_utts: Path) -> Path:
+    """0.3 s of real speech (``bad_input_helpers.clip_speech``), 16-bit mono WAV."""
+    import soundfile as sf
+    from bad_input_helpers import clip_speech
+
+    y, sr = clip_speech(grid_utts)
+    path = tmp_path / "short.wav"
+    sf.write(path, y[int(0.2 * sr) : int(0.5 * sr)], sr, subtype="PCM_16")
+    return path
+
+
+@pytest.fixture(scope="session")
+def bundled_model_cache() -> dict[Path, AudioVisualModel]:
+    """The bundled model as ``bundled_model_read_once`` reads it: once a session."""
+    return {}
+
+
+@pytest.fixture(scope="module")
+def bundled_model_read_once(bundled_model_cache: dict[Path, AudioVisualModel]) -> Iterator[None]:
+    """Read the bundled model once for the bad-input modules (``usefixtures``): ~150 conversions
+    would otherwise spend most of their time re-reading the same unchanged file. Every other
+    model file, good or bad, still goes through the real ``load_model``."""
+    import lipsync_studio.io.model_file as model_file
+    from lipsync_studio.resources import default_model_path
+
+    real = model_file.load_model
+    bundled = default_model_path().resolve()
+
+    def load(path: str | Path) -> AudioVisualModel:
+        if Path(path).resolve() != bundled:
+            return real(path)
+        if bundled not in bundled_model_cache:
+            bundled_model_cache[bundled] = real(path)
+        return bundled_model_cache[bundled]
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(model_file, "load_model", load)
+        yield
