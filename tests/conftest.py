@@ -1,6 +1,8 @@
 """Shared fixtures: the seeded rng, the shared data folder, a small real-data model, the bundled
-pipeline, the ICT-FaceKit head, the desktop (Xvfb and PulseAudio) that the GUI modules use, and
-the main window."""
+pipeline, the ICT-FaceKit head, the desktop (Xvfb and PulseAudio) that the GUI modules use, the
+main window and the utterances the dialog tests open; the live-out tests' loopback receiver and
+clip; the Blender add-on's zip, the add-on imported here and the conversion its bakes are checked
+against; and the bad-input tests' CLI runner, clip and bundled model read once."""
 
 from __future__ import annotations
 
@@ -18,8 +20,11 @@ from shared_data import require_shared
 
 if TYPE_CHECKING:
     import moderngl
+    from bad_input_helpers import Run
+    from live_out_helpers import OscReceiver
 
     from lipsync_studio.core.head import Head
+    from lipsync_studio.core.model import AudioVisualModel
     from lipsync_studio.pipeline import Pipeline
 
 _exit_status = pytest.StashKey[int]()
@@ -198,3 +203,143 @@ def window(make_window: Callable[..., Any], window_model: Path) -> Any:
     """The main window on ``window_model``, its settings and L cache in ``tmp_path``, shown and
     loaded (the one window fixture of the GUI tests)."""
     return make_window(window_model)
+
+
+@pytest.fixture(scope="session")
+def utterances(grid_utts: Path, grid_names: list[str]) -> list[Path]:
+    """Three corpus utterances the small model did not train on."""
+    paths = [grid_utts / f"{name}.wav" for name in grid_names[200:203]]
+    assert all(p.is_file() for p in paths)
+    return paths
+
+
+@pytest.fixture
+def osc() -> Iterator[OscReceiver]:
+    """A python-osc server on a loopback port for the live-out tests, closed after the test."""
+    from live_out_helpers import OscReceiver
+
+    receiver = OscReceiver()
+    yield receiver
+    receiver.close()
+
+
+@pytest.fixture(scope="session")
+def short_speech(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The first 1.5 s of the live-out tests' utterance (silence, then speech) at 16 kHz."""
+    import soundfile as sf
+    from live_out_helpers import RATE, UTTERANCE
+
+    from lipsync_studio.io.audio import load_audio
+
+    speech = require_shared("grid_s1", "utts", f"{UTTERANCE}.wav")
+    path = tmp_path_factory.mktemp("speech") / "short.wav"
+    sf.write(str(path), load_audio(speech, RATE).samples[: int(1.5 * RATE)], RATE, subtype="PCM_16")
+    return path
+
+
+@pytest.fixture(scope="session")
+def addon_zip(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The Blender add-on as `lipsync blender-addon` writes it, once a session."""
+    from lipsync_studio.cli import main as lipsync
+
+    path = tmp_path_factory.mktemp("addon") / "lipsync_studio_blender.zip"
+    assert lipsync(["blender-addon", "-o", str(path)]) == 0
+    return path
+
+
+@pytest.fixture(scope="module")
+def addon(addon_zip: Path, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
+    """The add-on package, unzipped and imported in this (non-Blender) Python: its plain parts."""
+    import zipfile
+
+    from lipsync_studio.commands.blender_addon import ADDON_PACKAGE
+
+    folder = tmp_path_factory.mktemp("unzipped")
+    with zipfile.ZipFile(addon_zip) as z:
+        z.extractall(folder)
+    sys.path.insert(0, str(folder))
+    import lipsync_studio_blender
+    import lipsync_studio_blender.channels
+    import lipsync_studio_blender.command
+    import lipsync_studio_blender.osc
+    import lipsync_studio_blender.product
+    import lipsync_studio_blender.vmc
+
+    assert Path(lipsync_studio_blender.__file__).parent.parent == folder
+    yield lipsync_studio_blender
+    sys.path.remove(str(folder))
+    for name in [m for m in sys.modules if m.split(".")[0] == ADDON_PACKAGE]:
+        del sys.modules[name]
+
+
+@pytest.fixture(scope="session")
+def first_reference(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict[str, Any], Path, Path]:
+    """`lipsync convert` of a GRID utterance at the scene's rate with the default options, and
+    the default head with its animation as GLB: (track, GLB, audio), for the add-on's bakes onto
+    the default head and its live mode."""
+    from blender_helpers import FPS, convert
+
+    folder = tmp_path_factory.mktemp("first")
+    utt = require_shared("grid_s1", "utts", "bbaf2n.wav")
+    track = convert(utt, folder / "a.json", "--fps", str(FPS), "--gltf", str(folder / "default.glb"))
+    return track, folder / "default.glb", utt
+
+
+@pytest.fixture
+def cli(capfd: pytest.CaptureFixture[str]) -> Callable[..., Run]:
+    """Run the CLI in-process; capfd (not capsys) so that C libraries writing to fd 2 count too."""
+    from bad_input_helpers import Run
+
+    from lipsync_studio.cli import main
+
+    def run(*args: object) -> Run:
+        capfd.readouterr()
+        try:
+            code = main([str(a) for a in args])
+        except SystemExit as exc:  # argparse exits on its own after printing its one line
+            code = int(exc.code or 0)
+        out, err = capfd.readouterr()
+        return Run(code, out, err)
+
+    return run
+
+
+@pytest.fixture
+def short_wav(tmp_path: Path, grid_utts: Path) -> Path:
+    """0.3 s of real speech (``bad_input_helpers.clip_speech``), 16-bit mono WAV."""
+    import soundfile as sf
+    from bad_input_helpers import clip_speech
+
+    y, sr = clip_speech(grid_utts)
+    path = tmp_path / "short.wav"
+    sf.write(path, y[int(0.2 * sr) : int(0.5 * sr)], sr, subtype="PCM_16")
+    return path
+
+
+@pytest.fixture(scope="session")
+def bundled_model_cache() -> dict[Path, AudioVisualModel]:
+    """The bundled model as ``bundled_model_read_once`` reads it: once a session."""
+    return {}
+
+
+@pytest.fixture(scope="module")
+def bundled_model_read_once(bundled_model_cache: dict[Path, AudioVisualModel]) -> Iterator[None]:
+    """Read the bundled model once for the bad-input modules (``usefixtures``): ~150 conversions
+    would otherwise spend most of their time re-reading the same unchanged file. Every other
+    model file, good or bad, still goes through the real ``load_model``."""
+    import lipsync_studio.io.model_file as model_file
+    from lipsync_studio.resources import default_model_path
+
+    real = model_file.load_model
+    bundled = default_model_path().resolve()
+
+    def load(path: str | Path) -> AudioVisualModel:
+        if Path(path).resolve() != bundled:
+            return real(path)
+        if bundled not in bundled_model_cache:
+            bundled_model_cache[bundled] = real(path)
+        return bundled_model_cache[bundled]
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(model_file, "load_model", load)
+        yield
