@@ -157,11 +157,13 @@ class StackSampler:
         readings = list(self._cpu)
         before = [r for r in readings if r[0] <= start]
         after = [r for r in readings if r[0] >= end]
-        now = cpu_ticks()
-        if not before or (not after and now is None):
+        if not after:
+            now = cpu_ticks()
+            after = [(time.perf_counter(), now)] if now is not None else []
+        if not before or not after:
             return {}
         t0, (steal0, idle0, total0) = before[-1]
-        t1, (steal1, idle1, total1) = after[0] if after or now is None else (time.perf_counter(), now)
+        t1, (steal1, idle1, total1) = after[0]
         tick_ms = 1000.0 / os.sysconf("SC_CLK_TCK")
         total = max(total1 - total0, 1)
         return {
